@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/twin.py
 	$(BIN)/python benchmarks/control_loop.py
 	$(BIN)/python benchmarks/zenoh_state.py
+	$(BIN)/python benchmarks/planning.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
