@@ -9,7 +9,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from hubotd import __version__, config_cli, knowledge_cli, run_cli, twin
+from hubotd import __version__, config_cli, experiment, knowledge_cli, run_cli, twin
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     twin.add_parser(commands)
     knowledge_cli.add_parser(commands)
     config_cli.add_parser(commands)
+    experiment.add_parser(commands)
     return parser
 
 

@@ -28,7 +28,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -46,6 +46,74 @@ ARM_JOINTS = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow"
 
 #: A trial event for ``trial/events``: a JSON-ready dict.
 EventSink = Callable[[dict[str, Any]], None]
+
+#: A synchronous evaluator (experiments): (trial, h, displayed trajectory (m, n), its hand path
+#: (m, 3)) → the score 0–9. Without one, scores come from :meth:`HandoverLoop.submit_score`.
+Scorer = Callable[[int, int, np.ndarray, np.ndarray], int]
+
+
+class Waiter(Protocol):
+    """How the trial loop lets time pass while the arm moves."""
+
+    def wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Until ``done()`` or ``timeout_s`` of the control loop's time; returns ``done()``."""
+        ...
+
+
+class WallClockWaiter:
+    """The daemon runs its own loop on another thread: poll its state on the wall clock."""
+
+    def __init__(self, stop: threading.Event, poll_s: float = 0.01) -> None:
+        self.stop = stop
+        self.poll_s = poll_s
+
+    def wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if self.stop.is_set() or time.monotonic() >= deadline:
+                return False
+            time.sleep(self.poll_s)
+        return True
+
+
+class LockstepWaiter:
+    """Nobody runs the daemon's loop but us: each wait cycles it, and time is cycles × period.
+
+    With a lockstep twin (every cyclic read advances the simulation one period) a display takes
+    exactly as many cycles as the motion needs, however fast or slow the machine is: the
+    experiments' runs are reproducible and never wait on the wall clock.
+    """
+
+    def __init__(self, daemon: Daemon) -> None:
+        self.daemon = daemon
+
+    def wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        cycles = max(1, math.ceil(timeout_s / self.daemon.period))
+        for _ in range(cycles):
+            if done():
+                return True
+            self.daemon.cycle()
+        return done()
+
+
+@dataclass(frozen=True, slots=True)
+class TrialResult:
+    """What one trial did: the scores of its displayed candidates, in order."""
+
+    trial: int
+    unit: int
+    target: tuple[float, float, float]
+    scores: tuple[int, ...]
+    aborted: bool
+
+    @property
+    def best_score(self) -> int | None:
+        return min(self.scores) if self.scores else None
+
+    @property
+    def evaluations_to_best(self) -> int | None:
+        """1-based index of the first evaluation that reached the trial's best score."""
+        return self.scores.index(min(self.scores)) + 1 if self.scores else None
 
 
 @dataclass(slots=True)
@@ -75,6 +143,8 @@ class HandoverLoop:
         display_timeout: float = 15.0,
         seed: int = 0,
         chain: KinematicChain | None = None,
+        waiter: Waiter | None = None,
+        single_fsvf: bool = False,
     ) -> None:
         self.daemon = daemon
         self.store = store
@@ -106,8 +176,12 @@ class HandoverLoop:
         self._lock = threading.Lock()
         self._awaiting: tuple[int, int] | None = None  # (trial, h) a score is wanted for
         self.current_trial: int | None = None
+        self.current_unit: int | None = None  # the SOM unit of the running (or last) trial
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.waiter: Waiter = waiter or WallClockWaiter(self._stop)
+        # The paper's comparison (§3, Figs 14-15): one FSVF (unit 0) for every target, no SOM.
+        self.single_fsvf = single_fsvf
 
     # ------------------------------------------------------------------ any thread
 
@@ -159,12 +233,13 @@ class HandoverLoop:
             except queue.Empty:
                 continue
             try:
-                self._trial(target)
+                self.run_trial(target)
             except Exception:  # one broken trial must not end the robot's learning
                 log.exception("handover trial failed")
-                if self.current_trial is not None:
-                    self.store.abort_trial(self.current_trial)
-                    self.current_trial = None
+
+    def fsvf_for(self, unit: int) -> StateValueFunction:
+        """The FSVF of ``unit`` as the loop uses it (loaded from the store on first use)."""
+        return self._fsvf(unit)
 
     def _fsvf(self, unit: int) -> StateValueFunction:
         if unit not in self._fsvfs:
@@ -175,13 +250,42 @@ class HandoverLoop:
     def _arm_now(self) -> np.ndarray:
         return np.array([self.daemon.positions.get(n, 0.0) for n in ARM_JOINTS])
 
-    def _trial(self, target: np.ndarray) -> None:
-        unit = int(self.som.winner(target))
+    def run_trial(
+        self,
+        target: np.ndarray,
+        scorer: Scorer | None = None,
+        label: str | None = None,
+    ) -> TrialResult:
+        """One whole trial towards ``target`` on the calling thread (see the module docstring).
+
+        Scores come from ``scorer`` when given (experiments), else from :meth:`submit_score`.
+        ``label`` is stored with the trial (e.g. the synthetic person's posture). A trial that
+        fails half-way is aborted in the store, and the exception propagates.
+        """
+        target = np.asarray(target, dtype=float).reshape(3)
+        try:
+            return self._trial(target, scorer, label)
+        except BaseException:
+            if self.current_trial is not None:
+                self.store.abort_trial(self.current_trial)
+                self.current_trial = None
+            raise
+
+    def _trial(self, target: np.ndarray, scorer: Scorer | None, label: str | None) -> TrialResult:
+        unit = 0 if self.single_fsvf else int(self.som.winner(target))
+        self.current_unit = unit
         fsvf = self._fsvf(unit)
         stored = self.store.best_trajectory(unit)
         seed = None if stored is None else np.asarray(stored.trajectory)
-        trial = self.store.start_trial(tuple(float(v) for v in target), unit)
+        target_t = (float(target[0]), float(target[1]), float(target[2]))
+        trial = self.store.start_trial(target_t, unit, label=label)
         self.current_trial = trial
+        scores: list[int] = []
+
+        def ended(aborted: bool) -> TrialResult:
+            self.current_trial = None
+            return TrialResult(trial, unit, target_t, tuple(scores), aborted)
+
         q0 = self._arm_now()
         ga = InteractiveGA(self.iga_params, self.chain.positions, fsvf, self.limits, self.rng)
         ga.start(q0, target, seed_trajectory=seed)
@@ -191,6 +295,7 @@ class HandoverLoop:
             if self._stop.is_set():
                 break
             candidate, fitness = ga.evolve()
+            hand_path = ga.hand_path(candidate)
             self._display(candidate)
             if self.daemon.state is not DaemonState.RUNNING:  # e-stopped: the trial ends here
                 log.warning(
@@ -198,50 +303,58 @@ class HandoverLoop:
                 )
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
-                self.current_trial = None
-                return
-            with self._lock:
-                self._awaiting = (trial, h)
+                return ended(True)
             self.events(
                 {"event": "candidate", "trial": trial, "h": h, "H": h_max, "unit": unit,
-                 "fitness": fitness, "awaiting_score": True}
+                 "fitness": fitness, "awaiting_score": scorer is None}
             )  # fmt: skip
-            pending = self._wait_score(trial, h)
+            if scorer is None:
+                with self._lock:
+                    self._awaiting = (trial, h)
+                pending = self._wait_score(trial, h)
+            else:
+                score = scorer(trial, h, candidate, hand_path)
+                if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
+                    raise ValueError(f"scorer gave {score!r}: expected an integer 0 .. 9")
+                pending = _Pending(trial, h, score)
             if pending is None:
                 log.warning("trial %d: no score for candidate %d; trial aborted", trial, h)
                 self._move_to(q0)
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
-                self.current_trial = None
-                return
-            fsvf.update(ga.hand_path(candidate), pending.score)  # eq. 9
+                return ended(True)
+            fsvf.update(hand_path, pending.score)  # eq. 9
             try:
                 self.store.record_evaluation(
                     trial, h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
-                    hand_path=ga.hand_path(candidate),
+                    hand_path=hand_path,
                 )  # fmt: skip
             except ValueError as exc:
                 pending.error = str(exc)
             finally:
                 pending.done.set()  # the sender is answered only after the commit
+            if pending.error:
+                raise RuntimeError(f"trial {trial} h {h}: {pending.error}")
+            scores.append(pending.score)
             self.events({"event": "scored", "trial": trial, "h": h, "score": pending.score})
             self._move_to(q0)  # back to the start for the next candidate
             if pending.score < best_score:
                 best_score, best_traj = pending.score, candidate
             if pending.score == 0:
                 break
-        self.som.update(target)  # eq. 5, after the trial
-        if best_traj is not None:
-            self.store.finish_trial(trial, int(best_score), best_traj, self.som)
-        self.events(
-            {
-                "event": "finished",
-                "unit": unit,
-                "trial": trial,
-                "best_score": None if best_traj is None else int(best_score),
-            }
+        if not self.single_fsvf:
+            self.som.update(target)  # eq. 5, after the trial
+        if best_traj is None:  # stopped before any score
+            self.store.abort_trial(trial)
+            self.events({"event": "aborted", "trial": trial, "h": 0})
+            return ended(True)
+        self.store.finish_trial(
+            trial, int(best_score), best_traj, None if self.single_fsvf else self.som
         )
-        self.current_trial = None
+        self.events(
+            {"event": "finished", "unit": unit, "trial": trial, "best_score": int(best_score)}
+        )
+        return ended(False)
 
     def _wait_score(self, trial: int, h: int) -> _Pending | None:
         deadline = time.monotonic() + self.score_timeout
@@ -270,10 +383,11 @@ class HandoverLoop:
         self._wait_arrival(q)
 
     def _wait_arrival(self, q: np.ndarray, tolerance: float = 0.03) -> None:
-        deadline = time.monotonic() + self.display_timeout
-        while time.monotonic() < deadline and not self._stop.is_set():
+        def arrived() -> bool:
             if self.daemon.state is not DaemonState.RUNNING:
-                return
-            if np.all(np.abs(self._arm_now() - q) < tolerance):
-                return
-            time.sleep(0.01)
+                return True  # nothing more will move: the caller looks at the state
+            return bool(np.all(np.abs(self._arm_now() - q) < tolerance))
+
+        if not self.waiter.wait_until(arrived, self.display_timeout):
+            log.warning("the arm did not reach %s within %.1f s", np.round(q, 3).tolist(),
+                        self.display_timeout)  # fmt: skip

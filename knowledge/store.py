@@ -657,6 +657,12 @@ class KnowledgeStore:
             rows = list(db.query("SELECT * FROM trials WHERE id = ?", [trial_id]))
         return _trial_record(rows[0]) if rows else None
 
+    def trials(self) -> list[TrialRecord]:
+        """Every trial, in the order they were started."""
+        with self._locked(), self._read() as db:
+            rows = list(db.query("SELECT * FROM trials ORDER BY id"))
+        return [_trial_record(r) for r in rows]
+
     def evaluations(self, trial_id: int | None = None) -> list[EvaluationRecord]:
         """Every human evaluation (of one trial if given), in the order they were recorded."""
         sql = "SELECT * FROM evaluations"

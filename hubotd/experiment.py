@@ -1,0 +1,500 @@
+"""``hubotd experiment handover``: the paper's hand-to-hand experiment (seed 2005 §3) on the twin.
+
+The daemon's own trial loop (:class:`hubotd.handover.HandoverLoop`, the code ``hubotd run``
+uses) runs against the in-process twin in lockstep: every candidate is displayed by the twin's
+arm through the real drivers, and the control loop is cycled only by the waits of the trial
+loop, so a run takes as long as its computation and never waits on the wall clock. A synthetic
+person (:mod:`sim_backend.synthetic_person`) offers the hands and scores the displayed hand
+paths by a preference the learner never sees.
+
+Outputs in ``--out DIR``:
+
+- ``trials.csv``: one row per human evaluation (trial, h, unit, posture, target, score, the
+  trial's best so far, and how far the twin's hand ended from the planned one);
+- ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
+  the paper's Figs 14-15 quantities (``blocks``);
+- PNGs of the paper's figures (see :mod:`hubotd.experiment_plots`).
+
+``--db`` names the knowledge database (default ``DIR/knowledge.db``); an existing one is
+continued, so a run of 300 trials after one of 300 is the life-time learning's trials 301-600.
+
+Exit codes: 0 done; 1 a file could not be opened or the robot failed; 2 a bad argument or a
+database learned in the other mode; 130 interrupted (what was done is written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import dataclasses
+import json
+import logging
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from drivers.errors import ConfigError
+from hubotd.config import load_config, sim_config_path
+from hubotd.daemon import Daemon
+from hubotd.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
+from hubotd.planning.kinematics import arm
+from knowledge.store import EvaluationRecord, KnowledgeStore, KnowledgeStoreError, TrialRecord
+from sim_backend.synthetic_person import PersonModel, Posture, SyntheticPerson
+
+log = logging.getLogger("hubotd.experiment")
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: Trials per block of the summary (the paper's Figs 14-15 average over 100 trials).
+BLOCK = 100
+
+CSV_FIELDS = (
+    "trial", "h", "unit", "posture", "target_x", "target_y", "target_z",
+    "score", "best_so_far", "display_error_mm",
+)  # fmt: skip
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "experiment",
+        help="reproduce the papers' experiments on the twin (synthetic people, lockstep)",
+        description="Reproduce the seed papers' experiments on the in-process twin.",
+    )
+    commands = p.add_subparsers(dest="experiment_command", metavar="EXPERIMENT", required=True)
+    h = commands.add_parser(
+        "handover",
+        help="hand-to-hand learning with a synthetic person (seed 2005 §3, Figs 7-15)",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    h.add_argument("--trials", type=int, default=300, metavar="N", help="trials (default 300)")
+    h.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
+    h.add_argument(
+        "--single-fsvf",
+        action="store_true",
+        help="the paper's comparison: one fuzzy state-value function for every target, no SOM",
+    )
+    h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    h.add_argument(
+        "--db",
+        type=Path,
+        metavar="FILE",
+        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
+    )
+    h.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="robot configuration with its buses on the twin (default config/sim.toml); its "
+        "[learning] tables set the SOM, FSVF and GA parameters",
+    )
+    h.add_argument(
+        "--physics",
+        choices=("pybullet", "none"),
+        default="pybullet",
+        help="the twin's physics (default pybullet; none: the emulated servos' own motion model)",
+    )
+    h.add_argument(
+        "--rate-hz",
+        type=float,
+        metavar="HZ",
+        help="control rate of the daemon during the run (default: the config's)",
+    )
+    h.add_argument(
+        "--compare",
+        type=Path,
+        metavar="DIR",
+        help="another run's output directory: its blocks join the Figs 14-15 plot",
+    )
+    h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
+    h.add_argument("--quiet", action="store_true", help="no progress bar")
+    h.set_defaults(handler=run_handover)
+
+
+# ---------------------------------------------------------------------- pure summaries
+
+
+def block_summary(
+    trials: Sequence[TrialRecord],
+    scores_by_trial: Mapping[int, Sequence[int]],
+    size: int = BLOCK,
+) -> list[dict[str, Any]]:
+    """Figs 14-15 per block of ``size`` finished trials, in trial order.
+
+    ``avg_score``: the mean human score over the block's evaluations; ``avg_best_score``: the
+    mean of each trial's best score; ``avg_evals_to_best``: the mean 1-based index of the first
+    evaluation that reached the trial's best (1 … H). Aborted trials are left out. The last
+    block may hold fewer than ``size`` trials; ``trials`` says how many.
+    """
+    finished = [t for t in trials if t.status == "finished" and scores_by_trial.get(t.id)]
+    blocks = []
+    for i in range(0, len(finished), size):
+        chunk = finished[i : i + size]
+        all_scores = [s for t in chunk for s in scores_by_trial[t.id]]
+        bests = [min(scores_by_trial[t.id]) for t in chunk]
+        to_best = [
+            list(scores_by_trial[t.id]).index(b) + 1 for t, b in zip(chunk, bests, strict=True)
+        ]
+        blocks.append(
+            {
+                "first": chunk[0].id,
+                "last": chunk[-1].id,
+                "trials": len(chunk),
+                "evaluations": len(all_scores),
+                "avg_score": round(statistics.fmean(all_scores), 4),
+                "avg_best_score": round(statistics.fmean(bests), 4),
+                "avg_evals_to_best": round(statistics.fmean(to_best), 4),
+            }
+        )
+    return blocks
+
+
+def scores_by_trial(evaluations: Iterable[EvaluationRecord]) -> dict[int, list[int]]:
+    """Each trial's scores in the order h = 1, 2, …"""
+    out: dict[int, list[tuple[int, int]]] = {}
+    for e in evaluations:
+        out.setdefault(e.trial_id, []).append((e.h, e.score))
+    return {t: [s for _, s in sorted(hs)] for t, hs in out.items()}
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+# ---------------------------------------------------------------------- the run
+
+
+class _Progress:
+    """A one-line progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
+
+    def __init__(self, total: int, stream: TextIO, enabled: bool) -> None:
+        self.total, self.stream, self.enabled = total, stream, enabled
+        self.tty = stream.isatty()
+        self.start = time.monotonic()
+        self._last_decile = -1
+
+    def update(self, done: int, text: str) -> None:
+        if not self.enabled or self.total <= 0:
+            return
+        frac = done / self.total
+        elapsed = time.monotonic() - self.start
+        eta = elapsed / done * (self.total - done) if done else 0.0
+        bar = "#" * int(frac * 30)
+        line = f"[{bar:<30}] {done}/{self.total} {text} {elapsed:.0f}s elapsed, ~{eta:.0f}s left"
+        if self.tty:
+            self.stream.write("\r" + line)
+            if done == self.total:
+                self.stream.write("\n")
+        elif int(frac * 10) > self._last_decile:
+            self._last_decile = int(frac * 10)
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _derived_seed(*parts: int) -> int:
+    return int(np.random.SeedSequence([abs(p) for p in parts]).generate_state(1)[0])
+
+
+def run_handover(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=logging.WARNING, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
+    )
+    if args.trials < 0:
+        print(f"hubotd experiment handover: --trials {args.trials}: expected >= 0", file=sys.stderr)
+        return EXIT_USAGE
+    out: Path = args.out
+    db_path: Path = args.db or out / "knowledge.db"
+    mode = "single" if args.single_fsvf else "multi"
+    try:
+        config = load_config(args.config or sim_config_path())
+    except ConfigError as exc:
+        print(f"hubotd experiment handover: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not config.twin_buses:
+        print(
+            f"hubotd experiment handover: {config.source} has no bus on the twin", file=sys.stderr
+        )
+        return EXIT_USAGE
+    rate_hz = args.rate_hz or config.control.rate_hz
+    if not 1.0 <= rate_hz <= 1000.0:
+        print(
+            f"hubotd experiment handover: --rate-hz {rate_hz}: expected 1 … 1000", file=sys.stderr
+        )
+        return EXIT_USAGE
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        db_path.parent.mkdir(parents=True, exist_ok=True)
+        store = KnowledgeStore(db_path, robot_id=config.robot_id)
+    except (OSError, KnowledgeStoreError) as exc:
+        print(f"hubotd experiment handover: {db_path}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        known = store.meta().get("learning_mode")
+        if known is not None and known != mode and store.trial_count() > 0:
+            print(
+                f"hubotd experiment handover: {db_path} was learned with "
+                f"{'--single-fsvf' if known == 'single' else 'multiple FSVFs'}; continue it in "
+                "that mode, or give another --db",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
+        store.set_meta("learning_mode", mode)
+        return _run(args, config, store, db_path, mode, rate_hz)
+    finally:
+        store.close()
+
+
+def _run(
+    args: argparse.Namespace,
+    config: Any,
+    store: KnowledgeStore,
+    db_path: Path,
+    mode: str,
+    rate_hz: float,
+) -> int:
+    from hubotd.run_cli import build_buses  # the daemon's own bus construction
+    from sim_backend.robot import build_robot  # pybullet prints on import: load it only here
+
+    out: Path = args.out
+    done_before = store.trial_count()
+    person_model = PersonModel()
+    person = SyntheticPerson(person_model, seed=_derived_seed(args.seed, done_before, 1))
+    robot = build_robot(
+        link="memory", physics=args.physics, clock="lockstep", period=1.0 / rate_hz
+    ).start()
+    daemon: Daemon | None = None
+    loop: HandoverLoop | None = None
+    som_before = np.empty((0, 3))
+    interrupted = False
+    wall_start = time.monotonic()
+    display_errors: list[float] = []
+    results: list[TrialResult] = []
+    try:
+        daemon = Daemon(
+            build_buses(config, robot),
+            rate_hz=rate_hz,
+            paced=False,
+            park_timeout=config.control.park_timeout_s,
+            estop_policy=config.control.estop_policy,
+            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
+        )
+        daemon.startup()
+        loop = HandoverLoop(
+            daemon,
+            store,
+            iga=config.iga_params(),
+            som=config.som_params(),
+            fsvf=config.fsvf_params(),
+            seed=_derived_seed(args.seed, done_before, 2),
+            waiter=LockstepWaiter(daemon),
+            single_fsvf=args.single_fsvf,
+        )
+        chain = arm("r")
+        som_before = loop.som.reference.copy()
+        csv_path = out / "trials.csv"
+        new_csv = not csv_path.exists() or done_before == 0
+        progress = _Progress(args.trials, sys.stderr, not args.quiet)
+        with csv_path.open("w" if new_csv else "a", newline="") as f:
+            writer = csv.writer(f)
+            if new_csv:
+                writer.writerow(CSV_FIELDS)
+            for i in range(args.trials):
+                posture, target = person.offer()
+                best = [math.inf]
+
+                def scorer(
+                    trial: int,
+                    h: int,
+                    trajectory: np.ndarray,
+                    hand_path: np.ndarray,
+                    posture: Posture = posture,
+                    target: np.ndarray = target,
+                    best: list[float] = best,
+                ) -> int:
+                    # The person judges the motion the twin displayed: the arm is now at the
+                    # candidate's last configuration (the trial loop waited for it).
+                    assert daemon is not None
+                    q = np.array([[daemon.positions[n] for n in ARM_JOINTS]])
+                    error_mm = 1000.0 * float(np.linalg.norm(chain.positions(q)[0] - hand_path[-1]))
+                    display_errors.append(error_mm)
+                    score = person.score(posture, hand_path, target)
+                    best[0] = min(best[0], score)
+                    writer.writerow(
+                        [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),
+                         score, int(best[0]), round(error_mm, 2)]
+                    )  # fmt: skip
+                    return score
+
+                result = loop.run_trial(target, scorer=scorer, label=posture)
+                results.append(result)
+                f.flush()
+                recent = [s for r in results[-20:] for s in r.scores]
+                progress.update(i + 1, f"avg score {statistics.fmean(recent):.2f} (last 20)")
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\nhubotd experiment handover: interrupted; writing what was done", file=sys.stderr)
+    except (ConfigError, RuntimeError, OSError) as exc:
+        print(f"hubotd experiment handover: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        sim_s = daemon.now() if daemon is not None else 0.0
+        if daemon is not None:
+            daemon.shutdown()
+        robot.stop()
+
+    if loop is None:  # interrupted before the first trial
+        return EXIT_INTERRUPTED
+    summary = _summary(args, store, db_path, mode, rate_hz, person_model, loop, results)
+    summary["run"].update(
+        {
+            "wall_s": round(time.monotonic() - wall_start, 2),
+            "simulated_s": round(sim_s, 2),
+            "interrupted": interrupted,
+            "display_error_mm": {
+                "median": _percentile(display_errors, 50),
+                "p95": _percentile(display_errors, 95),
+                "max": max(display_errors, default=None),
+            },
+        }
+    )
+    if not args.no_plots:
+        summary["plots"] = _plots(args, store, loop, som_before, summary)
+    _write_json_atomic(out / "summary.json", summary)
+    if not args.quiet:
+        for b in summary["blocks"]:
+            print(
+                f"trials {b['first']}-{b['last']}: avg score {b['avg_score']:.2f}, "
+                f"avg best {b['avg_best_score']:.2f}, evaluations to best "
+                f"{b['avg_evals_to_best']:.2f}",
+                file=sys.stderr,
+            )
+    return EXIT_INTERRUPTED if interrupted else EXIT_OK
+
+
+def _summary(
+    args: argparse.Namespace,
+    store: KnowledgeStore,
+    db_path: Path,
+    mode: str,
+    rate_hz: float,
+    person_model: PersonModel,
+    loop: HandoverLoop,
+    results: Sequence[TrialResult],
+) -> dict[str, Any]:
+    trials = store.trials()
+    by_trial = scores_by_trial(store.evaluations())
+    this_run = [s for r in results for s in r.scores]
+    return {
+        "experiment": "handover",
+        "mode": mode,
+        "parameters": {
+            "trials": args.trials,
+            "seed": args.seed,
+            "single_fsvf": args.single_fsvf,
+            "database": str(db_path),
+            "physics": args.physics,
+            "rate_hz": rate_hz,
+            "iga": dataclasses.asdict(loop.iga_params),
+            "som": dataclasses.asdict(loop.som_params),
+            "fsvf": dataclasses.asdict(loop.fsvf_params),
+            "person": dataclasses.asdict(person_model),
+        },
+        "run": {
+            "trials": len(results),
+            "evaluations": len(this_run),
+            "aborted": sum(r.aborted for r in results),
+            "avg_score": round(statistics.fmean(this_run), 4) if this_run else None,
+        },
+        "database": {"trials": len(trials), "evaluations": sum(map(len, by_trial.values()))},
+        "blocks": block_summary(trials, by_trial),
+    }
+
+
+def _plots(
+    args: argparse.Namespace,
+    store: KnowledgeStore,
+    loop: HandoverLoop,
+    som_before: np.ndarray,
+    summary: Mapping[str, Any],
+) -> list[str]:
+    from hubotd import experiment_plots as plots  # matplotlib loads only when plotting
+
+    out: Path = args.out
+    trials = [t for t in store.trials() if t.status == "finished"]
+    if not trials:
+        return []
+    by_trial = scores_by_trial(store.evaluations())
+    written: list[str] = []
+
+    def path(name: str) -> Path:
+        written.append(name)
+        return out / name
+
+    if not args.single_fsvf:
+        plots.plot_som(
+            path("fig07_08_som.png"),
+            som_before,
+            loop.som.reference,
+            loop.som_params.grid_shape,
+            np.array([t.target for t in trials]),
+            [t.label or "" for t in trials],
+        )
+    plots.plot_unit_history(
+        path("fig10_units.png"), [t.unit for t in trials], loop.som_params.units
+    )
+    unit = Counter(t.unit for t in trials).most_common(1)[0][0]
+    unit_evals = [(t.id, s) for t in trials if t.unit == unit for s in by_trial.get(t.id, [])]
+    plots.plot_unit_scores(
+        path("fig12_unit_scores.png"), unit, [t for t, _ in unit_evals], [s for _, s in unit_evals]
+    )
+    stored = store.best_trajectory(unit)
+    chain = arm("r")
+    hand_path = None if stored is None else chain.positions(np.asarray(stored.trajectory))
+    stored_trial = None if stored is None else store.trial(stored.trial_id)
+    target = stored_trial.target if stored_trial is not None else trials[-1].target
+    fsvf = loop.fsvf_for(unit)
+    plots.plot_fsvf_boxes(
+        path("fig13_fsvf.png"),
+        fsvf.centres,
+        fsvf.weights,
+        hand_path,
+        chain.positions(np.zeros((1, len(ARM_JOINTS))))[0],
+        np.asarray(target),
+        unit,
+    )
+    runs: dict[str, Any] = {
+        "single FSVF" if args.single_fsvf else "multiple FSVFs": summary["blocks"]
+    }
+    if args.compare is not None:
+        try:
+            other = json.loads((args.compare / "summary.json").read_text())
+            label = "single FSVF" if other.get("mode") == "single" else "multiple FSVFs"
+            if label in runs:
+                label += f" ({args.compare.name})"
+            runs[label] = other["blocks"]
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"hubotd experiment handover: --compare {args.compare}: {exc}", file=sys.stderr)
+    plots.plot_blocks(path("fig14_15_blocks.png"), runs)
+    return written

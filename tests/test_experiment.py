@@ -1,0 +1,139 @@
+"""``hubotd experiment handover``: the daemon's trial loop on the lockstep twin, its outputs.
+
+The runs here are short (a few trials, the twin without PyBullet at 50 Hz) so the suite stays
+fast; they still go through the real drivers, emulated servos, the knowledge database and the
+plotting. The paper-length runs are the experiment itself (docs/learning.md).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hubotd.experiment import block_summary, scores_by_trial
+from knowledge.store import EvaluationRecord, KnowledgeStore, TrialRecord
+
+FAST = ["--physics", "none", "--rate-hz", "50", "--quiet"]
+
+
+def hubotd(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hubotd.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def trial(i: int, status: str = "finished") -> TrialRecord:
+    return TrialRecord(
+        id=i, started="", finished=None, target=np.zeros(3), unit=0, label=None,
+        status=status, best_score=None, evaluations=0,
+    )  # fmt: skip
+
+
+def evaluation(i: int, trial_id: int, h: int, score: int) -> EvaluationRecord:
+    return EvaluationRecord(
+        id=i, trial_id=trial_id, h=h, time="", score=score, trajectory=np.zeros((6, 4)),
+        hand_path=None, fsvf_unit=0,
+    )  # fmt: skip
+
+
+def test_blocks_average_scores_bests_and_evaluations_to_best() -> None:
+    scores = {1: [6, 4, 0], 2: [7, 5, 5, 6, 8], 3: [3], 4: [9, 9], 5: [2, 1]}
+    trials = [trial(1), trial(2), trial(3, "aborted"), trial(4), trial(5)]
+    blocks = block_summary(trials, scores, size=2)
+    # Trial 3 is aborted: the blocks are (1, 2) and (4, 5).
+    assert [(b["first"], b["last"], b["trials"]) for b in blocks] == [(1, 2, 2), (4, 5, 2)]
+    assert blocks[0]["avg_score"] == pytest.approx((6 + 4 + 0 + 7 + 5 + 5 + 6 + 8) / 8)
+    assert blocks[0]["avg_best_score"] == pytest.approx((0 + 5) / 2)
+    assert blocks[0]["avg_evals_to_best"] == pytest.approx((3 + 2) / 2)  # first 5 is h = 2
+    assert blocks[1]["avg_score"] == pytest.approx((9 + 9 + 2 + 1) / 4)
+    assert blocks[1]["avg_evals_to_best"] == pytest.approx((1 + 2) / 2)
+    assert blocks[1]["evaluations"] == 4
+
+
+def test_scores_are_ordered_by_h_whatever_the_record_order() -> None:
+    evals = [evaluation(1, 7, 2, 5), evaluation(2, 7, 1, 8), evaluation(3, 9, 1, 0)]
+    assert scores_by_trial(evals) == {7: [8, 5], 9: [0]}
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_short_experiment_writes_every_output_and_a_rerun_continues(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    done = hubotd("experiment", "handover", "--trials", "4", "--seed", "3", "--out", str(out),
+                  *FAST)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    rows = read_csv(out / "trials.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    with KnowledgeStore(out / "knowledge.db", readonly=True) as store:
+        evaluations = store.evaluations()
+        assert store.trial_count() == 4
+        assert store.integrity_check() == "ok"
+    # One CSV row per stored human evaluation, with the same scores.
+    assert len(rows) == len(evaluations) >= 4
+    assert [int(r["score"]) for r in rows] == [e.score for e in evaluations]
+    for r in rows:
+        assert 0 <= int(r["best_so_far"]) <= int(r["score"]) <= 9
+        assert r["posture"] in ("standing", "seated")
+        # The twin's arm really displayed the candidate: its hand ended where it was planned.
+        assert float(r["display_error_mm"]) < 30.0
+    assert summary["mode"] == "multi" and summary["parameters"]["seed"] == 3
+    assert summary["run"]["trials"] == 4 and summary["run"]["simulated_s"] > 4 * 2.0
+    (block,) = summary["blocks"]
+    assert (block["first"], block["last"], block["trials"]) == (1, 4, 4)
+    assert block["avg_score"] == pytest.approx(np.mean([e.score for e in evaluations]), abs=1e-3)
+    expected = {"fig07_08_som.png", "fig10_units.png", "fig12_unit_scores.png",
+                "fig13_fsvf.png", "fig14_15_blocks.png"}  # fmt: skip
+    assert set(summary["plots"]) == expected
+    for name in expected:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+
+    # The same database again: the life-time learning goes on (trials 5-6), nothing is lost.
+    again = hubotd("experiment", "handover", "--trials", "2", "--seed", "3", "--out", str(out),
+                   "--no-plots", *FAST)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    rows2 = read_csv(out / "trials.csv")
+    assert rows2[: len(rows)] == rows and {int(r["trial"]) for r in rows2[len(rows) :]} == {5, 6}
+    summary2 = json.loads((out / "summary.json").read_text())
+    assert summary2["database"]["trials"] == 6
+    assert (summary2["blocks"][0]["first"], summary2["blocks"][0]["last"]) == (1, 6)
+
+    # A database learned with multiple FSVFs is not continued as the single-FSVF comparison.
+    single = hubotd("experiment", "handover", "--trials", "1", "--single-fsvf", "--out",
+                    str(out), *FAST)  # fmt: skip
+    assert single.returncode == 2
+    assert "multiple FSVFs" in single.stderr and "--db" in single.stderr
+
+
+def test_lockstep_runs_are_reproducible_and_single_fsvf_uses_one_unit(tmp_path: Path) -> None:
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        done = hubotd("experiment", "handover", "--trials", "2", "--seed", "5", "--single-fsvf",
+                      "--out", str(out), "--no-plots", *FAST)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        runs.append(read_csv(out / "trials.csv"))
+    assert runs[0] == runs[1]  # same seed, lockstep twin: the same scores, units, hand errors
+    assert {r["unit"] for r in runs[0]} == {"0"}
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["mode"] == "single" and summary["parameters"]["single_fsvf"] is True
+
+
+def test_bad_arguments_are_refused_with_the_reason(tmp_path: Path) -> None:
+    done = hubotd("experiment", "handover", "--trials", "-3", "--out", str(tmp_path))
+    assert done.returncode == 2 and "--trials -3" in done.stderr
+    done = hubotd("experiment", "handover", "--rate-hz", "0.1", "--out", str(tmp_path))
+    assert done.returncode == 2 and "--rate-hz" in done.stderr
+    assert not (tmp_path / "knowledge.db").exists()
