@@ -64,9 +64,11 @@ class IGAParams:
     # evaluations against per-gene crossover, from ~11 to ~5 mm with a neutral FSVF, tests' arm).
     crossover_rate: float = 0.2
     mutation_rate: float = 1.0  # Table 1: per gene, the chance to be mutated by eq. 12
-    # Children per steady-state step: a batch of 4 amortises the numpy call overhead of FK and
-    # the FSVF, and still replaces only 2 % of the population per step (the steady-state model).
-    children_per_step: int = 4
+    # Children per steady-state step: a batch amortises the numpy call overhead of FK and the
+    # FSVF (a step of 4 cost ~150 µs, mostly per-call overhead); 10 of 200 still replaces only
+    # 5 % per step (the steady-state model) and T = 200 is 20 steps. Measured on this machine,
+    # 12 seeds × 5 rounds: best fitness 2.947 (k = 10) vs 2.950 (k = 4), round 4.1 vs 7.5 ms.
+    children_per_step: int = 10
     # γ_j of eq. 10 (rad): the stored trajectory reached another target of the same SOM unit,
     # some 5–15 cm away; 0.15 rad moves the hand ~4–7 cm per joint on a 0.5 m arm.
     init_noise: PerJoint = (0.15, 0.15, 0.15, 0.15)
