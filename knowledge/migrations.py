@@ -39,7 +39,8 @@ class Migration:
 
 def _execute_all(db: Database, script: str) -> None:
     # One statement at a time through the open transaction: sqlite3's executescript() would
-    # COMMIT first and break the all-or-nothing migration.
+    # COMMIT first and break the all-or-nothing migration. The split is on every ";", so a
+    # script must not have one inside a comment or a string.
     for statement in script.split(";"):
         if statement.strip():
             db.execute(statement)
@@ -128,8 +129,66 @@ def _v1(db: Database) -> None:
     _execute_all(db, _V1)
 
 
+# The imitation learning's memory (seed 2004 §2.2–2.3): the spiking network's weights, the
+# gesture SOM, one trajectory per gesture SOM unit and a log of every learned gesture. Arrays are
+# float64 BLOBs with a JSON shape beside them, as in v1; the schema checks that a BLOB is a whole,
+# non-empty number of float64s, the store checks the shapes. The gesture SOM's grid may have any
+# number of dimensions, so it is a JSON list rather than columns.
+_V2 = """
+CREATE TABLE gesture_snn (
+    id INTEGER PRIMARY KEY CHECK (id = 1),          -- one network per robot
+    weights BLOB NOT NULL CHECK (length(weights) > 0 AND length(weights) % 8 = 0),  -- N × N
+    weights_shape TEXT NOT NULL,
+    updated TEXT NOT NULL
+) STRICT;
+
+CREATE TABLE gesture_som (
+    id INTEGER PRIMARY KEY CHECK (id = 1),          -- one gesture map per robot
+    grid_shape TEXT NOT NULL,                       -- JSON list, e.g. [6, 6], C order
+    updates INTEGER NOT NULL CHECK (updates >= 0),
+    reference BLOB NOT NULL CHECK (length(reference) > 0 AND length(reference) % 8 = 0),
+    reference_shape TEXT NOT NULL,                  -- [units, D]
+    updated TEXT NOT NULL
+) STRICT;
+
+CREATE TABLE gestures (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,           -- AUTOINCREMENT: ids are never reused
+    time TEXT NOT NULL,
+    label TEXT,                                     -- e.g. the true kind in experiments
+    unit INTEGER NOT NULL CHECK (unit >= 0),        -- the gesture SOM unit chosen
+    path BLOB NOT NULL CHECK (length(path) > 0 AND length(path) % 16 = 0),  -- G(t): T × 2 px
+    path_shape TEXT NOT NULL,
+    trajectory BLOB NOT NULL CHECK (length(trajectory) > 0 AND length(trajectory) % 8 = 0),
+    trajectory_shape TEXT NOT NULL,                 -- m × n joint angles, rad
+    hand_path BLOB NOT NULL CHECK (length(hand_path) > 0 AND length(hand_path) % 24 = 0),
+    hand_path_shape TEXT NOT NULL,                  -- m × 3, m
+    error REAL NOT NULL CHECK (error >= 0),         -- the imitation error it achieved
+    UNIQUE (id, unit)                               -- the parent key of gesture_trajectories
+) STRICT;
+
+CREATE TABLE gesture_trajectories (
+    unit INTEGER PRIMARY KEY CHECK (unit >= 0),
+    trajectory BLOB NOT NULL CHECK (length(trajectory) > 0 AND length(trajectory) % 8 = 0),
+    trajectory_shape TEXT NOT NULL,
+    error REAL NOT NULL CHECK (error >= 0),
+    gesture_id INTEGER NOT NULL,
+    updated TEXT NOT NULL,
+    -- The stored trajectory of a unit came from a gesture that chose that unit.
+    FOREIGN KEY (gesture_id, unit) REFERENCES gestures (id, unit)
+) STRICT;
+"""
+
+
+def _v2(db: Database) -> None:
+    """Gesture memory: SNN weights, gesture SOM, one trajectory per unit, every gesture."""
+    _execute_all(db, _V2)
+
+
 #: Every step, in order. ``MIGRATIONS[-1].version`` is the version this code writes.
-MIGRATIONS: tuple[Migration, ...] = (Migration(1, "initial schema", _v1),)
+MIGRATIONS: tuple[Migration, ...] = (
+    Migration(1, "initial schema", _v1),
+    Migration(2, "gesture memory", _v2),
+)
 
 #: The schema version this code reads and writes.
 SCHEMA_VERSION = MIGRATIONS[-1].version

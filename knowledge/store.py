@@ -1,19 +1,23 @@
 """The knowledge database: everything the robot learned, in one SQLite file (DESIGN.md §4.4).
 
 :class:`KnowledgeStore` keeps the SOM, one fuzzy state-value function and one best trajectory per
-SOM unit, every trial and every human evaluation, and run metadata. Each write method is one
-SQLite transaction and the step it stores is complete or absent: a scored evaluation (the score
-*and* the FSVF it updated), a started trial, a finished trial (its end, the unit's best trajectory
-and the trained SOM). With WAL and ``synchronous=FULL`` a method that returned has reached the
-disk, so after ``kill -9`` or a power cut at any moment the file passes ``PRAGMA integrity_check``
-and holds every step that was acknowledged; at most the step in flight is lost.
+SOM unit, every trial and every human evaluation, the imitation learning's gesture memory (the
+spiking network's weights, the gesture SOM, one trajectory per gesture SOM unit, every learned
+gesture), and run metadata. Each write method is one SQLite transaction and the step it stores is
+complete or absent: a scored evaluation (the score *and* the FSVF it updated), a started trial, a
+finished trial (its end, the unit's best trajectory and the trained SOM), a learned gesture (the
+gesture, the network and the gesture SOM it trained, the unit's trajectory if it improved). With
+WAL and ``synchronous=FULL`` a method that returned has reached the disk, so after ``kill -9`` or
+a power cut at any moment the file passes ``PRAGMA integrity_check`` and holds every step that was
+acknowledged; at most the step in flight is lost.
 
-Arrays (FSVF centres, widths and weights, trajectories, hand paths) are stored as little-endian
-float64 BLOBs with their shape as a JSON list beside them: bit-exact (no decimal round trip),
-compact (an FSVF is 2.9 KB, rewritten at every evaluation) and fast; :meth:`export_json` gives
-them as nested lists for people and other tools. 3-vectors (targets, SOM reference vectors) are
-24-byte BLOBs too: REAL columns would not be exact (SQLite stores an integral REAL as an integer
-and so turns −0.0 into 0.0). docs/knowledge-db.md describes the schema.
+Arrays (FSVF centres, widths and weights, trajectories, hand paths, SNN weights, gesture SOM
+reference vectors) are stored as little-endian float64 BLOBs with their shape as a JSON list
+beside them: bit-exact (no decimal round trip), compact (an FSVF is 2.9 KB, rewritten at every
+evaluation) and fast; :meth:`export_json` gives them as nested lists for people and other tools.
+3-vectors (targets, SOM reference vectors) are 24-byte BLOBs too: REAL columns would not be exact
+(SQLite stores an integral REAL as an integer and so turns −0.0 into 0.0). docs/knowledge-db.md
+describes the schema.
 
 One writer per file: opening read-write is what the daemon does at start, and it marks the
 trials a crash left ``running`` as ``aborted``. Tools that only look (``hubotd knowledge show``)
@@ -59,7 +63,22 @@ SCORE_RANGE = (0, 9)
 TRIAL_STATUSES = ("running", "finished", "aborted")
 
 #: Tables the export holds, in an order that satisfies the foreign keys on import.
-_DATA_TABLES = ("meta", "som", "som_units", "trials", "evaluations", "fsvf", "best_trajectories")
+_DATA_TABLES = (
+    "meta",
+    "som",
+    "som_units",
+    "trials",
+    "evaluations",
+    "fsvf",
+    "best_trajectories",
+    "gesture_snn",
+    "gesture_som",
+    "gestures",
+    "gesture_trajectories",
+)
+
+#: The AUTOINCREMENT counters an export carries.
+_COUNTERS = ("trials", "evaluations", "gestures")
 
 
 class KnowledgeStoreError(Exception):
@@ -110,6 +129,48 @@ class EvaluationRecord:
     fsvf_unit: int | None
 
 
+@dataclass(frozen=True, slots=True)
+class StoredGestureTrajectory:
+    """The trajectory kept for one gesture SOM unit: the imitation error it achieved and the
+    gesture (:attr:`GestureRecord.id`) it was displayed for."""
+
+    trajectory: FloatArray
+    error: float
+    gesture_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class GestureMemory:
+    """What the imitation learning needs to continue: the SNN, the gesture SOM, the trajectories.
+
+    ``snn_weights`` (N, N) are the Hebbian weights w_j,i; ``som_reference`` (units, D) the gesture
+    SOM's reference vectors, its units in C order over ``som_grid``; ``som_updates`` its
+    learning-rate clock; ``trajectories`` maps a unit to its stored trajectory (units without one
+    are absent).
+    """
+
+    snn_weights: FloatArray
+    som_reference: FloatArray
+    som_grid: tuple[int, ...]
+    som_updates: int
+    trajectories: dict[int, StoredGestureTrajectory]
+
+
+@dataclass(frozen=True, slots=True)
+class GestureRecord:
+    """One learned gesture: the hand path G(t) (T, 2) image px, the SOM unit it chose, the
+    trajectory displayed (m, n) rad, the robot's hand path (m, 3) m and the imitation error."""
+
+    id: int
+    time: str
+    label: str | None
+    unit: int
+    path: FloatArray
+    trajectory: FloatArray
+    hand_path: FloatArray
+    error: float
+
+
 def _utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
@@ -155,6 +216,43 @@ def _float_array(value: object, what: str, shape: Sequence[int | None]) -> Float
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: holds NaN or infinity")
     return arr
+
+
+def _check_error(value: object, what: str) -> float:
+    """An imitation error: a finite number >= 0, as a float (−0.0 becomes 0.0)."""
+    number = None
+    if not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating):
+        with contextlib.suppress(OverflowError):  # an int beyond float64's range
+            number = float(value)
+    if number is None or not math.isfinite(number) or number < 0:
+        raise ValueError(f"{what} {value!r}: expected a finite number >= 0")
+    return number + 0.0
+
+
+def _square(value: object, what: str) -> FloatArray:
+    """An (N, N) array: the SNN's weights, one per ordered pair of neurons."""
+    arr = _float_array(value, what, (None, None))
+    if arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"{what}: shape {arr.shape}, expected (N, N), one weight per neuron pair")
+    return arr
+
+
+def _check_grid(value: object, what: str, units: int, reference: str) -> tuple[int, ...]:
+    """A SOM grid shape (any number of dimensions, each >= 1) with ``units`` units."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise ValueError(f"{what} {value!r}: expected a tuple of integers >= 1")
+    grid = tuple(value)
+    if not grid or any(
+        isinstance(g, bool) or not isinstance(g, int | np.integer) or g < 1 for g in grid
+    ):
+        raise ValueError(f"{what} {value!r}: expected a non-empty tuple of integers >= 1")
+    shape = tuple(int(g) for g in grid)
+    if math.prod(shape) != units:
+        raise ValueError(
+            f"{what} {shape}: {math.prod(shape)} units, expected {units} "
+            f"(one per row of {reference})"
+        )
+    return shape
 
 
 def _encode(arr: FloatArray) -> tuple[bytes, str]:
@@ -554,6 +652,162 @@ class KnowledgeStore:
                 self._running_trial(trial_id)
                 db["trials"].update(trial_id, {"status": "aborted", "finished": _utc_now()})
 
+    # ------------------------------------------------------------------ gestures
+
+    def record_gesture(
+        self,
+        *,
+        label: str | None,
+        unit: int,
+        path_px: object,
+        trajectory: object,
+        hand_path: object,
+        error: float,
+        snn_weights: object,
+        som_reference: object,
+        som_grid: Sequence[int],
+        som_updates: int,
+        replace_trajectory: bool | None = None,
+    ) -> int:
+        """Store one learned gesture and the memory it trained, atomically; returns its id.
+
+        ``path_px`` is the hand path G(t) (T, 2) in image pixels, ``unit`` the gesture SOM unit
+        chosen for it, ``trajectory`` (m, n) rad the trajectory displayed, ``hand_path`` (m, 3) m
+        the robot's hand along it, ``error`` (finite, >= 0) the imitation error it achieved,
+        ``label`` optional (e.g. the true kind in experiments). ``snn_weights`` (N, N) and the
+        gesture SOM (``som_reference`` (units, D) over ``som_grid``, ``som_updates``) replace the
+        stored ones. ``trajectory`` becomes the unit's stored trajectory when
+        ``replace_trajectory`` is True, never when False, and when None if the unit has none yet
+        or ``error`` is strictly lower than the stored one's. Bad input is a ValueError naming
+        the argument and writes nothing.
+        """
+        if label is not None and not isinstance(label, str):
+            raise ValueError(f"label {label!r}: expected a string or None")
+        path = _float_array(path_px, "path_px", (None, 2))
+        traj = _float_array(trajectory, "trajectory", (None, None))
+        hand = _float_array(hand_path, "hand_path", (None, 3))
+        if hand.shape[0] != traj.shape[0]:
+            raise ValueError(
+                f"hand_path: shape {hand.shape}, expected ({traj.shape[0]}, 3): one position "
+                "per configuration of trajectory"
+            )
+        err = _check_error(error, "error")
+        snn = _square(snn_weights, "snn_weights")
+        reference = _float_array(som_reference, "som_reference", (None, None))
+        units = reference.shape[0]
+        grid = _check_grid(som_grid, "som_grid", units, "som_reference")
+        updates = _check_index(som_updates, "som_updates", 0)
+        k = _check_index(unit, "unit", 0)
+        if k >= units:
+            raise ValueError(
+                f"unit {k}: expected an integer 0 … {units - 1} (the gesture SOM has {units} units)"
+            )
+        if replace_trajectory is not None and not isinstance(replace_trajectory, bool):
+            raise ValueError(f"replace_trajectory {replace_trajectory!r}: expected True/False/None")
+        path_blob, traj_blob, hand_blob = _encode(path), _encode(traj), _encode(hand)
+        snn_blob, ref_blob = _encode(snn), _encode(reference)
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                now = _utc_now()
+                table = db["gestures"].insert(
+                    {
+                        "time": now,
+                        "label": label,
+                        "unit": k,
+                        "path": path_blob[0],
+                        "path_shape": path_blob[1],
+                        "trajectory": traj_blob[0],
+                        "trajectory_shape": traj_blob[1],
+                        "hand_path": hand_blob[0],
+                        "hand_path_shape": hand_blob[1],
+                        "error": err,
+                    }
+                )
+                gesture_id = int(table.last_pk)
+                db["gesture_snn"].upsert(
+                    {"id": 1, "weights": snn_blob[0], "weights_shape": snn_blob[1], "updated": now},
+                    pk="id",
+                )
+                db["gesture_som"].upsert(
+                    {
+                        "id": 1,
+                        "grid_shape": json.dumps(list(grid)),
+                        "updates": updates,
+                        "reference": ref_blob[0],
+                        "reference_shape": ref_blob[1],
+                        "updated": now,
+                    },
+                    pk="id",
+                )
+                replace = replace_trajectory
+                if replace is None:
+                    stored = db.execute(
+                        "SELECT error FROM gesture_trajectories WHERE unit = ?", [k]
+                    ).fetchone()
+                    replace = stored is None or err < float(stored[0])
+                if replace:
+                    db["gesture_trajectories"].upsert(
+                        {
+                            "unit": k,
+                            "trajectory": traj_blob[0],
+                            "trajectory_shape": traj_blob[1],
+                            "error": err,
+                            "gesture_id": gesture_id,
+                            "updated": now,
+                        },
+                        pk="unit",
+                    )
+                return gesture_id
+
+    def load_gesture_memory(self) -> GestureMemory | None:
+        """The SNN, the gesture SOM and the stored trajectories (None before the first gesture)."""
+        with self._locked(), self._read() as db:
+            snn = list(db.query("SELECT * FROM gesture_snn WHERE id = 1"))
+            som = list(db.query("SELECT * FROM gesture_som WHERE id = 1"))
+            rows = list(db.query("SELECT * FROM gesture_trajectories ORDER BY unit"))
+        if not snn and not som and not rows:
+            return None
+        if not snn or not som:
+            missing = "SNN weights" if not snn else "gesture SOM"
+            raise KnowledgeStoreError(
+                f"{self.path}: the gesture memory has no {missing}; the file is damaged"
+            )
+        s, m = snn[0], som[0]
+        reference = _decode(m["reference"], m["reference_shape"], "gesture SOM reference vectors")
+        grid = tuple(int(g) for g in json.loads(m["grid_shape"]))
+        if reference.ndim != 2 or math.prod(grid) != reference.shape[0]:
+            raise KnowledgeStoreError(
+                f"{self.path}: the gesture SOM has grid {grid} and reference vectors of shape "
+                f"{reference.shape}; the row is damaged"
+            )
+        return GestureMemory(
+            snn_weights=_decode(s["weights"], s["weights_shape"], "gesture SNN weights"),
+            som_reference=reference,
+            som_grid=grid,
+            som_updates=int(m["updates"]),
+            trajectories={
+                int(r["unit"]): StoredGestureTrajectory(
+                    trajectory=_decode(
+                        r["trajectory"], r["trajectory_shape"], f"gesture unit {r['unit']}"
+                    ),
+                    error=float(r["error"]),
+                    gesture_id=int(r["gesture_id"]),
+                )
+                for r in rows
+            },
+        )
+
+    def gestures(self) -> list[GestureRecord]:
+        """Every learned gesture, in the order they were recorded."""
+        with self._locked(), self._read() as db:
+            rows = list(db.query("SELECT * FROM gestures ORDER BY id"))
+        return [_gesture_record(r) for r in rows]
+
+    def gesture_count(self) -> int:
+        with self._locked(), self._read() as db:
+            return int(db.execute("SELECT count(*) FROM gestures").fetchone()[0])
+
     # ------------------------------------------------------------------ model rows
 
     @staticmethod
@@ -683,7 +937,8 @@ class KnowledgeStore:
             return int(db.execute("SELECT count(*) FROM evaluations").fetchone()[0])
 
     def stats(self) -> dict[str, Any]:
-        """Counts and a few figures, JSON-ready (``trials`` and ``evaluations`` are counts)."""
+        """Counts and a few figures, JSON-ready (``trials``, ``evaluations`` and ``gestures`` are
+        counts; ``gesture_units`` is how many gesture SOM units hold a trajectory)."""
         with self._locked(), self._read() as db:
             by_status = dict.fromkeys(TRIAL_STATUSES, 0)
             for status, n in db.execute("SELECT status, count(*) FROM trials GROUP BY status"):
@@ -693,6 +948,8 @@ class KnowledgeStore:
             som = db.execute("SELECT grid_x, grid_y, grid_z, updates FROM som").fetchone()
             fsvf_units = db.execute("SELECT count(*) FROM fsvf").fetchone()[0]
             traj_units = db.execute("SELECT count(*) FROM best_trajectories").fetchone()[0]
+            gestures = db.execute("SELECT count(*) FROM gestures").fetchone()[0]
+            gesture_units = db.execute("SELECT count(*) FROM gesture_trajectories").fetchone()[0]
         return {
             "schema_version": self.schema_version,
             "trials": sum(by_status.values()),
@@ -703,6 +960,8 @@ class KnowledgeStore:
             "som": None if som is None else {"grid": list(som[:3]), "updates": int(som[3])},
             "fsvf_units": int(fsvf_units),
             "trajectory_units": int(traj_units),
+            "gestures": int(gestures),
+            "gesture_units": int(gesture_units),
         }
 
     def units(self) -> list[dict[str, Any]]:
@@ -794,6 +1053,34 @@ class KnowledgeStore:
                 return None
             return _decode(row[name], row[f"{name}_shape"], name).tolist()
 
+        gesture_memory = None
+        if rows["gesture_snn"] or rows["gesture_som"] or rows["gesture_trajectories"]:
+            snn = rows["gesture_snn"][0] if rows["gesture_snn"] else None
+            gsom = rows["gesture_som"][0] if rows["gesture_som"] else None
+            gesture_memory = {
+                "snn": None
+                if snn is None
+                else {"weights": array(snn, "weights"), "updated": snn["updated"]},
+                "som": None
+                if gsom is None
+                else {
+                    "grid_shape": json.loads(gsom["grid_shape"]),
+                    "updates": gsom["updates"],
+                    "reference": array(gsom, "reference"),
+                    "updated": gsom["updated"],
+                },
+                "trajectories": [
+                    {
+                        "unit": r["unit"],
+                        "trajectory": array(r, "trajectory"),
+                        "error": r["error"],
+                        "gesture_id": r["gesture_id"],
+                        "updated": r["updated"],
+                    }
+                    for r in rows["gesture_trajectories"]
+                ],
+            }
+
         return {
             "format": EXPORT_FORMAT,
             "schema_version": self.schema_version,
@@ -847,10 +1134,25 @@ class KnowledgeStore:
                 }
                 for r in rows["evaluations"]
             ],
+            "gesture_memory": gesture_memory,
+            "gestures": [
+                {
+                    "id": r["id"],
+                    "time": r["time"],
+                    "label": r["label"],
+                    "unit": r["unit"],
+                    "path": array(r, "path"),
+                    "trajectory": array(r, "trajectory"),
+                    "hand_path": array(r, "hand_path"),
+                    "error": r["error"],
+                }
+                for r in rows["gestures"]
+            ],
         }
 
     def is_empty(self) -> bool:
-        """True when no trial, model or metadata beyond the open's own bookkeeping is stored."""
+        """True when no trial, gesture, model or metadata beyond the open's own bookkeeping is
+        stored."""
         with self._locked(), self._read() as db:
             return all(
                 db.execute(f"SELECT count(*) FROM {t}").fetchone()[0] == 0
@@ -862,8 +1164,9 @@ class KnowledgeStore:
         """Load an :meth:`export_json` document, in one transaction.
 
         Refuses another schema version (:class:`SchemaVersionError`) and, unless ``replace``,
-        a database that already holds trials or models (:class:`ImportRefusedError`). Invalid
-        content is a ValueError naming the place in the document; nothing is written then.
+        a database that already holds trials, gestures or models (:class:`ImportRefusedError`).
+        Invalid content is a ValueError naming the place in the document; nothing is written
+        then.
         """
         if not isinstance(data, Mapping) or data.get("format") != EXPORT_FORMAT:
             raise ValueError(f'not a knowledge export: no "format": "{EXPORT_FORMAT}" field')
@@ -880,7 +1183,8 @@ class KnowledgeStore:
             try:
                 self._write_import(rows, replace)
             except sqlite3.IntegrityError as exc:
-                # E.g. an evaluation of a trial the export does not hold; rolled back already.
+                # E.g. an evaluation of a trial the export does not hold, or a unit's gesture
+                # trajectory from a gesture of another unit; rolled back already.
                 raise ValueError(f"the export's rows contradict each other: {exc}") from None
 
     def _write_import(self, rows: Mapping[str, Any], replace: bool) -> None:
@@ -938,6 +1242,20 @@ def _evaluation_record(r: Mapping[str, Any]) -> EvaluationRecord:
     )
 
 
+def _gesture_record(r: Mapping[str, Any]) -> GestureRecord:
+    what = f"gesture {r['id']}"
+    return GestureRecord(
+        id=int(r["id"]),
+        time=r["time"],
+        label=r["label"],
+        unit=int(r["unit"]),
+        path=_decode(r["path"], r["path_shape"], f"{what} path"),
+        trajectory=_decode(r["trajectory"], r["trajectory_shape"], f"{what} trajectory"),
+        hand_path=_decode(r["hand_path"], r["hand_path_shape"], f"{what} hand path"),
+        error=float(r["error"]),
+    )
+
+
 def _field(item: Mapping[str, Any], key: str, where: str) -> Any:
     if not isinstance(item, Mapping) or key not in item:
         raise ValueError(f"{where}: missing field {key!r}")
@@ -976,8 +1294,10 @@ def _import_rows(data: Mapping[str, Any]) -> dict[str, Any]:
     rows["meta"] = [{"key": str(k), "value": json.dumps(v)} for k, v in meta.items()]
 
     counters = data.get("counters", {})
-    if not isinstance(counters, Mapping) or not set(counters) <= {"trials", "evaluations"}:
-        raise ValueError(f"counters: expected an object with trials/evaluations, got {counters!r}")
+    if not isinstance(counters, Mapping) or not set(counters) <= set(_COUNTERS):
+        raise ValueError(
+            f"counters: expected an object with {'/'.join(_COUNTERS)}, got {counters!r}"
+        )
     rows["counters"] = [
         (name, _check_index(seq, f"counters.{name}", 0)) for name, seq in counters.items()
     ]
@@ -1085,4 +1405,91 @@ def _import_rows(data: Mapping[str, Any]) -> dict[str, Any]:
                 "fsvf_unit": None if unit is None else _check_index(unit, f"{where}.fsvf_unit", 0),
             }
         )
+
+    _import_gesture_rows(data, rows)
     return rows
+
+
+def _import_gesture_rows(data: Mapping[str, Any], rows: dict[str, Any]) -> None:
+    """The export's ``gesture_memory`` and ``gestures`` as rows of the gesture tables."""
+    memory = data.get("gesture_memory")
+    gestures = _list(data, "gestures")
+    if memory is None:
+        if gestures:
+            raise ValueError(
+                f"gestures: {len(gestures)} gestures but no gesture_memory (every learned "
+                "gesture stores the SNN and the gesture SOM)"
+            )
+    else:
+        where = "gesture_memory"
+        snn = _field(memory, "snn", where)
+        weights = _square(_field(snn, "weights", f"{where}.snn"), f"{where}.snn.weights")
+        blob, shape_json = _encode(weights)
+        rows["gesture_snn"] = [
+            {
+                "id": 1,
+                "weights": blob,
+                "weights_shape": shape_json,
+                "updated": _text(_field(snn, "updated", f"{where}.snn"), f"{where}.snn.updated"),
+            }
+        ]
+        som = _field(memory, "som", where)
+        ref_where = f"{where}.som.reference"
+        reference = _float_array(_field(som, "reference", f"{where}.som"), ref_where, (None, None))
+        grid = _check_grid(
+            _field(som, "grid_shape", f"{where}.som"),
+            f"{where}.som.grid_shape",
+            reference.shape[0],
+            ref_where,
+        )
+        blob, shape_json = _encode(reference)
+        rows["gesture_som"] = [
+            {
+                "id": 1,
+                "grid_shape": json.dumps(list(grid)),
+                "updates": _check_index(
+                    _field(som, "updates", f"{where}.som"), f"{where}.som.updates", 0
+                ),
+                "reference": blob,
+                "reference_shape": shape_json,
+                "updated": _text(_field(som, "updated", f"{where}.som"), f"{where}.som.updated"),
+            }
+        ]
+        trajectories = _field(memory, "trajectories", where)
+        if not isinstance(trajectories, list):
+            raise ValueError(f"{where}.trajectories: expected a list")
+        for i, t in enumerate(trajectories):
+            at = f"{where}.trajectories[{i}]"
+            blob, shape_json = _blob(_field(t, "trajectory", at), f"{at}.trajectory", (None, None))
+            rows["gesture_trajectories"].append(
+                {
+                    "unit": _check_index(_field(t, "unit", at), f"{at}.unit", 0),
+                    "trajectory": blob,
+                    "trajectory_shape": shape_json,
+                    "error": _check_error(_field(t, "error", at), f"{at}.error"),
+                    "gesture_id": _check_index(_field(t, "gesture_id", at), f"{at}.gesture_id", 1),
+                    "updated": _text(_field(t, "updated", at), f"{at}.updated"),
+                }
+            )
+
+    for i, g in enumerate(gestures):
+        where = f"gestures[{i}]"
+        path = _blob(_field(g, "path", where), f"{where}.path", (None, 2))
+        traj = _float_array(_field(g, "trajectory", where), f"{where}.trajectory", (None, None))
+        hand = _blob(_field(g, "hand_path", where), f"{where}.hand_path", (traj.shape[0], 3))
+        traj_blob = _encode(traj)
+        rows["gestures"].append(
+            {
+                "id": _check_index(_field(g, "id", where), f"{where}.id", 1),
+                "time": _text(_field(g, "time", where), f"{where}.time"),
+                "label": _opt_text(_field(g, "label", where), f"{where}.label"),
+                "unit": _check_index(_field(g, "unit", where), f"{where}.unit", 0),
+                "path": path[0],
+                "path_shape": path[1],
+                "trajectory": traj_blob[0],
+                "trajectory_shape": traj_blob[1],
+                "hand_path": hand[0],
+                "hand_path_shape": hand[1],
+                "error": _check_error(_field(g, "error", where), f"{where}.error"),
+            }
+        )

@@ -140,33 +140,37 @@ def test_an_empty_existing_file_is_migrated_from_version_zero(db_path: Path) -> 
     assert snapshot(db_path)[0] == SCHEMA_VERSION
 
 
-def _gesture_placeholder(db: Any) -> None:
-    db.execute("CREATE TABLE gestures (id INTEGER PRIMARY KEY, name TEXT NOT NULL) STRICT")
-    db.execute("ALTER TABLE trials ADD COLUMN gesture_id INTEGER REFERENCES gestures (id)")
+def _future_placeholder(db: Any) -> None:
+    # Not "gestures": migration 2 created that table; a future step adds its own.
+    db.execute("CREATE TABLE future_things (id INTEGER PRIMARY KEY, name TEXT NOT NULL) STRICT")
+    db.execute("ALTER TABLE trials ADD COLUMN future_id INTEGER REFERENCES future_things (id)")
 
 
-FAKE_V2 = (*MIGRATIONS, Migration(2, "gesture memory placeholder", _gesture_placeholder))
+#: A step after the last real one, so that these tests stay right as real steps are added.
+NEXT = SCHEMA_VERSION + 1
+FAKE_NEXT = (*MIGRATIONS, Migration(NEXT, "future step placeholder", _future_placeholder))
 
 
-def test_a_v1_file_is_migrated_by_a_new_step_keeping_its_data(
+def test_a_current_file_is_migrated_by_a_new_step_keeping_its_data(
     store: KnowledgeStore, db_path: Path
 ) -> None:
     made = fill(store)
     store.abort_trial(made["running"])  # else the reopen would abort it and change its row
     before = store.export_json()
     store.close()
-    with KnowledgeStore(db_path, migrations=FAKE_V2) as s:
-        assert (s.file_version, s.schema_version) == (1, 2)
+    with KnowledgeStore(db_path, migrations=FAKE_NEXT) as s:
+        assert (s.file_version, s.schema_version) == (SCHEMA_VERSION, NEXT)
         after = s.export_json()
-        assert s.stats()["schema_version"] == 2
+        assert s.stats()["schema_version"] == NEXT
         s.start_trial(TARGET, 3)  # the old API still works on the migrated file
     conn = sqlite3.connect(db_path)
-    assert conn.execute("PRAGMA user_version").fetchone()[0] == 2
-    assert [r[0] for r in conn.execute("SELECT version FROM schema_migrations")] == [1, 2]
-    assert conn.execute("SELECT gesture_id FROM trials").fetchall()[0] == (None,)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == NEXT
+    logged = [r[0] for r in conn.execute("SELECT version FROM schema_migrations")]
+    assert logged == list(range(1, NEXT + 1))
+    assert conn.execute("SELECT future_id FROM trials").fetchall()[0] == (None,)
     conn.close()
     # Every row survived the migration unchanged.
-    assert after["schema_version"] == 2
+    assert after["schema_version"] == NEXT
     assert {k: v for k, v in after.items() if k not in ("schema_version", "meta")} == {
         k: v for k, v in before.items() if k not in ("schema_version", "meta")
     }
@@ -174,9 +178,9 @@ def test_a_v1_file_is_migrated_by_a_new_step_keeping_its_data(
 
 
 def test_all_pending_steps_run_from_version_zero(db_path: Path) -> None:
-    with KnowledgeStore(db_path, migrations=FAKE_V2) as s:
-        assert (s.file_version, s.schema_version) == (0, 2)
-    assert snapshot(db_path)[0] == 2
+    with KnowledgeStore(db_path, migrations=FAKE_NEXT) as s:
+        assert (s.file_version, s.schema_version) == (0, NEXT)
+    assert snapshot(db_path)[0] == NEXT
 
 
 def test_a_failing_step_leaves_the_file_at_its_old_version(
@@ -187,31 +191,32 @@ def test_a_failing_step_leaves_the_file_at_its_old_version(
     before = snapshot(db_path)
 
     def broken(db: Any) -> None:
-        _gesture_placeholder(db)  # half of the step is done when it fails
-        raise RuntimeError("step 2 failed")
+        _future_placeholder(db)  # half of the step is done when it fails
+        raise RuntimeError(f"step {NEXT} failed")
 
-    with pytest.raises(RuntimeError, match="step 2 failed"):
-        KnowledgeStore(db_path, migrations=(*MIGRATIONS, Migration(2, "broken", broken)))
+    with pytest.raises(RuntimeError, match=f"step {NEXT} failed"):
+        KnowledgeStore(db_path, migrations=(*MIGRATIONS, Migration(NEXT, "broken", broken)))
     assert snapshot(db_path) == before
     with KnowledgeStore(db_path) as s:
-        assert s.integrity_check() == "ok" and s.file_version == 1
+        assert s.integrity_check() == "ok" and s.file_version == SCHEMA_VERSION
 
 
 def test_a_file_newer_than_the_code_is_refused_naming_both_versions(db_path: Path) -> None:
-    KnowledgeStore(db_path, migrations=FAKE_V2).close()
+    KnowledgeStore(db_path, migrations=FAKE_NEXT).close()
     before = snapshot(db_path)
     for readonly in (False, True):
         with pytest.raises(SchemaVersionError) as err:
             KnowledgeStore(db_path, readonly=readonly)
         message = str(err.value)
         assert str(db_path) in message
-        assert "schema version 2" in message and f"schema version {SCHEMA_VERSION}" in message
+        assert f"schema version {NEXT}" in message
+        assert f"schema version {SCHEMA_VERSION}" in message
     assert snapshot(db_path) == before
 
 
 def test_migrations_must_be_numbered_from_one() -> None:
     with pytest.raises(ValueError, match="expected 1, 2"):
-        KnowledgeStore(":memory:", migrations=(Migration(2, "x", _gesture_placeholder),))
+        KnowledgeStore(":memory:", migrations=(Migration(2, "x", _future_placeholder),))
 
 
 def test_a_read_only_open_of_an_older_file_reads_a_migrated_copy(
@@ -220,9 +225,9 @@ def test_a_read_only_open_of_an_older_file_reads_a_migrated_copy(
     fill(store)
     store.close()
     before = snapshot(db_path)
-    with KnowledgeStore(db_path, readonly=True, migrations=FAKE_V2) as s:
-        assert (s.file_version, s.schema_version) == (1, 2)
-        assert s.export_json()["schema_version"] == 2 and s.trial_count() == 3
+    with KnowledgeStore(db_path, readonly=True, migrations=FAKE_NEXT) as s:
+        assert (s.file_version, s.schema_version) == (SCHEMA_VERSION, NEXT)
+        assert s.export_json()["schema_version"] == NEXT and s.trial_count() == 3
     assert snapshot(db_path) == before
 
 
@@ -540,7 +545,9 @@ def test_import_refuses_another_schema_version_and_a_non_empty_database(
     fill(store)
     exported = store.export_json()
     before = snapshot(db_path)
-    with pytest.raises(SchemaVersionError, match=r"schema version 7.*schema version 1"):
+    with pytest.raises(
+        SchemaVersionError, match=rf"schema version 7.*schema version {SCHEMA_VERSION}"
+    ):
         store.import_json({**exported, "schema_version": 7}, replace=True)
     with pytest.raises(ImportRefusedError, match="already holds knowledge"):
         store.import_json(exported)
@@ -632,7 +639,7 @@ def test_cli_refusals_name_the_file_and_the_problem(
     assert not missing.exists()
 
     newer = tmp_path / "newer.db"
-    KnowledgeStore(newer, migrations=FAKE_V2).close()
+    KnowledgeStore(newer, migrations=FAKE_NEXT).close()
     assert run_cli(["show", "--json", "--db", str(newer)]) == 2
     assert "newer than this hubotd" in capsys.readouterr().err
 
