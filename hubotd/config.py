@@ -45,7 +45,7 @@ from drivers.errors import ConfigError
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
 from hubotd.zenoh_config import DEFAULT_ENDPOINT
-from knowledge.params import FSVFParams, SOMParams, WorkspaceBox
+from knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
 from protocol import cansimple as cs
 from protocol import dynamixel as dx
 from protocol.control_table import MODELS, model_by_name
@@ -286,6 +286,7 @@ class LearningSettings:
     iga: IGAParams = field(default_factory=IGAParams)
     som: SOMParams = field(default_factory=SOMParams)
     fsvf: FSVFParams = field(default_factory=FSVFParams)
+    trials: TrialParams = field(default_factory=TrialParams)
 
 
 def _frozen_map(items: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -348,6 +349,9 @@ class HubotConfig:
 
     def fsvf_params(self) -> FSVFParams:
         return self.learning.fsvf
+
+    def trial_params(self) -> TrialParams:
+        return self.learning.trials
 
     @property
     def twin_buses(self) -> list[str]:
@@ -440,6 +444,7 @@ class HubotConfig:
                 "iga": _plain(self.learning.iga),
                 "som": _plain(self.learning.som),
                 "fsvf": _plain(self.learning.fsvf),
+                "trials": _plain(self.learning.trials),
             },
         }
 
@@ -1309,7 +1314,12 @@ def _joints(
     return joints
 
 
-_LEARNING: Final[Mapping[str, type[Any]]] = {"iga": IGAParams, "som": SOMParams, "fsvf": FSVFParams}
+_LEARNING: Final[Mapping[str, type[Any]]] = {
+    "iga": IGAParams,
+    "som": SOMParams,
+    "fsvf": FSVFParams,
+    "trials": TrialParams,
+}
 
 
 _NOUNS: Final[Mapping[Any, str]] = {bool: "boolean", int: "integer", float: "number", str: "string"}

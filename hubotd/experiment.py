@@ -307,6 +307,7 @@ def _run(
             iga=config.iga_params(),
             som=config.som_params(),
             fsvf=config.fsvf_params(),
+            trials=config.trial_params(),
             seed=_derived_seed(args.seed, done_before, 2),
             waiter=LockstepWaiter(daemon),
             single_fsvf=args.single_fsvf,
@@ -419,6 +420,7 @@ def _summary(
             "iga": dataclasses.asdict(loop.iga_params),
             "som": dataclasses.asdict(loop.som_params),
             "fsvf": dataclasses.asdict(loop.fsvf_params),
+            "trial_loop": dataclasses.asdict(loop.trial_params),
             "person": dataclasses.asdict(person_model),
         },
         "run": {

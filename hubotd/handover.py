@@ -36,7 +36,7 @@ from hubotd.daemon import Daemon, DaemonState, MoveJoints
 from hubotd.planning.iga import IGAParams, InteractiveGA
 from hubotd.planning.kinematics import KinematicChain, arm
 from knowledge.fsvf import StateValueFunction
-from knowledge.params import FSVFParams, SOMParams
+from knowledge.params import FSVFParams, SOMParams, TrialParams
 from knowledge.som import SelfOrganizingMap
 from knowledge.store import KnowledgeStore
 
@@ -139,8 +139,9 @@ class HandoverLoop:
         som: SOMParams | None = None,
         fsvf: FSVFParams | None = None,
         events: EventSink | None = None,
-        score_timeout: float = 120.0,
-        display_timeout: float = 15.0,
+        trials: TrialParams | None = None,
+        score_timeout: float | None = None,
+        display_timeout: float | None = None,
         seed: int = 0,
         chain: KinematicChain | None = None,
         waiter: Waiter | None = None,
@@ -152,8 +153,10 @@ class HandoverLoop:
         self.som_params = som or SOMParams()
         self.fsvf_params = fsvf or FSVFParams()
         self.events = events or (lambda _event: None)
-        self.score_timeout = score_timeout
-        self.display_timeout = display_timeout
+        self.trial_params = trials or TrialParams()
+        # Explicit timeouts (tests) win over the configured ones.
+        self.score_timeout = score_timeout or self.trial_params.score_timeout_s
+        self.display_timeout = display_timeout or self.trial_params.display_timeout_s
         self.rng = np.random.default_rng(seed)
         self.chain = chain or arm("r")
         # Joint limits: the URDF's, narrowed by the daemon's configured ones.
@@ -349,7 +352,11 @@ class HandoverLoop:
             self.events({"event": "aborted", "trial": trial, "h": 0})
             return ended(True)
         self.store.finish_trial(
-            trial, int(best_score), best_traj, None if self.single_fsvf else self.som
+            trial,
+            int(best_score),
+            best_traj,
+            None if self.single_fsvf else self.som,
+            replace=self.trial_params.stored_trajectory,
         )
         self.events(
             {"event": "finished", "unit": unit, "trial": trial, "best_score": int(best_score)}

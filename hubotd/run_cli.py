@@ -205,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
             iga=config.iga_params(),
             som=config.som_params(),
             fsvf=config.fsvf_params(),
+            trials=config.trial_params(),
             events=api.trial_event,
         ).start()
         api.handover = handover

@@ -99,9 +99,12 @@ class FSVFParams:
     # neighbouring sets cross at μ = 0.5, the usual fuzzy partition (smooth interpolation, and
     # the per-axis Σμ stays >= 1 everywhere inside the box).
     width_factor: float = 1.0 / (4.0 * float(np.log(2.0)))
-    # v estimates S/10 with S in [0, 9] (eq. 9): before any score every place is rated at the
-    # middle of the scale, so the GA is neither drawn to nor pushed from unexplored space.
-    initial_value: float = 0.45
+    # v estimates S/10 with S in [0, 9] (eq. 9). Before any score every place is rated 0.9, the
+    # worst score: pessimistic, so space that was tried and scored is preferred to space never
+    # tried, and the GA refines what people liked instead of chasing unexplored (often
+    # unreachable) regions; at the middle of the scale (0.45) every tried place scored worse
+    # than 4.5 looked worse than the unknown, and the experiment's scores did not fall.
+    initial_value: float = 0.9
 
     def __post_init__(self) -> None:
         if self.sets_per_axis < 2:
@@ -110,3 +113,30 @@ class FSVFParams:
             raise ValueError(f"FSVF learning rate η={self.learning_rate}: expected 0 < η < 1")
         if not self.width_factor > 0.0:
             raise ValueError(f"FSVF width_factor {self.width_factor}: must be > 0")
+
+
+@dataclass(frozen=True, slots=True)
+class TrialParams:
+    """How the daemon runs hand-to-hand trials (the paper leaves these to the implementation)."""
+
+    # What a finished trial stores for its unit: "latest" = this trial's best (the paper: "the
+    # best trajectory is stored"); "better" = only when its score is strictly lower than the
+    # stored one. Scores of different targets are not comparable and are noisy (a person is not
+    # consistent), so "better" keeps a trajectory that once got a lucky score: in the 300-trial
+    # experiment it halved the multi-FSVF advantage (docs/learning.md).
+    stored_trajectory: str = "latest"
+    # s a candidate waits for its score before the trial is aborted: a person who walked away.
+    score_timeout_s: float = 120.0
+    # s for the arm to reach a displayed trajectory's end (or the start again) before the trial
+    # goes on regardless; a display takes 2–5 s at the configured joint limits.
+    display_timeout_s: float = 15.0
+
+    def __post_init__(self) -> None:
+        if self.stored_trajectory not in ("latest", "better"):
+            raise ValueError(
+                f"stored_trajectory {self.stored_trajectory!r}: expected 'latest' or 'better'"
+            )
+        for name in ("score_timeout_s", "display_timeout_s"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 3600.0:
+                raise ValueError(f"{name} {value}: expected 0 < s <= 3600")

@@ -601,11 +601,20 @@ class KnowledgeStore:
         best_score: int,
         best_trajectory: object,
         som: SelfOrganizingMap | None,
+        *,
+        replace: str = "latest",
     ) -> bool:
-        """End a running trial: its best score, the unit's best trajectory if this one is
-        better (a strictly lower score), and the trained ``som`` (None: no map, e.g. the
-        single-FSVF comparison), atomically. Returns whether the unit's trajectory was replaced.
+        """End a running trial: its best score, the unit's stored trajectory, and the trained
+        ``som`` (None: no map, e.g. the single-FSVF comparison), atomically. Returns whether
+        the unit's trajectory was replaced.
+
+        ``replace="latest"`` stores this trial's best for its unit (the paper: "the best
+        trajectory is stored"); ``"better"`` only when its score is strictly lower than the
+        stored one. Scores of different targets are not comparable and are noisy, so "better"
+        tends to keep a trajectory that got one lucky score (docs/learning.md).
         """
+        if replace not in ("latest", "better"):
+            raise ValueError(f"replace {replace!r}: expected 'latest' or 'better'")
         trial_id = _check_index(trial_id, "trial id", 1)
         s = check_score(best_score, "best score")
         traj = _encode(_float_array(best_trajectory, "best trajectory", (None, None)))
@@ -622,7 +631,7 @@ class KnowledgeStore:
                 stored = db.execute(
                     "SELECT score FROM best_trajectories WHERE unit = ?", [unit]
                 ).fetchone()
-                replaced = stored is None or s < int(stored[0])
+                replaced = stored is None or replace == "latest" or s < int(stored[0])
                 if replaced:
                     db["best_trajectories"].upsert(
                         {

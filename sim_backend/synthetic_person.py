@@ -19,7 +19,6 @@ Pure numpy: hand paths in, scores out. ``rng`` makes the noise reproducible.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -31,6 +30,11 @@ Posture = Literal["standing", "seated"]
 
 #: Where the robot's right hand starts: hanging below the shoulder (the URDF's zero pose).
 REST_HAND = np.array([0.0, -0.19, 0.5])
+#: The right shoulder (URDF) and the shell around it the hand can reach: the elbow bends at most
+#: 2.4 rad, so the hand cannot come closer than ~0.18 m, and two 0.25 m links reach 0.5 m. A
+#: preferred corner is pulled into 0.24–0.46 m so that every preference can be followed.
+SHOULDER = np.array([0.0, -0.19, 1.0])
+REACH_SHELL = (0.24, 0.46)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,24 +51,36 @@ class PersonModel:
         (0.42, -0.18, 0.90),
     )
     #: Cost (mean distance to the preferred path, m) at which the score is half-way (≈4.5):
-    #: 6 cm off the preferred corridor is a clearly different motion for a person.
-    half_score_cost: float = 0.06
+    #: 10 cm off the preferred path is a clearly different motion for a person, and it puts
+    #: the paths a GA reaches (costs ~0.05–0.2 m) on the steep middle of the scale (at 6 cm they
+    #: all scored ~6.5–7 and the scores carried little to learn from).
+    half_score_cost: float = 0.10
     #: Final reach error counts this much more than the path (a hand that misses is bad).
     reach_weight: float = 3.0
     #: Standard deviation of the score noise (in score units): people are not consistent.
     noise: float = 0.6
 
 
-def _polyline_distance(points: FloatArray, corners: FloatArray) -> FloatArray:
-    """Distance of each point (N, 3) to the polyline through ``corners`` (K, 3)."""
-    best = np.full(points.shape[0], np.inf)
-    for a, b in itertools.pairwise(corners):
-        ab = b - a
-        denom = float(ab @ ab)
-        t = np.zeros(points.shape[0]) if denom == 0 else np.clip((points - a) @ ab / denom, 0, 1)
-        closest = a + t[:, None] * ab
-        best = np.minimum(best, np.linalg.norm(points - closest, axis=1))
-    return best
+def reachable(point: FloatArray) -> FloatArray:
+    """``point`` moved along the ray from the shoulder into the reachable shell."""
+    d = np.asarray(point, dtype=float) - SHOULDER
+    n = float(np.linalg.norm(d))
+    if n == 0.0:
+        d, n = np.array([1.0, 0.0, 0.0]), 1.0  # at the shoulder itself: straight ahead
+    out: FloatArray = SHOULDER + d * (float(np.clip(n, *REACH_SHELL)) / n)
+    return out
+
+
+def sample_polyline(corners: FloatArray, m: int) -> FloatArray:
+    """(m, 3) points at 1/m, 2/m, … 1 of the way along the polyline through ``corners``."""
+    corners = np.asarray(corners, dtype=float)
+    seg = np.linalg.norm(np.diff(corners, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = cum[-1] * np.arange(1, m + 1) / m
+    out: FloatArray = np.column_stack(
+        [np.interp(s, cum, corners[:, k]) for k in range(corners.shape[1])]
+    )
+    return out
 
 
 class SyntheticPerson:
@@ -86,18 +102,25 @@ class SyntheticPerson:
         start = np.asarray(start, dtype=float)
         target = np.asarray(target, dtype=float)
         if posture == "standing":
-            corner = np.array([start[0], target[1], target[2]])  # up close to the body first
+            # Up close to the body to the target's height first, then out to the hand.
+            corner = np.array([0.12, target[1], target[2]])
         else:
-            corner = np.array([target[0], target[1], start[2] + 0.1])  # out low first
-        return np.array([start, corner, target])
+            # Out low first (below the hand, away from the seated person's face), then up.
+            corner = np.array([target[0], target[1], target[2] - 0.18])
+        return np.array([start, reachable(corner), target])
 
     def cost(self, posture: Posture, hand_path: FloatArray, target: FloatArray) -> float:
-        """How far (m, weighted) the path strays from the preference, with the reach error."""
+        """How far (m, weighted) the path strays from the preference, with the reach error.
+
+        The r-th of the m hand positions is compared with the point r/m of the way along the
+        preferred polyline (by arc length): the person judges the whole motion as it unfolds, so
+        a path cannot look good by bunching its points near the start and the target.
+        """
         path = np.asarray(hand_path, dtype=float)
         if path.ndim != 2 or path.shape[1] != 3 or len(path) < 2:
             raise ValueError(f"hand path of shape {path.shape}: expected (m >= 2, 3)")
         corners = self.preferred_path(posture, REST_HAND, target)
-        stray = float(np.mean(_polyline_distance(path, corners)))
+        stray = float(np.mean(np.linalg.norm(path - sample_polyline(corners, len(path)), axis=1)))
         reach = float(np.linalg.norm(path[-1] - np.asarray(target, dtype=float)))
         return stray + self.model.reach_weight * reach
 

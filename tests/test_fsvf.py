@@ -93,15 +93,16 @@ def test_update_applies_eq_9_at_each_hand_position_in_order() -> None:
 
 def test_repeated_scores_make_v_approach_a_tenth_of_the_score_along_the_path() -> None:
     fsvf = StateValueFunction(PARAMS)
-    assert fsvf.value(HAND_PATH) == pytest.approx(np.full(6, 0.45))
+    v0 = PARAMS.initial_value
+    assert fsvf.value(HAND_PATH) == pytest.approx(np.full(6, v0))
     errors = []
-    for _ in range(400):
+    for _ in range(1000):
         fsvf.update(HAND_PATH, 3)
         errors.append(float(np.max(np.abs(fsvf.value(HAND_PATH) - 0.3))))
     assert errors[-1] < 0.005
-    assert errors[-1] < errors[100] < errors[10] < errors[0]
-    # Far from the path the function has not learned: it still says "no idea" (0.45).
-    assert fsvf.value(np.array([0.6, 0.25, 1.4])) == pytest.approx(0.45, abs=1e-3)
+    assert errors[-1] < errors[200] < errors[10] < errors[0]
+    # Far from the path the function has not learned: it still holds its initial value.
+    assert fsvf.value(np.array([0.6, 0.25, 1.4])) == pytest.approx(v0, abs=1e-3)
 
 
 def test_far_outside_the_box_v_is_finite_and_the_nearest_rule_weight() -> None:

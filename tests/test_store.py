@@ -398,15 +398,21 @@ def test_evaluations_update_the_trial_and_the_units_fsvf(store: KnowledgeStore) 
     assert (store.trial_count(), store.evaluation_count()) == (1, 3)
 
 
-def test_the_best_trajectory_is_replaced_only_by_a_better_score(store: KnowledgeStore) -> None:
+@pytest.mark.parametrize(
+    ("rule", "expected"),
+    [("better", (True, False, False, True)), ("latest", (True, True, True, True))],
+)
+def test_the_stored_trajectory_follows_the_replace_rule(
+    store: KnowledgeStore, rule: str, expected: tuple[bool, ...]
+) -> None:
     rng = np.random.default_rng(4)
     som = SelfOrganizingMap.random(SOM_PARAMS, rng)
     assert store.best_trajectory(2) is None and store.load_som(SOM_PARAMS) is None
     kept = None
-    for score, expect_replaced in ((5, True), (7, False), (5, False), (1, True)):
+    for score, expect_replaced in zip((5, 7, 5, 1), expected, strict=True):
         t = store.start_trial(TARGET, 2)
         traj = rng.normal(size=(6, 4))
-        assert store.finish_trial(t, score, traj, som) is expect_replaced
+        assert store.finish_trial(t, score, traj, som, replace=rule) is expect_replaced
         if expect_replaced:
             kept = (traj, score, t)
     best = store.best_trajectory(2)
@@ -418,6 +424,9 @@ def test_the_best_trajectory_is_replaced_only_by_a_better_score(store: Knowledge
 def test_a_som_on_another_grid_is_refused_on_load(store: KnowledgeStore) -> None:
     som = SelfOrganizingMap.random(SOM_PARAMS, np.random.default_rng(0))
     store.finish_trial(store.start_trial(TARGET, 0), 3, np.zeros((6, 4)), som)
+    with pytest.raises(ValueError, match="replace 'sometimes'"):
+        store.finish_trial(store.start_trial(TARGET, 0), 3, np.zeros((6, 4)), som,
+                           replace="sometimes")  # fmt: skip
     with pytest.raises(ValueError, match=r"grid \(3, 4, 3\).*\(2, 2, 2\)"):
         store.load_som(SOMParams(grid_shape=(2, 2, 2)))
 

@@ -69,3 +69,23 @@ def test_noise_spreads_scores_within_0_to_9() -> None:
     assert len(scores) >= 3 and min(scores) >= 0 and max(scores) <= 9
     with pytest.raises(ValueError, match="hand path"):
         person.score("standing", np.zeros((3,)), target)
+
+
+def test_bunching_points_at_the_ends_does_not_fool_the_person() -> None:
+    # The r-th point is compared with the point r/m of the way: a path that waits at the start
+    # and jumps to the target lies on the preferred polyline's ends and still scores badly.
+    person = SyntheticPerson(PersonModel(noise=0.0))
+    target = np.array([0.36, -0.25, 1.05])
+    good = path_through(person.preferred_path("standing", REST_HAND, target))
+    bunched = np.array([REST_HAND, REST_HAND, REST_HAND, target, target, target])
+    assert person.score("standing", good, target) <= 1
+    assert person.score("standing", bunched, target) >= 4
+
+
+def test_every_preferred_corner_is_within_the_arms_reach() -> None:
+    person = SyntheticPerson(seed=2)
+    shoulder = np.array([0.0, -0.19, 1.0])
+    for _ in range(200):
+        posture, target = person.offer()
+        corner = person.preferred_path(posture, REST_HAND, target)[1]
+        assert 0.24 - 1e-9 <= np.linalg.norm(corner - shoulder) <= 0.46 + 1e-9

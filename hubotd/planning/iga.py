@@ -86,15 +86,24 @@ class IGAParams:
     w_motion: float = 0.05
     # w3: fV in its own units (S/10 per configuration), the reference the others are set against.
     w_value: float = 1.0
-    # ρ_fraction: 1.0 puts the midpoint sphere's radius at half the segment, so a path that turns
-    # a right angle (rise along the body, then reach out, Fig. 13d) is never penalised there
-    # (Thales); the zone still excludes swinging away from the person or behind the robot.
-    radius_fraction: float = 1.0
+    # ρ_fraction: the r-th sphere's radius is 0.3 × the segment × (m − r)/m (+ ρ_floor): tight
+    # enough that the r-th hand position stays near the r-th part of the way, as Fig. 6 intends,
+    # loose enough for a path that rises along the body and then reaches out (Fig. 13d: the
+    # synthetic person's preferred paths pay 0.6–1.5 cm of penalty). With 1.0 the spheres
+    # constrained nothing; the FSVF then drew every hand position into the well-scored region
+    # near the target (all scores are learned there) and the learned preference was never
+    # followed: in the 300-trial experiment multi-FSVF scores did not fall (docs/learning.md).
+    radius_fraction: float = 0.3
     # ρ_floor (m): the last sphere around the target; the reach error does the rest.
     radius_floor: float = 0.03
     # The stored best trajectory itself joins the initial population (besides its eq. 10
     # perturbations), so a trial never starts worse than what the unit already knows.
     keep_seed: bool = True
+    # A unit with no stored trajectory (eq. 10 needs one) starts from straight joint-space lines
+    # to final configurations whose hands are nearest the target among this many × population
+    # drawn uniformly within the limits: with the zone of Fig. 6, lines to arbitrary finals left
+    # a first trial 3–5 cm short after H = 5 rounds; 20 × 200 draws cost one FK batch (~1 ms).
+    cold_start_pool: int = 20
 
     def __post_init__(self) -> None:
         if self.joints < 1 or self.configurations < 1:
@@ -113,6 +122,8 @@ class IGAParams:
                 raise ValueError(f"IGA {name} {values}: expected {self.joints} values >= 0")
         if min(self.w_penalty, self.w_motion, self.w_value) < 0.0:
             raise ValueError("IGA weights w1, w2, w3 must be >= 0")
+        if self.cold_start_pool < 1:
+            raise ValueError(f"IGA cold_start_pool {self.cold_start_pool}: must be >= 1")
         if self.radius_fraction < 0.0 or self.radius_floor < 0.0:
             raise ValueError("IGA penalty radii must be >= 0")
 
@@ -181,8 +192,9 @@ class InteractiveGA:
 
         ``seed_trajectory`` (m, n) is the SOM unit's stored best trajectory. Without one (a unit
         that has never been used), each individual is the straight joint-space line from
-        ``initial_q`` to a final configuration drawn uniformly within the joint limits, perturbed
-        by eq. 10: smooth candidates whose final hand positions cover the whole workspace.
+        ``initial_q`` to a final configuration that puts the hand near the target (the nearest
+        of ``cold_start_pool`` × population uniform draws), perturbed by eq. 10: smooth
+        candidates that already reach, in many different ways.
         """
         p = self.params
         m, n = p.configurations, p.joints
@@ -209,7 +221,7 @@ class InteractiveGA:
             if p.keep_seed:
                 pop[0] = seed
         else:
-            finals = self.rng.uniform(self.lower, self.upper, size=(p.population, n))
+            finals = self._finals_near(goal, p.population)
             lines = q0[None, None, :] + frac[None, :, None] * (finals - q0)[:, None, :]
             pop = lines + noise
         self.population = self._clip(pop)
@@ -308,6 +320,18 @@ class InteractiveGA:
         self.population[worst] = children
         self.fitness[worst] = self.evaluate(children).fitness
         self.evaluations += k
+
+    def _finals_near(self, goal: FloatArray, k: int) -> FloatArray:
+        """``k`` final configurations for a unit with no stored trajectory: the nearest to the
+        target, by hand position, of ``cold_start_pool`` × k drawn uniformly in the limits."""
+        pool = self.rng.uniform(
+            self.lower, self.upper, size=(self.params.cold_start_pool * k, self.params.joints)
+        )
+        hands = np.asarray(self.fk(pool), dtype=np.float64)
+        miss = hands - goal[None, :]
+        nearest = np.argsort(np.einsum("nk,nk->n", miss, miss), kind="stable")[:k]
+        finals: FloatArray = pool[nearest]
+        return finals
 
     def _hands(self, traj: FloatArray) -> FloatArray:
         """(N, m, 3) hand positions of trajectories (N, m, n), one FK batch."""
