@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/control_loop.py
 	$(BIN)/python benchmarks/zenoh_state.py
 	$(BIN)/python benchmarks/planning.py
+	$(BIN)/python benchmarks/perception.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

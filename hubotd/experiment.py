@@ -55,6 +55,9 @@ log = logging.getLogger("hubotd.experiment")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
+#: The experiment's control rate unless --rate-hz says otherwise (see the option's help).
+DEFAULT_RATE_HZ = 50.0
+
 #: Trials per block of the summary (the paper's Figs 14-15 average over 100 trials).
 BLOCK = 100
 
@@ -100,14 +103,18 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     h.add_argument(
         "--physics",
         choices=("pybullet", "none"),
-        default="pybullet",
-        help="the twin's physics (default pybullet; none: the emulated servos' own motion model)",
+        default="none",
+        # A handover display needs no contact physics: the emulated servos' own motion model
+        # moves the arm as the drivers command it, and a run takes ~25 % less time.
+        help="the twin's physics (default none: the emulated servos' own motion model; "
+        "pybullet: the full twin)",
     )
     h.add_argument(
         "--rate-hz",
         type=float,
         metavar="HZ",
-        help="control rate of the daemon during the run (default: the config's)",
+        help="control rate of the daemon during the run (default 50: a display at the "
+        "joints' speed limits needs no more, and a run takes half the cycles of 100 Hz)",
     )
     h.add_argument(
         "--compare",
@@ -118,6 +125,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
     h.add_argument("--quiet", action="store_true", help="no progress bar")
     h.set_defaults(handler=run_handover)
+    from hubotd import experiment_imitation  # its own module: the twin's camera and people
+
+    experiment_imitation.add_parser(commands)
 
 
 # ---------------------------------------------------------------------- pure summaries
@@ -237,7 +247,7 @@ def run_handover(args: argparse.Namespace) -> int:
             f"hubotd experiment handover: {config.source} has no bus on the twin", file=sys.stderr
         )
         return EXIT_USAGE
-    rate_hz = args.rate_hz or config.control.rate_hz
+    rate_hz = args.rate_hz or DEFAULT_RATE_HZ
     if not 1.0 <= rate_hz <= 1000.0:
         print(
             f"hubotd experiment handover: --rate-hz {rate_hz}: expected 1 … 1000", file=sys.stderr

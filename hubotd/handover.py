@@ -307,13 +307,14 @@ class HandoverLoop:
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
+            if scorer is None:  # awaiting before the event: a client may answer at once
+                with self._lock:
+                    self._awaiting = (trial, h)
             self.events(
                 {"event": "candidate", "trial": trial, "h": h, "H": h_max, "unit": unit,
                  "fitness": fitness, "awaiting_score": scorer is None}
             )  # fmt: skip
             if scorer is None:
-                with self._lock:
-                    self._awaiting = (trial, h)
                 pending = self._wait_score(trial, h)
             else:
                 score = scorer(trial, h, candidate, hand_path)
@@ -326,14 +327,20 @@ class HandoverLoop:
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
+            weights = fsvf.weights.copy()
             fsvf.update(hand_path, pending.score)  # eq. 9
             try:
                 self.store.record_evaluation(
                     trial, h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
                     hand_path=hand_path,
                 )  # fmt: skip
-            except ValueError as exc:
-                pending.error = str(exc)
+            except BaseException as exc:
+                # Not committed: the FSVF in memory must not keep what the store never got.
+                fsvf.weights[...] = weights
+                pending.error = str(exc) or type(exc).__name__
+                if not isinstance(exc, ValueError):
+                    pending.done.set()
+                    raise
             finally:
                 pending.done.set()  # the sender is answered only after the commit
             if pending.error:

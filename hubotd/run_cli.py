@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from drivers.base import MotorBus
 from drivers.cansimple import ODriveBus
@@ -96,6 +96,31 @@ def build_buses(config: HubotConfig, robot: EmulatedRobot | None) -> list[MotorB
     return buses
 
 
+def _start_behaviour(
+    daemon: Daemon, robot: EmulatedRobot, store: KnowledgeStore, api: ZenohApi, robot_id: str
+) -> Any:
+    """The behaviour modes on the twin's head camera (``hubot mode search`` starts them)."""
+    import threading
+
+    from hubotd.behaviour import BehaviourCoordinator, BehaviourThread
+    from hubotd.handover import WallClockWaiter
+    from hubotd.imitation import GestureMemory
+    from hubotd.perception.sources import TwinCameraSource
+    from sim_backend.camera import HeadCamera
+
+    assert robot.world is not None
+    source = TwinCameraSource(HeadCamera(robot.world, 160, 120))  # the paper's image size
+    stop = threading.Event()
+    coordinator = BehaviourCoordinator(daemon, source, GestureMemory(store), WallClockWaiter(stop))
+
+    def set_mode(mode: str) -> None:
+        api.mode = mode
+
+    thread = BehaviourThread(coordinator, lambda: api.mode, set_mode, api.trial_event, stop)
+    log.info("behaviour modes on the twin's head camera; hubot mode search starts them")
+    return thread.start()
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=args.log_level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
@@ -163,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     api: ZenohApi | None = None
     handover: HandoverLoop | None = None
+    behaviour: Any = None
     try:
         notifier.status("starting: opening buses")
         try:
@@ -189,7 +215,21 @@ def run(args: argparse.Namespace) -> int:
                 connect=config.zenoh.connect,
                 extra_json5=config.zenoh.config_json5,
             ),
-        ).start()
+        )
+        # The trial loop is attached before the API starts: its queryables and liveliness token
+        # must never answer "no hand-to-hand learning loop" to an early client.
+        handover = HandoverLoop(
+            daemon,
+            store,
+            iga=config.iga_params(),
+            som=config.som_params(),
+            fsvf=config.fsvf_params(),
+            trials=config.trial_params(),
+            events=api.trial_event,
+        )
+        api.handover = handover
+        api.start()
+        handover.start()
         last_state = [daemon.state]
 
         def on_cycle(d: Daemon) -> None:
@@ -199,16 +239,8 @@ def run(args: argparse.Namespace) -> int:
                 notifier.status(f"{d.state.value}: {len(d.joints)} joints")
 
         daemon.on_cycle = on_cycle
-        handover = HandoverLoop(
-            daemon,
-            store,
-            iga=config.iga_params(),
-            som=config.som_params(),
-            fsvf=config.fsvf_params(),
-            trials=config.trial_params(),
-            events=api.trial_event,
-        ).start()
-        api.handover = handover
+        if robot is not None and robot.world is not None:
+            behaviour = _start_behaviour(daemon, robot, store, api, config.robot_id)
         log.info(
             "Zenoh API: hubot/%s/ on %s; try: hubot --connect %s --robot-id %s status",
             config.robot_id,
@@ -222,6 +254,8 @@ def run(args: argparse.Namespace) -> int:
         notifier.stopping()
         return 0 if daemon.state is DaemonState.STOPPED else 1
     finally:
+        if behaviour is not None:
+            behaviour.stop()
         if handover is not None:
             handover.stop()
         daemon.shutdown()

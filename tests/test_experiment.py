@@ -137,3 +137,29 @@ def test_bad_arguments_are_refused_with_the_reason(tmp_path: Path) -> None:
     done = hubotd("experiment", "handover", "--rate-hz", "0.1", "--out", str(tmp_path))
     assert done.returncode == 2 and "--rate-hz" in done.stderr
     assert not (tmp_path / "knowledge.db").exists()
+
+
+def test_a_short_imitation_experiment_finds_learns_answers_and_writes_its_outputs(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "imitation"
+    done = hubotd("experiment", "imitation", "--gestures", "2", "--seed", "2", "--out", str(out),
+                  "--quiet", timeout=400)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    rows = read_csv(out / "gestures.csv")
+    assert [r["found"] for r in rows] == ["True", "True"]  # human search found each person
+    assert {r["kind"] for r in rows} == {"right-to-left", "top-to-bottom"}
+    assert all(r["unit"] != "" and r["known"] == "True" for r in rows)
+    det = summary["detection_error_px"]
+    assert det["n"] >= 2 * 40 and det["median"] <= 3.0  # SSGA-1 against the glove's projection
+    assert summary["learned"] == 2 and summary["imitation_error"]["n"] == 2
+    assert summary["database"]["gestures"] == 2
+    frames = read_csv(out / "gestures" / "001.csv")
+    assert {r["phase"] for r in frames} >= {"imitation", "interaction", "display"}
+    for name in ("fig10_case1_right_to_left.png", "fig11_case2_top_to_bottom.png",
+                 "hand_paths.png"):  # fmt: skip
+        assert name in summary["plots"]
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    with KnowledgeStore(out / "knowledge.db", readonly=True) as store:
+        assert store.integrity_check() == "ok" and store.gesture_count() == 2

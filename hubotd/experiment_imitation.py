@@ -1,0 +1,443 @@
+"""``hubotd experiment imitation``: the imitation paper's experiment (seed 2004 §3) on the twin.
+
+The twin (PyBullet behind the emulated servos, lockstep with the daemon's cycles) holds a
+simulated person wearing the blue glove. For each of N gestures the person stands somewhere in
+front of the robot (a new bearing each time, so it has to be found) and the robot runs the
+behaviour coordination of :mod:`hubotd.behaviour`: human search (head sweep, differential
+extraction, visual tracking, base turns) → imitative learning (the person performs the gesture;
+SSGA-1 over T head-camera frames, SNN, gesture SOM, SSGA-2, the imitation displayed on the arm)
+→ interaction (the person performs the same kind again; the robot recognises it and replays
+what it stored). Gesture kinds cycle through right-to-left and top-to-bottom (the paper's cases
+1 and 2), circle and wave, each with its own size, speed and noise.
+
+Outputs in ``--out DIR``: ``summary.json`` (``detection_error_px`` median/p95 against the
+glove's projected ground truth, ``gesture_ari`` and ``gesture_purity`` of the learned gestures'
+clustering by the final gesture SOM, ``imitation_error`` median/p95 — docs/imitation.md defines
+it — and the recognition accuracy of the interaction phase), ``gestures.csv`` (one row per
+gesture), ``gestures/NNN.csv`` (per gesture: each frame's detection and ground truth, and the
+robot's measured hand path), and PNGs: the person's motion and the robot's imitation as
+snapshot strips for the first right-to-left and top-to-bottom gestures (the paper's Figs 10-11),
+and the hand paths against the robot hand paths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from drivers.errors import ConfigError
+from hubotd.config import load_config, sim_config_path
+from hubotd.experiment import DEFAULT_RATE_HZ, _derived_seed, _Progress, _write_json_atomic
+from hubotd.modes import Mode, ModeMachine, TransitionTable
+from knowledge.gesture_som import adjusted_rand_index, purity
+from knowledge.store import KnowledgeStore, KnowledgeStoreError
+
+if TYPE_CHECKING:
+    from hubotd.perception.sources import Frame
+    from sim_backend.camera import HeadCamera
+    from sim_backend.people import SimulatedPerson
+
+log = logging.getLogger("hubotd.experiment")
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: The experiment's protocol as selection probabilities: each gesture is learned, then answered.
+PROTOCOL = {
+    "search": {"imitation": 1.0, "interaction": 0.0},
+    "imitation": {"interaction": 1.0, "search": 0.0},
+    "interaction": {"search": 1.0, "imitation": 0.0},
+}
+
+KINDS = ("right-to-left", "top-to-bottom", "circle", "wave")
+
+#: The robot starts watching this long (s) before the stroke begins: a person starts a gesture
+#: once they see the robot attending, not at the robot's first frame.
+LEAD_S = 0.2
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = commands.add_parser(
+        "imitation",
+        help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-11)",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
+    p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--db",
+        type=Path,
+        metavar="FILE",
+        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
+    )
+    p.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
+    p.add_argument(
+        "--rate-hz", type=float, metavar="HZ", help="control rate during the run (default 50)"
+    )
+    p.add_argument("--no-plots", action="store_true", help="write the CSVs and summary.json only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run_imitation)
+
+
+class _RecordingSource:
+    """The head camera, recording each frame's ground truth: where the glove projects."""
+
+    def __init__(self, camera: HeadCamera, person: list[SimulatedPerson]) -> None:
+        from hubotd.perception.sources import TwinCameraSource
+
+        self.inner = TwinCameraSource(camera)
+        self.camera = camera
+        self.person = person  # the current person (replaced between gestures)
+        self.truth: list[tuple[float, float, float]] = []  # (t, u, v)
+
+    def read(self, timeout: float | None = None) -> Frame | None:
+        frame = self.inner.read(timeout)
+        if frame is not None and self.person:
+            uv = self.camera.project(self.person[0].hand_position()[None])[0]
+            self.truth.append((frame.timestamp, float(uv[0]), float(uv[1])))
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def _render_view(world: Any, eye: Sequence[float], target: Sequence[float]) -> np.ndarray:
+    """An RGB image (240 × 320) of the twin from a third-person viewpoint."""
+    import pybullet as pb
+
+    with world.lock:
+        world.sync()
+        view = pb.computeViewMatrix(list(eye), list(target), [0.0, 0.0, 1.0])
+        proj = pb.computeProjectionMatrixFOV(50.0, 320 / 240, 0.05, 10.0)
+        _w, _h, rgba, _d, _s = pb.getCameraImage(
+            320, 240, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=world.client
+        )
+    return np.asarray(rgba, dtype=np.uint8).reshape(240, 320, 4)[..., :3].copy()
+
+
+def run_imitation(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=logging.WARNING, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
+    )
+    if args.gestures < 1:
+        print(f"hubotd experiment imitation: --gestures {args.gestures}: expected >= 1",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    rate_hz = args.rate_hz or DEFAULT_RATE_HZ
+    if not 10.0 <= rate_hz <= 1000.0:
+        print(f"hubotd experiment imitation: --rate-hz {rate_hz}: expected 10 … 1000",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    try:
+        config = load_config(args.config or sim_config_path())
+    except ConfigError as exc:
+        print(f"hubotd experiment imitation: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out: Path = args.out
+    db_path: Path = args.db or out / "knowledge.db"
+    try:
+        (out / "gestures").mkdir(parents=True, exist_ok=True)
+        store = KnowledgeStore(db_path, robot_id=config.robot_id)
+    except (OSError, KnowledgeStoreError) as exc:
+        print(f"hubotd experiment imitation: {db_path}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        return _run(args, config, store, rate_hz)
+    finally:
+        store.close()
+
+
+def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: float) -> int:
+    from hubotd.behaviour import BehaviourCoordinator, BehaviourParams
+    from hubotd.daemon import Daemon
+    from hubotd.handover import LockstepWaiter
+    from hubotd.imitation import GestureMemory, imitation_error
+    from hubotd.run_cli import build_buses
+    from sim_backend.camera import HeadCamera
+    from sim_backend.people import SimulatedPerson
+    from sim_backend.robot import build_robot
+
+    out: Path = args.out
+    rng = np.random.default_rng(_derived_seed(args.seed, store.gesture_count(), 3))
+    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=1 / rate_hz)
+    robot.start()
+    world = robot.world
+    assert world is not None
+    camera = HeadCamera(world, 160, 120)  # §3: the paper's image size
+    people: list[SimulatedPerson] = []
+    source = _RecordingSource(camera, people)
+    daemon = Daemon(
+        build_buses(config, robot),
+        rate_hz=rate_hz,
+        paced=False,
+        park_timeout=config.control.park_timeout_s,
+        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
+    )
+    rows: list[dict[str, Any]] = []
+    all_errors: list[float] = []
+    strips: dict[str, dict[str, Any]] = {}
+    interrupted = False
+    wall = time.monotonic()
+    try:
+        daemon.startup()
+        waiter = LockstepWaiter(daemon)
+        memory = GestureMemory(store, seed=_derived_seed(args.seed, 4))
+        machine = ModeMachine(
+            TransitionTable.from_mapping(PROTOCOL), np.random.default_rng(args.seed)
+        )
+        current: dict[str, Any] = {}
+
+        def on_phase(phase: str) -> None:
+            person = people[0]
+            if phase == "search":
+                # The person waves to get the robot's attention (what moves is what it finds).
+                person.gesture("wave", speed=0.5, size=0.2)
+                return
+            # The person gets ready and starts the gesture as the robot starts to watch: the
+            # hand moves to the gesture's start (not part of the gesture), then the stroke.
+            v = current["variation"]
+            motion = person.gesture(
+                current["kind"], speed=v["speed"], noise=v["noise"], size=v["size"]
+            )
+            current[phase + "_motion"] = motion
+            lead = motion.start - daemon.now() - LEAD_S
+            if lead > 0:
+                waiter.wait_until(lambda: False, lead)
+
+        coordinator = BehaviourCoordinator(
+            daemon, source, memory, waiter, params=BehaviourParams(), machine=machine,
+            on_phase=on_phase, seed=_derived_seed(args.seed, 5),
+        )  # fmt: skip
+        kinds = [KINDS[i % 4] for i in range(args.gestures)]
+        order = rng.permutation(args.gestures) if args.gestures > 4 else np.arange(args.gestures)
+        kinds = [kinds[i] for i in order]
+        progress = _Progress(args.gestures, sys.stderr, not args.quiet)
+        for i, kind in enumerate(kinds):
+            for person in people:
+                person.remove()
+            people[:] = [
+                SimulatedPerson(
+                    world, distance=float(rng.uniform(0.75, 0.9)),
+                    bearing=float(rng.uniform(-0.6, 0.6)), seed=_derived_seed(args.seed, i, 6),
+                )
+            ]  # fmt: skip
+            current.clear()
+            current["kind"] = kind
+            current["variation"] = {
+                "speed": float(rng.uniform(0.9, 1.2)),
+                "noise": float(rng.uniform(0.0, 0.01)),
+                "size": float(rng.uniform(0.22, 0.3)),
+            }
+            coordinator.label = kind
+            machine.force(Mode.SEARCH)
+            record = _episode(coordinator, source, kind, current, imitation_error)
+            record["gesture"] = i + 1
+            rows.append(record)
+            all_errors.extend(record.pop("_errors"))
+            _write_gesture_csv(out / "gestures" / f"{i + 1:03d}.csv", record.pop("_frames"))
+            if kind not in strips and record.get("_learned") is not None and kind in KINDS[:2]:
+                strips[kind] = {"capture": record["_capture"], "learned": record["_learned"]}
+            record.pop("_capture", None)
+            record.pop("_learned", None)
+            progress.update(i + 1, f"{kind}: unit {record['unit']}")
+        # Strips of the paper's cases 1 and 2: the robot shows its imitation once more, filmed.
+        for strip in strips.values():
+            strip["robot"] = _film_display(coordinator, world, strip["learned"].trajectory)
+    except KeyboardInterrupt:
+        interrupted = True
+    except (ConfigError, RuntimeError, OSError) as exc:
+        print(f"hubotd experiment imitation: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        sim_s = daemon.now()
+        daemon.shutdown()
+        robot.stop()
+
+    summary = _summary(args, store, rows, all_errors, rate_hz)
+    summary["run"] = {
+        "wall_s": round(time.monotonic() - wall, 2),
+        "simulated_s": round(sim_s, 2),
+        "interrupted": interrupted,
+    }
+    _write_rows(out / "gestures.csv", rows)
+    if not args.no_plots and rows:
+        from hubotd import imitation_plots
+
+        summary["plots"] = imitation_plots.write_all(out, strips, rows)
+    _write_json_atomic(out / "summary.json", summary)
+    if not args.quiet:
+        print(json.dumps({k: summary[k] for k in ("detection_error_px", "gesture_ari",
+                                                  "gesture_purity", "imitation_error")}),
+              file=sys.stderr)  # fmt: skip
+    return EXIT_INTERRUPTED if interrupted else EXIT_OK
+
+
+def _episode(
+    coordinator: Any, source: _RecordingSource, kind: str, current: dict[str, Any], error_fn: Any
+) -> dict[str, Any]:
+    """Search → imitation → interaction for one gesture; the record of what happened."""
+    record: dict[str, Any] = {"kind": kind, "found": False, "unit": None, "recognised": None,
+                              "known": False, "imitation_error": None, "detections": 0}  # fmt: skip
+    frames: list[dict[str, Any]] = []
+    errors: list[float] = []
+    for _ in range(3):  # search, imitation, interaction (the protocol's cycle)
+        mode = coordinator.mode
+        start = len(source.truth)
+        outcome = coordinator.step()
+        truth = source.truth[start:]
+        if outcome.capture is not None:
+            # Each captured frame's detection against the last ground truth taken with it.
+            t_of = {round(t, 6): (u, v) for t, u, v in truth}
+            for t, uv in zip(outcome.capture.times, outcome.capture.path_px, strict=True):
+                gt = t_of.get(round(t, 6))
+                row = {"phase": mode.value, "t": round(t, 4), "u": uv[0], "v": uv[1],
+                       "u_true": gt[0] if gt else math.nan,
+                       "v_true": gt[1] if gt else math.nan}  # fmt: skip
+                if gt is not None and not math.isnan(uv[0]) and not math.isnan(gt[0]):
+                    err = math.hypot(uv[0] - gt[0], uv[1] - gt[1])
+                    row["error_px"] = err
+                    errors.append(err)
+                frames.append(row)
+        if mode is Mode.SEARCH:
+            record["found"] = outcome.event == "human_found"
+            record["search_looks"] = outcome.looks
+            if not record["found"]:
+                break
+        elif mode is Mode.IMITATION and outcome.learned is not None:
+            learned = outcome.learned
+            record["unit"] = learned.unit
+            record["detections"] = outcome.capture.detections
+            record["_capture"] = outcome.capture
+            record["_learned"] = learned
+            human = coordinator.memory.mapping.map(outcome.capture.path_px)
+            # The imitation proper starts at its first configuration: the arm's way there from
+            # its rest pose is not part of the gesture (as the person's approach is not).
+            shown = np.asarray(outcome.robot_hand_path)
+            gap = np.linalg.norm(shown - learned.hand_path[0], axis=1)
+            near = np.nonzero(gap < 0.02)[0]  # the first pass near it (a circle ends there too)
+            first = int(near[0]) if near.size else int(np.argmin(gap))
+            robot = shown[first:] if len(shown) - first >= 2 else shown
+            record["imitation_error"] = error_fn(human, robot)
+            record["human_path"] = human[~np.isnan(human).any(axis=1)].round(4).tolist()
+            record["robot_path"] = np.asarray(robot).round(4).tolist()
+            for p in robot:
+                frames.append({"phase": "display", "x": p[0], "y": p[1], "z": p[2]})
+        elif mode is Mode.INTERACTION and outcome.recognition is not None:
+            record["recognised"] = outcome.recognition.unit
+            record["known"] = outcome.recognition.known
+        elif mode is not Mode.SEARCH:
+            break  # the hand was not seen: the episode ends
+    record["_errors"] = errors
+    record["_frames"] = frames
+    return record
+
+
+def _film_display(coordinator: Any, world: Any, trajectory: np.ndarray) -> list[np.ndarray]:
+    """Four snapshots of the arm going through ``trajectory``, from in front of the robot."""
+    from hubotd.daemon import MoveJoints
+    from hubotd.imitation import ARM_JOINTS
+
+    daemon = coordinator.daemon
+    x, y, yaw = world.base_pose()
+    eye = [x + 1.6 * math.cos(yaw), y + 1.6 * math.sin(yaw), 1.2]
+    target = [x, y, 0.95]
+    shots = []
+    waypoints = tuple(dict(zip(ARM_JOINTS, map(float, q), strict=True)) for q in trajectory)
+    daemon.submit(MoveJoints(waypoints))
+    for _ in range(4):
+        coordinator.waiter.wait_until(lambda: False, 0.6)
+        shots.append(_render_view(world, eye, target))
+    daemon.submit(MoveJoints((dict.fromkeys(ARM_JOINTS, 0.0),)))
+    coordinator.waiter.wait_until(lambda: False, 3.0)
+    return shots
+
+
+def _write_gesture_csv(path: Path, frames: list[dict[str, Any]]) -> None:
+    fields = ["phase", "t", "u", "v", "u_true", "v_true", "error_px", "x", "y", "z"]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        for row in frames:
+            writer.writerow({k: _fmt(row.get(k)) for k in fields})
+
+
+def _fmt(value: Any) -> Any:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else round(value, 4)
+    return "" if value is None else value
+
+
+def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    fields = ["gesture", "kind", "found", "search_looks", "detections", "unit", "recognised",
+              "known", "imitation_error"]  # fmt: skip
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _fmt(row.get(k)) for k in fields})
+
+
+def _stats(values: Sequence[float]) -> dict[str, float | None]:
+    if not values:
+        return {"median": None, "p95": None, "n": 0}
+    return {
+        "median": round(float(np.median(values)), 4),
+        "p95": round(float(np.percentile(values, 95)), 4),
+        "n": len(values),
+    }
+
+
+def _summary(
+    args: argparse.Namespace,
+    store: KnowledgeStore,
+    rows: list[dict[str, Any]],
+    errors: list[float],
+    rate_hz: float,
+) -> dict[str, Any]:
+    from hubotd.imitation import GestureMemory
+
+    learned = [r for r in rows if r["unit"] is not None]
+    # The clustering: every learned gesture's path through the final SNN and SOM.
+    memory = GestureMemory(store)
+    gestures = store.gestures()
+    labels = [g.label or "" for g in gestures]
+    final_units = [memory.recognise(g.path).unit for g in gestures]
+    recognised = [r for r in rows if r["recognised"] is not None]
+    # Interaction: a showing is recognised when it lands on the unit its kind's showings chose.
+    by_kind: dict[str, list[int]] = {}
+    for lab, unit in zip(labels, final_units, strict=True):
+        by_kind.setdefault(lab, []).append(unit)
+    majority = {k: statistics.mode(v) for k, v in by_kind.items()}
+    correct = [r["recognised"] == majority.get(r["kind"]) and r["known"] for r in recognised]
+    imitation = [r["imitation_error"] for r in learned if r["imitation_error"] is not None]
+    return {
+        "experiment": "imitation",
+        "parameters": {
+            "gestures": args.gestures,
+            "seed": args.seed,
+            "rate_hz": rate_hz,
+            "image_size": [160, 120],
+            "kinds": list(KINDS),
+        },
+        "gestures": len(rows),
+        "found": sum(bool(r["found"]) for r in rows),
+        "learned": len(learned),
+        "detection_error_px": _stats(errors),
+        "gesture_ari": round(adjusted_rand_index(labels, final_units), 4) if gestures else None,
+        "gesture_purity": round(purity(labels, final_units), 4) if gestures else None,
+        "units_by_kind": {k: sorted(set(v)) for k, v in by_kind.items()},
+        "interaction_recognised": (round(sum(correct) / len(correct), 4) if correct else None),
+        "imitation_error": _stats(imitation),
+        "database": {"gestures": store.gesture_count()},
+    }

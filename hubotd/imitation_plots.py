@@ -1,0 +1,89 @@
+"""PNGs of the imitation experiment: the paper's Figs 10-11 (snapshot strips of the person's
+motion and of the robot's imitation, rendered from the twin) and the hand paths against the
+robot's hand paths."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+_CASES = {"right-to-left": "fig10_case1_right_to_left.png",
+          "top-to-bottom": "fig11_case2_top_to_bottom.png"}  # fmt: skip
+
+
+def plot_strip(path: Path, kind: str, human: Sequence[np.ndarray], robot: Sequence[np.ndarray],
+               human_path: np.ndarray) -> None:  # fmt: skip
+    """Two rows: (1)-(4) the person's motion as the head camera saw it (with the detected
+    hand path drawn), (5)-(8) the robot's imitation seen from in front of it."""
+    n = max(len(human), len(robot), 1)
+    fig, axes = plt.subplots(2, n, figsize=(2.6 * n, 4.6), squeeze=False)
+    try:
+        for k in range(n):
+            for row, shots in enumerate((human, robot)):
+                ax = axes[row][k]
+                ax.axis("off")
+                if k < len(shots):
+                    ax.imshow(shots[k])
+                    ax.set_title(f"({row * n + k + 1})", fontsize=9)
+            ok = ~np.isnan(human_path).any(axis=1)
+            if k < len(human):
+                axes[0][k].plot(human_path[ok, 0], human_path[ok, 1], "-", color="yellow", lw=1)
+        fig.suptitle(f"{kind}: the person (head camera, top) and the robot's imitation (bottom)")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """For the first learned gesture of each kind: the person's hand path mapped into the arm's
+    workspace (mirror-like, the vertical plane in front of the shoulder) and the robot's hand
+    path measured during the display, seen from in front of the robot (y, z)."""
+    firsts: dict[str, Mapping[str, Any]] = {}
+    for r in rows:
+        if r.get("human_path") and r.get("robot_path") and r["kind"] not in firsts:
+            firsts[r["kind"]] = r
+    n = max(len(firsts), 1)
+    fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 3.6), squeeze=False)
+    try:
+        for ax, (kind, r) in zip(axes[0], firsts.items(), strict=False):
+            h = np.asarray(r["human_path"])
+            b = np.asarray(r["robot_path"])
+            ax.plot(h[:, 1], h[:, 2], "o-", ms=3, label="person's hand (mapped)")
+            ax.plot(b[:, 1], b[:, 2], "-", lw=2, label="robot's hand")
+            ax.plot(h[0, 1], h[0, 2], "k^", ms=6)
+            ax.invert_xaxis()  # seen from in front of the robot: its right (−y) on the right
+            ax.set_aspect("equal")
+            err = r.get("imitation_error")
+            ax.set_title(f"{kind}\nimitation error {err:.2f}" if err is not None else kind,
+                         fontsize=9)  # fmt: skip
+            ax.set_xlabel("y (m)")
+            ax.set_ylabel("z (m)")
+        axes[0][0].legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def write_all(out: Path, strips: Mapping[str, Mapping[str, Any]],
+              rows: Sequence[Mapping[str, Any]]) -> list[str]:  # fmt: skip
+    written = []
+    for kind, strip in strips.items():
+        capture = strip["capture"]
+        seen = [i for i in range(len(capture.frames)) if not np.isnan(capture.path_px[i, 0])]
+        picks = [seen[int(k)] for k in np.linspace(0, len(seen) - 1, 4)] if seen else []
+        name = _CASES.get(kind, f"strip_{kind}.png")
+        plot_strip(out / name, kind, [capture.frames[i] for i in picks], strip.get("robot", []),
+                   capture.path_px)  # fmt: skip
+        written.append(name)
+    plot_paths(out / "hand_paths.png", rows)
+    written.append("hand_paths.png")
+    return written
