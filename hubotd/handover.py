@@ -170,6 +170,10 @@ class HandoverLoop:
             for n, hi in zip(ARM_JOINTS, self.chain.upper, strict=True)
         ]
         self.limits = np.column_stack([lower, upper])
+        self.rest = np.clip(
+            np.array([configs[n].safe_position for n in ARM_JOINTS]), self.limits[:, 0],
+            self.limits[:, 1],
+        )  # fmt: skip
         self.som = store.load_som(self.som_params) or SelfOrganizingMap.random(
             self.som_params, self.rng
         )
@@ -289,7 +293,12 @@ class HandoverLoop:
             self.current_trial = None
             return TrialResult(trial, unit, target_t, tuple(scores), aborted)
 
-        q0 = self._arm_now()
+        # Every trial starts from the arm's rest pose (the configured safe positions), planned
+        # from the pose as commanded: starting from wherever the arm was measured would let the
+        # start drift by the arrival tolerance trial after trial, and the 300-trial experiment's
+        # scores rose with that drift (the person judges paths from the rest pose).
+        q0 = self.rest.copy()
+        self._move_to(q0)
         ga = InteractiveGA(self.iga_params, self.chain.positions, fsvf, self.limits, self.rng)
         ga.start(q0, target, seed_trajectory=seed)
         self.events({"event": "started", "trial": trial, "unit": unit, "target": target.tolist()})
