@@ -211,7 +211,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
                 current["kind"], speed=v["speed"], noise=v["noise"], size=v["size"]
             )
             current[phase + "_motion"] = motion
-            lead = motion.start - daemon.now() - LEAD_S
+            lead = motion.start - world.sim_time - LEAD_S  # the person runs on the twin's clock
             if lead > 0:
                 waiter.wait_until(lambda: False, lead)
 
