@@ -22,7 +22,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -66,8 +66,6 @@ class BehaviourParams:
     centre_tolerance_px: float = 12.0
     min_glove_pixels: int = 6
     search_timeout_s: float = 40.0
-    motion: MotionParams = field(default_factory=MotionParams)
-    glove: GloveParams = field(default_factory=GloveParams)
 
     def __post_init__(self) -> None:
         if self.frames < 2 or not 0 < self.min_detections <= self.frames:
@@ -123,6 +121,8 @@ class BehaviourCoordinator:
         waiter: Waiter,
         *,
         params: BehaviourParams | None = None,
+        glove: GloveParams | None = None,
+        motion: MotionParams | None = None,
         machine: ModeMachine | None = None,
         detector: HandDetector | None = None,
         on_phase: Phase | None = None,
@@ -135,6 +135,8 @@ class BehaviourCoordinator:
         self.memory = memory
         self.waiter = waiter
         self.params = params or BehaviourParams()
+        self.glove = glove or GloveParams()
+        self.motion = motion or MotionParams()
         self.machine = machine or ModeMachine(rng=np.random.default_rng(seed))
         self.detector = detector or HandDetector(SSGA1Params(), np.random.default_rng(seed + 1))
         self.on_phase = on_phase or (lambda _phase: None)
@@ -182,8 +184,8 @@ class BehaviourCoordinator:
                 self._wait(p.frame_period_s)
                 frames.append(self._look())
             looks += 1
-            moving = extract_motion(frames[0], frames[1], frames[2], p.motion)
-            glove = glove_mask(frames[-1], p.glove)
+            moving = extract_motion(frames[0], frames[1], frames[2], self.motion)
+            glove = glove_mask(frames[-1], self.glove)
             target: tuple[float, float] | None = None
             if int(glove.sum()) >= p.min_glove_pixels:
                 vs, us = np.nonzero(glove)
@@ -250,7 +252,7 @@ class BehaviourCoordinator:
         for t in range(p.frames):
             self._wait(p.frame_period_s)
             rgb = self._look()
-            detection = self.detector.detect(glove_mask(rgb, p.glove))
+            detection = self.detector.detect(glove_mask(rgb, self.glove))
             if detection.found:
                 path[t] = detection.centre
             frames.append(rgb)

@@ -42,10 +42,17 @@ from drivers.base import ControlMode, JointConfig, JointLimits, LimitPolicy
 from drivers.cansimple import DEFAULT_WATCHDOG_ENDPOINTS, ODriveBus, WatchdogEndpoints
 from drivers.dynamixel import DynamixelBusConfig
 from drivers.errors import ConfigError
+from hubotd.behaviour import BehaviourParams
+from hubotd.perception.glove import GloveParams
+from hubotd.perception.motion import MotionParams
+from hubotd.perception.ssga1 import SSGA1Params
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
+from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
 from hubotd.zenoh_config import DEFAULT_ENDPOINT
+from knowledge.gesture_som import GestureSOMParams
 from knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
+from knowledge.snn import SNNParams
 from protocol import cansimple as cs
 from protocol import dynamixel as dx
 from protocol.control_table import MODELS, model_by_name
@@ -289,6 +296,21 @@ class LearningSettings:
     trials: TrialParams = field(default_factory=TrialParams)
 
 
+@dataclass(frozen=True, slots=True)
+class ImitationSettings:
+    """The imitation and behaviour parameters (seed 2004): the paper's tables where it gives
+    them, each other value with its reason next to its field."""
+
+    glove: GloveParams = field(default_factory=GloveParams)
+    ssga1: SSGA1Params = field(default_factory=SSGA1Params)
+    motion: MotionParams = field(default_factory=MotionParams)
+    snn: SNNParams = field(default_factory=SNNParams)
+    gesture_som: GestureSOMParams = field(default_factory=GestureSOMParams)
+    ssga2: SSGA2Params = field(default_factory=SSGA2Params)
+    mapping: ImageToWorkspace = field(default_factory=ImageToWorkspace)
+    behaviour: BehaviourParams = field(default_factory=BehaviourParams)
+
+
 def _frozen_map(items: Mapping[str, Any]) -> Mapping[str, Any]:
     return types.MappingProxyType(dict(items))
 
@@ -305,6 +327,7 @@ class HubotConfig:
     buses: Mapping[str, BusSettings]  # in file order
     joints: Mapping[str, JointSettings]  # in file order
     learning: LearningSettings = field(default_factory=LearningSettings)
+    imitation: ImitationSettings = field(default_factory=ImitationSettings)
 
     # -------------------------------------------------------------- for the drivers
 
@@ -445,6 +468,9 @@ class HubotConfig:
                 "som": _plain(self.learning.som),
                 "fsvf": _plain(self.learning.fsvf),
                 "trials": _plain(self.learning.trials),
+            },
+            "imitation": {
+                f.name: _plain(getattr(self.imitation, f.name)) for f in fields(self.imitation)
             },
         }
 
@@ -1321,6 +1347,11 @@ _LEARNING: Final[Mapping[str, type[Any]]] = {
     "trials": TrialParams,
 }
 
+_IMITATION: Final[Mapping[str, type[Any]]] = {
+    f.name: f.default_factory  # type: ignore[misc]
+    for f in fields(ImitationSettings)
+}
+
 
 _NOUNS: Final[Mapping[Any, str]] = {bool: "boolean", int: "integer", float: "number", str: "string"}
 
@@ -1369,11 +1400,20 @@ def _convert(value: Any, hint: Any) -> tuple[bool, Any, str]:
 
 
 def _learning(top: _Table) -> LearningSettings:
-    t = top.table("learning")
+    return LearningSettings(**_param_tables(top, "learning", _LEARNING))
+
+
+def _imitation(top: _Table) -> ImitationSettings:
+    return ImitationSettings(**_param_tables(top, "imitation", _IMITATION))
+
+
+def _param_tables(top: _Table, name: str, classes: Mapping[str, type[Any]]) -> dict[str, Any]:
+    """``[name.section]`` tables, each overriding fields of one frozen dataclass by name."""
+    t = top.table(name)
     if t is None:
-        return LearningSettings()
+        return {}
     made: dict[str, Any] = {}
-    for section, cls in _LEARNING.items():
+    for section, cls in classes.items():
         s = t.table(section)
         if s is None:
             continue
@@ -1401,7 +1441,7 @@ def _learning(top: _Table) -> LearningSettings:
             values = ", ".join(f"{k} = {_show(s.data[k])}" for k in overrides)
             s.report.note(s.key, f"{exc} (given: {values})")
     t.finish()
-    return LearningSettings(**made)
+    return made
 
 
 def _check_watchdogs(
@@ -1464,6 +1504,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     buses, kinds = _buses(top, base_dir)
     joints = _joints(top, kinds, parse_joints(urdf))
     learning = _learning(top)
+    imitation = _imitation(top)
     top.finish()
     _check_watchdogs(report, control, buses)
     report.raise_if_any(source)
@@ -1477,4 +1518,5 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         buses=_frozen_map(buses),
         joints=_frozen_map(joints),
         learning=learning,
+        imitation=imitation,
     )

@@ -159,10 +159,11 @@ def run_imitation(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: float) -> int:
-    from hubotd.behaviour import BehaviourCoordinator, BehaviourParams
+    from hubotd.behaviour import BehaviourCoordinator
     from hubotd.daemon import Daemon
     from hubotd.handover import LockstepWaiter
     from hubotd.imitation import GestureMemory, imitation_error
+    from hubotd.perception.ssga1 import HandDetector
     from hubotd.run_cli import build_buses
     from sim_backend.camera import HeadCamera
     from sim_backend.people import SimulatedPerson
@@ -192,7 +193,11 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
     try:
         daemon.startup()
         waiter = LockstepWaiter(daemon)
-        memory = GestureMemory(store, seed=_derived_seed(args.seed, 4))
+        im = config.imitation
+        memory = GestureMemory(
+            store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping,
+            seed=_derived_seed(args.seed, 4),
+        )  # fmt: skip
         machine = ModeMachine(
             TransitionTable.from_mapping(PROTOCOL), np.random.default_rng(args.seed)
         )
@@ -216,8 +221,9 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
                 waiter.wait_until(lambda: False, lead)
 
         coordinator = BehaviourCoordinator(
-            daemon, source, memory, waiter, params=BehaviourParams(), machine=machine,
-            on_phase=on_phase, seed=_derived_seed(args.seed, 5),
+            daemon, source, memory, waiter, params=im.behaviour, glove=im.glove,
+            motion=im.motion, machine=machine, on_phase=on_phase,
+            detector=HandDetector(im.ssga1, np.random.default_rng(_derived_seed(args.seed, 5))),
         )  # fmt: skip
         kinds = [KINDS[i % 4] for i in range(args.gestures)]
         order = rng.permutation(args.gestures) if args.gestures > 4 else np.arange(args.gestures)
@@ -264,7 +270,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         daemon.shutdown()
         robot.stop()
 
-    summary = _summary(args, store, rows, all_errors, rate_hz)
+    summary = _summary(args, config, store, rows, all_errors, rate_hz)
     summary["run"] = {
         "wall_s": round(time.monotonic() - wall, 2),
         "simulated_s": round(sim_s, 2),
@@ -400,6 +406,7 @@ def _stats(values: Sequence[float]) -> dict[str, float | None]:
 
 def _summary(
     args: argparse.Namespace,
+    config: Any,
     store: KnowledgeStore,
     rows: list[dict[str, Any]],
     errors: list[float],
@@ -409,7 +416,9 @@ def _summary(
 
     learned = [r for r in rows if r["unit"] is not None]
     # The clustering: every learned gesture's path through the final SNN and SOM.
-    memory = GestureMemory(store)
+    im = config.imitation
+    memory = GestureMemory(store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2,
+                           mapping=im.mapping)  # fmt: skip
     gestures = store.gestures()
     labels = [g.label or "" for g in gestures]
     final_units = [memory.recognise(g.path).unit for g in gestures]

@@ -19,6 +19,8 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from drivers.base import MotorBus
 from drivers.cansimple import ODriveBus
 from drivers.dynamixel import DynamixelBus
@@ -97,7 +99,7 @@ def build_buses(config: HubotConfig, robot: EmulatedRobot | None) -> list[MotorB
 
 
 def _start_behaviour(
-    daemon: Daemon, robot: EmulatedRobot, store: KnowledgeStore, api: ZenohApi, robot_id: str
+    daemon: Daemon, robot: EmulatedRobot, store: KnowledgeStore, api: ZenohApi, config: HubotConfig
 ) -> Any:
     """The behaviour modes on the twin's head camera (``hubot mode search`` starts them)."""
     import threading
@@ -106,12 +108,20 @@ def _start_behaviour(
     from hubotd.handover import WallClockWaiter
     from hubotd.imitation import GestureMemory
     from hubotd.perception.sources import TwinCameraSource
+    from hubotd.perception.ssga1 import HandDetector
     from sim_backend.camera import HeadCamera
 
     assert robot.world is not None
     source = TwinCameraSource(HeadCamera(robot.world, 160, 120))  # the paper's image size
     stop = threading.Event()
-    coordinator = BehaviourCoordinator(daemon, source, GestureMemory(store), WallClockWaiter(stop))
+    im = config.imitation
+    memory = GestureMemory(
+        store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping
+    )
+    coordinator = BehaviourCoordinator(
+        daemon, source, memory, WallClockWaiter(stop), params=im.behaviour, glove=im.glove,
+        motion=im.motion, detector=HandDetector(im.ssga1, np.random.default_rng()),
+    )  # fmt: skip
 
     def set_mode(mode: str) -> None:
         api.mode = mode
@@ -240,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
 
         daemon.on_cycle = on_cycle
         if robot is not None and robot.world is not None:
-            behaviour = _start_behaviour(daemon, robot, store, api, config.robot_id)
+            behaviour = _start_behaviour(daemon, robot, store, api, config)
         log.info(
             "Zenoh API: hubot/%s/ on %s; try: hubot --connect %s --robot-id %s status",
             config.robot_id,
