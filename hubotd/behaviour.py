@@ -145,6 +145,8 @@ class BehaviourCoordinator:
         self.outcomes: list[Outcome] = []
         #: The label stored with the next learned gesture (experiments set the true kind).
         self.label: str | None = None
+        #: Asked between looks: True ends the activity at once (a person changed the mode).
+        self.interrupted: Callable[[], bool] = lambda: False
         self._pan_plan: list[float] = []
         self._image_size: tuple[int, int] | None = None
         self._last_time = 0.0  # the last frame's timestamp (the camera's clock)
@@ -178,7 +180,7 @@ class BehaviourCoordinator:
         self.on_phase("search")
         deadline = self.daemon.now() + p.search_timeout_s
         looks = 0
-        while self.daemon.now() < deadline and self._running():
+        while self.daemon.now() < deadline and self._running() and not self.interrupted():
             frames = [self._look()]
             for _ in range(2):
                 self._wait(p.frame_period_s)
@@ -250,6 +252,8 @@ class BehaviourCoordinator:
         frames: list[np.ndarray] = []
         times: list[float] = []
         for t in range(p.frames):
+            if self.interrupted():
+                break
             self._wait(p.frame_period_s)
             rgb = self._look()
             detection = self.detector.detect(glove_mask(rgb, self.glove))
@@ -379,6 +383,12 @@ class BehaviourThread:
         self._stop.set()
         self._thread.join(timeout)
 
+    def _interrupted_unless(self, asked: str) -> Callable[[], bool]:
+        def interrupted() -> bool:
+            return self._stop.is_set() or self.get_mode() != asked
+
+        return interrupted
+
     def _run(self) -> None:
         c = self.coordinator
         while not self._stop.is_set():
@@ -388,6 +398,7 @@ class BehaviourThread:
             if c.mode is Mode.MANUAL or not c._running():
                 self._stop.wait(0.1)
                 continue
+            c.interrupted = self._interrupted_unless(asked)
             try:
                 outcome = c.step()
             except Exception:  # a broken activity must not end the daemon's behaviour

@@ -516,3 +516,22 @@ def test_eval_on_a_terminal_takes_one_key_without_enter(robot: Robot) -> None:
         os.close(master)
         os.close(slave)
     wait_trial_over(robot, before["evaluations"] + 1)
+
+
+def test_mode_search_runs_the_behaviour_on_the_twin_and_manual_stops_it(robot: Robot) -> None:
+    # No person stands in front of the --sim twin: the human search sweeps the head (0.4 rad
+    # steps) looking for one; manual mode ends the autonomous behaviour.
+    done = robot.hubot("mode", "search")
+    assert done.returncode == 0, done.stderr
+    swept = poll_status(
+        robot, lambda s: abs(s["joints"]["head_pan"]["position"]) > 0.25, timeout=20.0
+    )
+    assert abs(swept["joints"]["head_pan"]["position"]) > 0.25, swept["joints"]["head_pan"]
+    assert swept["mode"] == "search"
+    done = robot.hubot("mode", "manual")
+    assert done.returncode == 0, done.stderr
+    time.sleep(2.0)  # the activity in progress notices the mode at its next look
+    still = [status(robot)["joints"]["head_pan"]["position"] for _ in range(2)]
+    time.sleep(1.5)
+    later = status(robot)["joints"]["head_pan"]["position"]
+    assert abs(later - still[-1]) < 0.05 and status(robot)["mode"] == "manual"
