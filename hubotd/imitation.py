@@ -149,8 +149,14 @@ class GestureMemory:
 
     def summary(self, path_px: ArrayLike, learn: bool) -> FloatArray:
         """The SOM input of a hand path: the SNN run over it (its state reset first)."""
+        path = np.asarray(path_px, dtype=np.float64)
+        if self.snn_params.centre_input and path.ndim == 2 and path.shape[1] == 2:
+            seen = path[~np.isnan(path).any(axis=1)]
+            if len(seen):
+                middle = 0.5 * (seen.min(axis=0) + seen.max(axis=0))
+                path = path + (0.5 * np.asarray(self.snn_params.image_size) - middle)
         self.snn.reset()
-        pulses = self.snn.run(np.asarray(path_px, dtype=np.float64), learn=learn)
+        pulses = self.snn.run(path, learn=learn)
         return pulse_summary(pulses, self.time_bins)
 
     def recognise(self, path_px: ArrayLike) -> Recognition:

@@ -90,6 +90,13 @@ class SNNParams:
     # order, and fires only where the hand is; random weights would make the first gestures'
     # pulses depend on a seed.
     initial_weight: float = 0.0
+    # Where in the image a gesture happens depends on where the person stands and how well the
+    # head tracking centred them (in the twin's experiment gestures landed 30 px apart), not on
+    # the gesture: with the neurons fixed on the image (Fig. 5) the same stroke then fired other
+    # neurons and the gesture SOM split each kind by position (ARI 0.71 over 40 gestures).
+    # True shifts G(t) so that its bounding box is centred in the image before the network sees
+    # it (the shape, size and timing stay); the imitation (SSGA-2) uses the path as seen.
+    centre_input: bool = True
 
     def __post_init__(self) -> None:
         if len(self.grid) != 2 or min(self.grid) < 1:
