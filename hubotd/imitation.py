@@ -113,7 +113,6 @@ class GestureMemory:
         som: GestureSOMParams | None = None,
         ssga2: SSGA2Params | None = None,
         mapping: ImageToWorkspace | None = None,
-        time_bins: int = 3,
         seed: int = 0,
         chain: KinematicChain | None = None,
         joint_limits: ArrayLike | None = None,
@@ -123,7 +122,6 @@ class GestureMemory:
         self.som_params = som or GestureSOMParams()
         self.ssga2_params = ssga2 or SSGA2Params()
         self.mapping = mapping or ImageToWorkspace()
-        self.time_bins = time_bins
         self.rng = np.random.default_rng(seed)
         self.chain = chain or arm("r")
         limits = (
@@ -138,8 +136,15 @@ class GestureMemory:
             self.map = GestureMap.random(self.som_params, self.rng)
             self.trajectories: dict[int, FloatArray] = {}
         else:
-            self.snn = SpikingNetwork(self.snn_params, memory.snn_weights)
-            self.map = GestureMap(self.som_params, memory.som_reference, memory.som_updates)
+            try:
+                self.snn = SpikingNetwork(self.snn_params, memory.snn_weights)
+                self.map = GestureMap(self.som_params, memory.som_reference, memory.som_updates)
+            except ValueError as exc:
+                raise ValueError(
+                    f"{store.path}: the stored gesture memory does not fit this configuration "
+                    f"({exc}); use the [imitation] settings it was learned with, or another "
+                    "database"
+                ) from None
             self.trajectories = {u: t.trajectory for u, t in memory.trajectories.items()}
 
     @property
@@ -157,7 +162,7 @@ class GestureMemory:
                 path = path + (0.5 * np.asarray(self.snn_params.image_size) - middle)
         self.snn.reset()
         pulses = self.snn.run(path, learn=learn)
-        return pulse_summary(pulses, self.time_bins)
+        return pulse_summary(pulses, self.som_params.time_bins)
 
     def recognise(self, path_px: ArrayLike) -> Recognition:
         """Which learned gesture ``path_px`` (T, 2) is, without learning anything."""

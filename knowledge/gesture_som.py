@@ -9,7 +9,7 @@ summary, and that unit's stored trajectory seeds SSGA-2 (eq. 10) and is replaced
 **The input** (:func:`pulse_summary`). The paper's sum over the whole gesture is a map of where
 the hand went, but not of the order: right-to-left and left-to-right sum alike, and so do a wave
 and a single stroke over the same line. The summary here sums the pulses of each neuron in
-``time_bins`` equal parts of the gesture (3 by default: its beginning, middle and end) and
+``time_bins`` equal parts of the gesture (4 by default) and
 concatenates them, so the input also tells where the hand was *when* — enough to tell a stroke
 from its reverse and from a wave — while each bin is still the paper's "sum of pulse outputs".
 ``time_bins = 1`` is the paper's input exactly; on the tests' four kinds it merges the wave with
@@ -45,7 +45,7 @@ from knowledge.som import geometric_schedule
 IntArray = NDArray[np.int64]
 
 
-def pulse_summary(pulses: ArrayLike, time_bins: int = 3) -> FloatArray:
+def pulse_summary(pulses: ArrayLike, time_bins: int = 4) -> FloatArray:
     """The SOM input for pulses (T, N): per-neuron pulse sums over ``time_bins`` equal parts of
     the gesture, concatenated bin after bin (``time_bins · N``,), scaled to unit L2 length.
 
@@ -79,7 +79,10 @@ class GestureSOMParams:
     # cyclic order.
     grid_shape: tuple[int, int] = (3, 3)
     neurons: int = 25  # inputs per time bin: the spiking network's N (§2.2)
-    time_bins: int = 3  # see pulse_summary: beginning, middle, end of the gesture
+    # See pulse_summary: the gesture cut into 4 equal parts. Measured on the twin experiment's 40
+    # gestures (seed 1) over 12 SOM initialisations: ARI 1.0 every time with 4 bins, against a
+    # mean of 0.97 with 3 (one initialisation put the circle and the wave on a shared unit, 0.71).
+    time_bins: int = 4
     # ξ: 0.5 lets the first gestures pull units most of the way to them (the map starts from
     # random vectors and a robot sees few gestures); 0.05 at the end averages ~20 showings.
     learning_rate_start: float = 0.5

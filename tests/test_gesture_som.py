@@ -40,7 +40,7 @@ def gesture_pixels(kind: str, rng: np.random.Generator) -> np.ndarray:
 
 
 def showings(seed: int, per_kind: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Summaries (4·per_kind, 75) and true kinds of showings seen in a shuffled order by one
+    """Summaries (4·per_kind, 100) and true kinds of showings seen in a shuffled order by one
     spiking network that learns all along (as the robot's does)."""
     rng = np.random.default_rng(seed)
     labels = np.repeat(np.arange(len(GESTURES)), per_kind)
@@ -48,7 +48,10 @@ def showings(seed: int, per_kind: int = 10) -> tuple[np.ndarray, np.ndarray]:
     x = np.zeros((labels.size, GestureSOMParams().inputs))
     for i in rng.permutation(labels.size):
         net.reset()
-        x[i] = pulse_summary(net.run(gesture_pixels(GESTURES[labels[i]], rng), learn=True))
+        x[i] = pulse_summary(
+            net.run(gesture_pixels(GESTURES[labels[i]], rng), learn=True),
+            GestureSOMParams().time_bins,
+        )
     return x, labels
 
 
@@ -93,16 +96,16 @@ def test_pulse_summary_sums_each_time_bin_and_has_unit_length() -> None:
     pulses[0:3, 10] = 1.0  # beginning: neuron 10 three times
     pulses[3:6, 12] = [1.0, 0.0, 1.0]  # middle: neuron 12 twice
     pulses[6:9, 14] = 1.0  # end: neuron 14 three times
-    s = pulse_summary(pulses)
+    s = pulse_summary(pulses, 3)
     assert s.shape == (75,)
     expected = np.zeros(75)
     expected[[10, 25 + 12, 50 + 14]] = [3.0, 2.0, 3.0]
     np.testing.assert_allclose(s, expected / np.linalg.norm(expected))
     # One bin is the paper's plain sum, which cannot tell the gesture from its reverse.
     np.testing.assert_allclose(pulse_summary(pulses, 1), pulse_summary(pulses[::-1], 1))
-    assert np.linalg.norm(pulse_summary(pulses) - pulse_summary(pulses[::-1])) > 1.0
+    assert np.linalg.norm(pulse_summary(pulses, 3) - pulse_summary(pulses[::-1], 3)) > 1.0
     # Uneven lengths: frame t of T goes to bin ⌊3t/T⌋; no pulses give zeros.
-    assert pulse_summary(np.ones((4, 25))).reshape(3, 25)[:, 0].tolist() == pytest.approx(
+    assert pulse_summary(np.ones((4, 25)), 3).reshape(3, 25)[:, 0].tolist() == pytest.approx(
         np.array([2.0, 1.0, 1.0]) / np.sqrt(6.0 * 25.0)
     )
     assert not pulse_summary(np.zeros((5, 25))).any()
@@ -154,8 +157,9 @@ def test_a_gesture_the_map_never_learned_is_new() -> None:
     assert not any(som.is_known(row) for row in x[labels == circle])
     # A hand held still in a corner of the image: a single neuron fires.
     net = SpikingNetwork(SNNParams())
-    still = pulse_summary(net.run(np.tile([16.0, 108.0], (15, 1))))
-    assert np.count_nonzero(still) == 3  # one neuron, in all three time bins
+    bins = som.params.time_bins
+    still = pulse_summary(net.run(np.tile([16.0, 108.0], (15, 1))), bins)
+    assert np.count_nonzero(still) == bins  # one neuron, in every time bin
     assert not som.is_known(still)
     # No pulse at all (no hand seen) is never a known gesture.
     assert not som.is_known(np.zeros(som.params.inputs))
@@ -179,7 +183,7 @@ def test_map_round_trips_through_arrays_and_rejects_bad_inputs() -> None:
     assert again.updates == som.updates == len(x)
     np.testing.assert_array_equal(again.reference, som.reference)
     np.testing.assert_array_equal(again.winners(x), som.winners(x))
-    with pytest.raises(ValueError, match="\\(75,\\)"):
+    with pytest.raises(ValueError, match="\\(100,\\)"):
         som.winner(np.zeros(25))
     with pytest.raises(ValueError):
         som.winners(np.zeros((3, 25)))
