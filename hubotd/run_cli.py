@@ -115,9 +115,13 @@ def _start_behaviour(
     source = TwinCameraSource(HeadCamera(robot.world, 160, 120))  # the paper's image size
     stop = threading.Event()
     im = config.imitation
-    memory = GestureMemory(
-        store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping
-    )
+    try:
+        memory = GestureMemory(
+            store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping
+        )
+    except ValueError as exc:  # the hand-to-hand learning and the API still run
+        log.error("behaviour modes disabled: %s", exc)
+        return None
     coordinator = BehaviourCoordinator(
         daemon, source, memory, WallClockWaiter(stop), params=im.behaviour, glove=im.glove,
         motion=im.motion, detector=HandDetector(im.ssga1, np.random.default_rng()),
