@@ -119,7 +119,7 @@ def _render_view(world: Any, eye: Sequence[float], target: Sequence[float]) -> n
     with world.lock:
         world.sync()
         view = pb.computeViewMatrix(list(eye), list(target), [0.0, 0.0, 1.0])
-        proj = pb.computeProjectionMatrixFOV(50.0, 320 / 240, 0.05, 10.0)
+        proj = pb.computeProjectionMatrixFOV(38.0, 320 / 240, 0.05, 10.0)
         _w, _h, rgba, _d, _s = pb.getCameraImage(
             320, 240, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=world.client
         )
@@ -257,7 +257,11 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
             record.pop("_capture", None)
             record.pop("_learned", None)
             progress.update(i + 1, f"{kind}: unit {record['unit']}")
-        # Strips of the paper's cases 1 and 2: the robot shows its imitation once more, filmed.
+        # Strips of the paper's cases 1 and 2: the robot shows its imitation once more, filmed
+        # from where the person stood (who steps away so as not to hide the robot).
+        for person in people:
+            person.remove()
+        people.clear()
         for strip in strips.values():
             strip["robot"] = _film_display(coordinator, world, strip["learned"].trajectory)
     except KeyboardInterrupt:
@@ -350,20 +354,29 @@ def _episode(
 
 
 def _film_display(coordinator: Any, world: Any, trajectory: np.ndarray) -> list[np.ndarray]:
-    """Four snapshots of the arm going through ``trajectory``, from in front of the robot."""
+    """The arm going through ``trajectory``, filmed from in front of the robot as its hand
+    passes each configuration (the paper's Figs 10-11 (5)-(8))."""
     from hubotd.daemon import MoveJoints
     from hubotd.imitation import ARM_JOINTS
 
     daemon = coordinator.daemon
     x, y, yaw = world.base_pose()
-    eye = [x + 1.6 * math.cos(yaw), y + 1.6 * math.sin(yaw), 1.2]
-    target = [x, y, 0.95]
+    # In front of the robot, a little to its right, at a person's eye height, looking at the
+    # right shoulder.
+    view = yaw - 0.25
+    eye = [x + 1.3 * math.cos(view), y + 1.3 * math.sin(view), 1.25]
+    shoulder = [x + 0.19 * math.sin(yaw), y - 0.19 * math.cos(yaw), 0.95]
     shots = []
     waypoints = tuple(dict(zip(ARM_JOINTS, map(float, q), strict=True)) for q in trajectory)
     daemon.submit(MoveJoints(waypoints))
-    for _ in range(4):
-        coordinator.waiter.wait_until(lambda: False, 0.6)
-        shots.append(_render_view(world, eye, target))
+    for q in trajectory:
+
+        def near(q: np.ndarray = q) -> bool:
+            now = np.array([daemon.positions.get(n, 0.0) for n in ARM_JOINTS])
+            return bool(np.all(np.abs(now - q) < 0.08))
+
+        coordinator.waiter.wait_until(near, 5.0)
+        shots.append(_render_view(world, eye, shoulder))
     daemon.submit(MoveJoints((dict.fromkeys(ARM_JOINTS, 0.0),)))
     coordinator.waiter.wait_until(lambda: False, 3.0)
     return shots

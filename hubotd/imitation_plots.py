@@ -59,8 +59,14 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
             ax.plot(h[:, 1], h[:, 2], "o-", ms=3, label="person's hand (mapped)")
             ax.plot(b[:, 1], b[:, 2], "-", lw=2, label="robot's hand")
             ax.plot(h[0, 1], h[0, 2], "k^", ms=6)
-            ax.invert_xaxis()  # seen from in front of the robot: its right (−y) on the right
+            # One square window around both paths, the same scale on both axes.
+            both = np.vstack([h[:, 1:], b[:, 1:]])
+            mid = 0.5 * (both.min(axis=0) + both.max(axis=0))
+            half = 0.6 * max(float(np.ptp(both, axis=0).max()), 0.02)
+            ax.set_xlim(mid[0] + half, mid[0] - half)  # seen from in front: its right (−y) right
+            ax.set_ylim(mid[1] - half, mid[1] + half)
             ax.set_aspect("equal")
+            ax.tick_params(labelsize=7)
             err = r.get("imitation_error")
             ax.set_title(f"{kind}\nimitation error {err:.2f}" if err is not None else kind,
                          fontsize=9)  # fmt: skip
