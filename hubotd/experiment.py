@@ -77,7 +77,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     h = commands.add_parser(
         "handover",
         help="hand-to-hand learning with a synthetic person (seed 2005 §3, Figs 7-15)",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
     )
     h.add_argument("--trials", type=int, default=300, metavar="N", help="trials (default 300)")
     h.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")

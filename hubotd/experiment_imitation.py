@@ -70,7 +70,7 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = commands.add_parser(
         "imitation",
         help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-11)",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
     )
     p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
