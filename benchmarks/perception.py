@@ -176,6 +176,55 @@ def num(value: float) -> float | None:
     return round(value, 3) if math.isfinite(value) else None
 
 
+def time_gesture_memory(repeats: int) -> dict[str, object]:
+    """SNN + gesture SOM per gesture (T = 40 frames): recognition (no learning) and learning
+    (eq. 8 on, one SOM update), against the SNN alone; and SSGA-2's plan for the imitation."""
+    from hubotd.planning.kinematics import arm
+    from hubotd.planning.ssga2 import ImageToWorkspace, ImitationGA, SSGA2Params, imitation_targets
+    from knowledge.gesture_som import GestureMap, GestureSOMParams, pulse_summary
+    from knowledge.snn import SNNParams, SpikingNetwork
+    from sim_backend.people import GESTURES, gesture_offsets
+
+    rng = np.random.default_rng(0)
+    snn = SpikingNetwork(SNNParams())
+    som_params = GestureSOMParams()
+    som = GestureMap.random(som_params, rng)
+    paths = []
+    for k in range(8 * max(1, repeats)):
+        off = gesture_offsets(GESTURES[k % 4], np.linspace(0.0, 1.0, 40), 0.25)
+        paths.append(np.column_stack([80 - 260 * off[:, 0], 60 - 260 * off[:, 1]]))
+    learn_ms, recognise_ms, snn_ms = [], [], []
+    for path in paths:
+        t0 = time.perf_counter()
+        snn.reset()
+        som.update(pulse_summary(snn.run(path, learn=True), som_params.time_bins))
+        learn_ms.append(1e3 * (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        snn.reset()
+        som.winner(pulse_summary(snn.run(path, learn=False), som_params.time_bins))
+        recognise_ms.append(1e3 * (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        snn.reset()
+        snn.run(path, learn=False)
+        snn_ms.append(1e3 * (time.perf_counter() - t0))
+    chain = arm("r")
+    ga = ImitationGA(SSGA2Params(), chain.positions, np.column_stack([chain.lower, chain.upper]),
+                     rng)  # fmt: skip
+    plan_ms = []
+    for path in paths[:4]:
+        targets = imitation_targets(path, ImageToWorkspace(), SSGA2Params().configurations)
+        t0 = time.perf_counter()
+        ga.plan(np.zeros(4), targets)
+        plan_ms.append(1e3 * (time.perf_counter() - t0))
+    return {
+        "snn_som_learn_ms_per_gesture": round(statistics.median(learn_ms), 3),
+        "snn_som_recognise_ms_per_gesture": round(statistics.median(recognise_ms), 3),
+        "snn_alone_ms_per_gesture": round(statistics.median(snn_ms), 3),
+        "ssga2_plan_ms": round(statistics.median(plan_ms), 2),
+        "gesture_frames": 40,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="passes over the frames")
@@ -218,6 +267,7 @@ def main() -> None:
             "evaluations_per_image": SSGA1Params().evaluations_per_image,
         }
     )
+    result.update(time_gesture_memory(repeats))
     ms_small, ms_large = result["ssga1_ms_160x120"], result["ssga1_ms_640x480"]
     assert isinstance(ms_small, float) and isinstance(ms_large, float)
     result["goals"] = {
@@ -244,6 +294,12 @@ def main() -> None:
                 cell += f" / {result[f'{second}_{tag(size)}']}"
             cells.append(cell)
         print(f"{label:<34}{cells[0]:>18}{cells[1]:>18}")
+    print(
+        f"SNN + SOM per gesture of 40 frames: learn {result['snn_som_learn_ms_per_gesture']} ms, "
+        f"recognise {result['snn_som_recognise_ms_per_gesture']} ms "
+        f"(SNN alone {result['snn_alone_ms_per_gesture']} ms); SSGA-2 plan "
+        f"{result['ssga2_plan_ms']} ms"
+    )
     print(json.dumps(result))
 
 
