@@ -36,6 +36,9 @@ from knowledge.store import KnowledgeStore, KnowledgeStoreError
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only with --sim
     from sim_backend.robot import EmulatedRobot
 
+# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
+
 log = logging.getLogger("hubotd")
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from knowledge.params import FloatArray
-from knowledge.som import geometric_schedule
+from knowledge.som import GridMap
 
 IntArray = NDArray[np.int64]
 
@@ -138,7 +138,7 @@ class GestureSOMParams:
         return self.time_bins * self.neurons
 
 
-class GestureMap:
+class GestureMap(GridMap):
     """Kohonen map on a 2-D grid of units over unit-length pulse summaries."""
 
     def __init__(self, params: GestureSOMParams, reference: FloatArray, updates: int = 0) -> None:
@@ -152,14 +152,8 @@ class GestureMap:
             raise ValueError("gesture SOM reference vectors: expected finite values")
         if updates < 0:
             raise ValueError(f"gesture SOM updates {updates}: must be >= 0")
-        self.params = params
-        self.reference = ref
-        self.updates = updates
-        self.grid: IntArray = np.stack(
-            np.unravel_index(np.arange(params.units), params.grid_shape), axis=1
-        ).astype(np.int64)
-        diff = self.grid[:, None, :] - self.grid[None, :, :]
-        self._grid_sq_dist: FloatArray = np.sum(diff * diff, axis=2).astype(np.float64)
+        self._init_grid(params, ref, updates)
+        self.params: GestureSOMParams = params
 
     @classmethod
     def random(cls, params: GestureSOMParams, rng: np.random.Generator) -> GestureMap:
@@ -170,13 +164,6 @@ class GestureMap:
 
     # ------------------------------------------------------------------ state
 
-    def to_arrays(self) -> dict[str, NDArray[np.generic]]:
-        """The whole learned state: ``reference`` (units, inputs) and ``updates`` (a 0-d int)."""
-        return {
-            "reference": self.reference.copy(),
-            "updates": np.array(self.updates, dtype=np.int64),
-        }
-
     @classmethod
     def from_arrays(
         cls, params: GestureSOMParams, arrays: dict[str, NDArray[np.generic]]
@@ -186,26 +173,6 @@ class GestureMap:
             np.asarray(arrays["reference"], dtype=np.float64),
             int(np.asarray(arrays["updates"]).item()),
         )
-
-    # ------------------------------------------------------------------ schedules
-
-    def learning_rate(self, t: int | None = None) -> float:
-        """ξ at update ``t`` (default: the next update)."""
-        p = self.params
-        t = self.updates if t is None else t
-        return geometric_schedule(p.learning_rate_start, p.learning_rate_end, t, p.decay_updates)
-
-    def neighbourhood_width(self, t: int | None = None) -> float:
-        """σ of the Gaussian neighbourhood at update ``t``, in grid steps."""
-        p = self.params
-        t = self.updates if t is None else t
-        return geometric_schedule(p.neighbourhood_start, p.neighbourhood_end, t, p.decay_updates)
-
-    def neighbourhood(self, winner: int, width: float | None = None) -> FloatArray:
-        """h_ki for every unit i around ``winner`` k on the grid (1 at the winner)."""
-        sigma = self.neighbourhood_width() if width is None else width
-        h: FloatArray = np.exp(-self._grid_sq_dist[winner] / (2.0 * sigma * sigma))
-        return h
 
     # ------------------------------------------------------------------ selection
 

@@ -20,6 +20,8 @@ from 1. The whole state is two arrays (:meth:`SelfOrganizingMap.to_arrays`) for 
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -38,57 +40,55 @@ def geometric_schedule(start: float, end: float, t: int, span: int) -> float:
     return float(start * (end / start) ** frac)
 
 
-class SelfOrganizingMap:
-    """Kohonen map on a 3-D grid of units with 3-D reference vectors (targets in metres)."""
+class ScheduleParams(Protocol):
+    """What a grid map's parameters give its schedules."""
 
-    def __init__(
-        self,
-        params: SOMParams,
-        reference: FloatArray,
-        updates: int = 0,
-    ) -> None:
-        reference = np.array(reference, dtype=np.float64)
-        if reference.shape != (params.units, 3):
-            raise ValueError(
-                f"SOM reference vectors: shape {reference.shape}, expected ({params.units}, 3)"
-            )
-        if updates < 0:
-            raise ValueError(f"SOM updates {updates}: must be >= 0")
+    @property
+    def grid_shape(self) -> tuple[int, ...]: ...
+    @property
+    def learning_rate_start(self) -> float: ...
+    @property
+    def learning_rate_end(self) -> float: ...
+    @property
+    def neighbourhood_start(self) -> float: ...
+    @property
+    def neighbourhood_end(self) -> float: ...
+    @property
+    def decay_updates(self) -> int: ...
+
+
+class GridMap:
+    """What every Kohonen map here shares: units on an integer grid, reference vectors, the
+    update count that drives the schedules, and the Gaussian neighbourhood on the grid.
+
+    Subclasses check their reference vectors' shape, then call :meth:`_init_grid`.
+    """
+
+    params: ScheduleParams
+    reference: FloatArray
+    updates: int
+
+    def _init_grid(self, params: ScheduleParams, reference: FloatArray, updates: int) -> None:
         self.params = params
         self.reference = reference
         self.updates = updates
-        # (units, 3) integer grid coordinates of each unit, C order.
+        # (units, d) integer grid coordinates of each unit, C order.
+        units = int(np.prod(params.grid_shape))
         self.grid: IntArray = np.stack(
-            np.unravel_index(np.arange(params.units), params.grid_shape), axis=1
+            np.unravel_index(np.arange(units), params.grid_shape), axis=1
         ).astype(np.int64)
         diff = self.grid[:, None, :] - self.grid[None, :, :]
         self._grid_sq_dist: FloatArray = np.sum(diff * diff, axis=2).astype(np.float64)
         self._grid_cheb: IntArray = np.max(np.abs(diff), axis=2)
 
-    @classmethod
-    def random(cls, params: SOMParams, rng: np.random.Generator) -> SelfOrganizingMap:
-        """Reference vectors drawn uniformly in ``params.init_box`` (the paper's Fig. 7)."""
-        lo, hi = params.init_box.lower_array, params.init_box.upper_array
-        return cls(params, rng.uniform(lo, hi, size=(params.units, 3)))
-
     # ------------------------------------------------------------------ state
 
     def to_arrays(self) -> dict[str, NDArray[np.generic]]:
-        """The whole learned state: ``reference`` (units, 3) and ``updates`` (a 0-d int)."""
+        """The whole learned state: ``reference`` (units, inputs) and ``updates`` (a 0-d int)."""
         return {
             "reference": self.reference.copy(),
             "updates": np.array(self.updates, dtype=np.int64),
         }
-
-    @classmethod
-    def from_arrays(
-        cls, params: SOMParams, arrays: dict[str, NDArray[np.generic]]
-    ) -> SelfOrganizingMap:
-        return cls(
-            params,
-            np.asarray(arrays["reference"], dtype=np.float64),
-            int(np.asarray(arrays["updates"]).item()),
-        )
 
     # ------------------------------------------------------------------ schedules
 
@@ -109,6 +109,44 @@ class SelfOrganizingMap:
         sigma = self.neighbourhood_width() if width is None else width
         h: FloatArray = np.exp(-self._grid_sq_dist[winner] / (2.0 * sigma * sigma))
         return h
+
+
+class SelfOrganizingMap(GridMap):
+    """Kohonen map on a 3-D grid of units with 3-D reference vectors (targets in metres)."""
+
+    def __init__(
+        self,
+        params: SOMParams,
+        reference: FloatArray,
+        updates: int = 0,
+    ) -> None:
+        reference = np.array(reference, dtype=np.float64)
+        if reference.shape != (params.units, 3):
+            raise ValueError(
+                f"SOM reference vectors: shape {reference.shape}, expected ({params.units}, 3)"
+            )
+        if updates < 0:
+            raise ValueError(f"SOM updates {updates}: must be >= 0")
+        self._init_grid(params, reference, updates)
+        self.params: SOMParams = params
+
+    @classmethod
+    def random(cls, params: SOMParams, rng: np.random.Generator) -> SelfOrganizingMap:
+        """Reference vectors drawn uniformly in ``params.init_box`` (the paper's Fig. 7)."""
+        lo, hi = params.init_box.lower_array, params.init_box.upper_array
+        return cls(params, rng.uniform(lo, hi, size=(params.units, 3)))
+
+    # ------------------------------------------------------------------ state
+
+    @classmethod
+    def from_arrays(
+        cls, params: SOMParams, arrays: dict[str, NDArray[np.generic]]
+    ) -> SelfOrganizingMap:
+        return cls(
+            params,
+            np.asarray(arrays["reference"], dtype=np.float64),
+            int(np.asarray(arrays["updates"]).item()),
+        )
 
     # ------------------------------------------------------------------ eq. 3–5
 

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hubotd.planning.steady_state import breed
 from knowledge.fsvf import StateValueFunction
 from knowledge.params import FloatArray
 
@@ -295,28 +296,11 @@ class InteractiveGA:
     def _step(self, k: int) -> None:
         """One steady-state step: delete the k least fit, breed k children, insert them."""
         p = self.params
-        order = np.argsort(self.fitness, kind="stable")
-        worst = order[-k:]  # order[0] is the best: k < population keeps it
-        survivors = order[:-k]
-        parents = survivors[self.rng.integers(survivors.size, size=k)]
-        best = self.population[order[0]]
-
-        # Elite crossover: each configuration (its n joints together) from the best with the
-        # crossover rate, else the parent's.
-        take = self.rng.random((k, p.configurations, 1)) < p.crossover_rate
-        children = np.where(take, best[None], self.population[parents])
-
-        # Adaptive mutation (eq. 12), scaled by the parent's place between f_min and f_max.
-        f = self.fitness[survivors]
-        f_min, f_max = float(f.min()), float(f.max())
-        spread = f_max - f_min
-        relative = (self.fitness[parents] - f_min) / spread if spread > 0.0 else np.zeros(k)
-        sigma = self._alpha[None, :] * relative[:, None] + self._beta[None, :]  # (k, n)
-        step = sigma[:, None, :] * self.rng.standard_normal(children.shape)
-        if p.mutation_rate < 1.0:
-            step *= self.rng.random(children.shape) < p.mutation_rate
-        children = self._clip(children + step)
-
+        worst, children = breed(
+            self.population, self.fitness, k, crossover_rate=p.crossover_rate,
+            mutation_rate=p.mutation_rate, alpha=self._alpha, beta=self._beta, rng=self.rng,
+        )  # fmt: skip
+        children = self._clip(children)
         self.population[worst] = children
         self.fitness[worst] = self.evaluate(children).fitness
         self.evaluations += k
