@@ -34,8 +34,8 @@ import time
 from drivers.base import ControlMode, JointConfig, JointLimits
 from drivers.cansimple import ODriveBus
 from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from hubotd.control_loop import FixedRateTimer
-from hubotd.daemon import Daemon, MoveJoints, SetTwist
+from hubotd.service.control_loop import FixedRateTimer
+from hubotd.service.daemon import Daemon, MoveJoints, SetTwist
 from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
 
 

@@ -10,8 +10,9 @@ near it through a radial basis function, and each neuron fires or not::
     p_i(t)     = 1 if h_i(t) ≥ θ else 0                                             (6)
     h_i^ext(t) = exp(−‖c_i − G(t)‖² / σ²)                                           (7)
 
-Eq. 6 is printed with ``h_i^ref(t) ≥ θ_i``; as DESIGN.md §7 says, a neuron fires on its internal
-potential ``h_i`` (the refractoriness is never positive, so the printed test could never fire).
+Eq. 6 is printed with ``h_i^ref(t) ≥ θ_i``; as docs/design.md §10 says, a neuron fires on its
+internal potential ``h_i`` (the refractoriness is never positive, so the printed test could never
+fire).
 Eq. 7 divides by ``σ²``, not ``2σ²``: kept as printed. A frame with no hand detected has
 ``h^ext = 0`` everywhere, so the state only decays.
 

@@ -5,8 +5,8 @@ reference vector in the hand-target space (metres, robot base frame). A target s
 whose reference vector is nearest (eq. 3–4); that unit's fuzzy state-value function and stored
 best trajectory are used for the trial, and afterwards the map learns the target (eq. 5).
 
-Eq. 5 is printed with the norm ``‖q − c_i‖``; as DESIGN.md §7 says, the update is the usual
-Kohonen step on the vector difference::
+Eq. 5 is printed with the norm ``‖q − c_i‖``; as docs/design.md §10 says, the update is the
+usual Kohonen step on the vector difference::
 
     c_i ← c_i + ξ(t) · h_ki(t) · (q − c_i),   h_ki = exp(−‖g_k − g_i‖² / (2 σ(t)²))
 

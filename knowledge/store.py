@@ -1,4 +1,4 @@
-"""The knowledge database: everything the robot learned, in one SQLite file (DESIGN.md §4.4).
+"""The knowledge database: everything the robot learned, in one SQLite file (docs/design.md §9).
 
 :class:`KnowledgeStore` keeps the SOM, one fuzzy state-value function and one best trajectory per
 SOM unit, every trial and every human evaluation, the imitation learning's gesture memory (the

@@ -1,4 +1,4 @@
-"""The emulated Hubot: every motor controller of DESIGN.md §2 on its bus, behind a chosen link.
+"""The emulated Hubot: each motor controller of docs/design.md §2 on its bus, behind a chosen link.
 
 This is the hardware a daemon sees when it runs against the twin: twelve XM430-W350 servos on
 the Dynamixel bus ``dxl`` and two ODrive axes on the CAN bus ``can``, each answering its real
@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # pybullet prints to stdout when imported: only load it when 
 
 log = logging.getLogger(__name__)
 
-#: Dynamixel ids of DESIGN.md §2 (bus ``dxl``).
+#: Dynamixel ids of docs/design.md §2 (bus ``dxl``).
 HUBOT_SERVOS: dict[str, int] = {
     "r_shoulder_pitch": 1,
     "r_shoulder_roll": 2,
@@ -63,7 +63,7 @@ HUBOT_SERVOS: dict[str, int] = {
     "r_gripper": 11,
     "l_gripper": 12,
 }
-#: CANSimple node ids of DESIGN.md §2 (bus ``can``).
+#: CANSimple node ids of docs/design.md §2 (bus ``can``).
 HUBOT_WHEELS: dict[str, int] = {"wheel_left": 0, "wheel_right": 1}
 
 #: The wheel motors of the simple model: hub motors on ODrives reach ~30 rad/s (2.4 m/s on a

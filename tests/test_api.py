@@ -20,9 +20,9 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hubotd.zenoh_config import loopback_config
+from hubotd.api.session import loopback_config
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")

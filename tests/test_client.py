@@ -21,10 +21,12 @@ from typing import Any
 import pytest
 import zenoh
 
-from hubotd import api, client
-from hubotd.zenoh_config import loopback_config
+from hubotd.api import payloads as api
+from hubotd.api.session import loopback_config
+from hubotd.cli.hubot import build_parser, connection, evaluate
+from hubotd.cli.hubot.status import Snapshot, render
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
@@ -136,7 +138,7 @@ def test_status_json_has_the_expected_keys(robot: Robot) -> None:
     s = status(robot)
     assert s["schema"] == 1 and s["robot_id"] == "cli1" and s["alive"] is True
     assert s["endpoints"] == [robot.endpoint]
-    assert s["state"] == "running" and s["mode"] in client.MODES
+    assert s["state"] == "running" and s["mode"] in api.MODES
     assert set(s) >= {"loop", "faults", "stopped_parts", "buses", "joints", "joints_t"}
     assert set(s["loop"]) >= {"rate_hz", "target_hz", "overruns", "cycles", "max_cycle_ms"}
     assert len(s["joints"]) == 14
@@ -303,12 +305,18 @@ def test_watch_exits_3_when_the_daemon_goes(tmp_path: Path) -> None:
 
 
 def test_client_speaks_the_daemons_schema_and_modes() -> None:
-    assert client.SCHEMA == api.SCHEMA
-    assert client.MODES == api.MODES
+    # The client takes SCHEMA and MODES from hubotd.api.payloads; this checks that it uses them:
+    # it reads the daemon's schema and no other, and writes it; ``mode`` takes the daemon's modes.
+    assert connection.decode(api.encode({"ok": True}), "x") == {"schema": api.SCHEMA, "ok": True}
+    with pytest.raises(connection.DaemonError, match="speaks schema"):
+        connection.decode(json.dumps({"schema": api.SCHEMA + 1}).encode(), "x")
+    assert Snapshot("r1", [], {}, {}).as_json()["schema"] == api.SCHEMA
+    parser = build_parser()
+    assert [parser.parse_args(["mode", m]).name for m in api.MODES] == list(api.MODES)
 
 
 def test_render_puts_faults_in_words() -> None:
-    snap = client.Snapshot(
+    snap = Snapshot(
         robot_id="r1",
         endpoints=["tcp/127.0.0.1:7447"],
         health={
@@ -332,7 +340,7 @@ def test_render_puts_faults_in_words() -> None:
             },
         },
     )  # fmt: skip
-    screen = client.render(snap)
+    screen = render(snap)
     assert "r_elbow: no response for 5 consecutive reads" in screen
     assert "stopped parts: right_arm" in screen and "dxl active: timeouts=7" in screen
     elbow = next(line for line in screen.splitlines() if line.startswith("r_elbow "))
@@ -342,7 +350,7 @@ def test_render_puts_faults_in_words() -> None:
 
 
 def test_render_shows_the_base_and_the_trials() -> None:
-    snap = client.Snapshot(
+    snap = Snapshot(
         robot_id="r1",
         endpoints=["tcp/127.0.0.1:7447"],
         health={"schema": 1, "state": "running", "mode": "manual"},
@@ -352,7 +360,7 @@ def test_render_shows_the_base_and_the_trials() -> None:
         knowledge={"schema": 1, "ok": True, "trials": 4, "evaluations": 11,
                    "current_trial": 4, "awaiting": [4, 2]},
     )  # fmt: skip
-    screen = client.render(snap)
+    screen = render(snap)
     assert "base: x 0.250 m  y -0.500 m  yaw 90.0 deg  v 0.100 m/s  w 0.000 rad/s" in screen
     assert "trials: 4 started, 11 evaluations; trial 4 running, awaiting a score for round 2" in (
         screen
@@ -361,7 +369,7 @@ def test_render_shows_the_base_and_the_trials() -> None:
         "trials": 4, "evaluations": 11, "current_trial": 4, "awaiting": [4, 2]
     }  # fmt: skip
     snap.knowledge, snap.knowledge_note, snap.base = None, "knowledge/stats: no reply", None
-    screen = client.render(snap)
+    screen = render(snap)
     assert "trials: - (knowledge/stats: no reply)" in screen and "base: no odometry" in screen
     assert snap.as_json()["knowledge"] is None and snap.as_json()["base"] is None
 
@@ -370,24 +378,24 @@ def test_the_candidate_awaiting_a_score_follows_the_events() -> None:
     done: set[tuple[int, int]] = set()
     ev = {"schema": 1, "event": "candidate", "trial": 7, "h": 2, "H": 5, "unit": 3,
           "awaiting_score": True}  # fmt: skip
-    pending = client._follow(client.Candidate(7, 2), ev, done)  # from the stats, now with H
-    assert pending == client.Candidate(7, 2, 5, 3)
+    pending = evaluate._follow(evaluate.Candidate(7, 2), ev, done)  # from the stats, now with H
+    assert pending == evaluate.Candidate(7, 2, 5, 3)
     assert "trial 7, round 2/5 (SOM unit 3)" in pending.describe()
-    assert client._follow(pending, {"event": "scored", "trial": 7, "h": 2}, done) is None
-    assert client._follow(pending, {"event": "aborted", "trial": 7, "h": 2}, done) is None
-    assert client._follow(pending, {"event": "scored", "trial": 6, "h": 2}, done) == pending
+    assert evaluate._follow(pending, {"event": "scored", "trial": 7, "h": 2}, done) is None
+    assert evaluate._follow(pending, {"event": "aborted", "trial": 7, "h": 2}, done) is None
+    assert evaluate._follow(pending, {"event": "scored", "trial": 6, "h": 2}, done) == pending
     done.add((7, 2))
-    assert client._follow(None, ev, done) is None  # answered already: not again
-    assert client.candidate_of({**ev, "awaiting_score": False}) is None
-    assert client.candidate_of({**ev, "trial": "7"}) is None
-    assert client.describe_event({"event": "finished", "trial": 7, "best_score": 0}) == (
+    assert evaluate._follow(None, ev, done) is None  # answered already: not again
+    assert evaluate.candidate_of({**ev, "awaiting_score": False}) is None
+    assert evaluate.candidate_of({**ev, "trial": "7"}) is None
+    assert evaluate.describe_event({"event": "finished", "trial": 7, "best_score": 0}) == (
         "trial 7 finished: best score 0"
     )
     assert "(0.35, -0.25, 1.00) m, SOM unit 3" in str(
-        client.describe_event({"event": "started", "trial": 8, "unit": 3,
-                               "target": [0.35, -0.25, 1.0]})
+        evaluate.describe_event({"event": "started", "trial": 8, "unit": 3,
+                                 "target": [0.35, -0.25, 1.0]})
     )  # fmt: skip
-    assert client._refusal("eval: stale: trial 9 h 1 is not awaiting a score").startswith(
+    assert evaluate._refusal("eval: stale: trial 9 h 1 is not awaiting a score").startswith(
         "refused (stale trial): stale: trial 9"
     )
 
@@ -397,7 +405,7 @@ def test_keys_from_a_pipe_wait_for_their_candidate() -> None:
     try:
         os.write(write, b"3\n\nbogus\nq\n")
         os.close(write)
-        with client._Keys(read, tty=False) as keys:
+        with evaluate._Keys(read, tty=False) as keys:
             assert keys.next(False, 0.1) is None  # the 3 waits for a candidate
             assert keys.next(False, 0.1) is None
             assert keys.next(True, 0.1) == "3"

@@ -15,7 +15,8 @@ from drivers.base import ControlMode, JointConfig, LimitPolicy
 from drivers.cansimple import ODriveBus
 from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
 from drivers.errors import ConfigError
-from hubotd import config_cli
+from hubotd.api.session import DEFAULT_ENDPOINT
+from hubotd.cli.hubotd import check_config as config_cli
 from hubotd.config import (
     CONFIG_DIR,
     TWIN,
@@ -31,7 +32,6 @@ from hubotd.config import (
 )
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import parse_joints
-from hubotd.zenoh_config import DEFAULT_ENDPOINT
 from knowledge.params import FSVFParams, SOMParams, WorkspaceBox
 from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
 
@@ -227,7 +227,7 @@ def test_check_config_reports_every_problem_and_exits_2(
 
 
 def test_check_config_is_a_hubotd_subcommand_once_wired() -> None:
-    from hubotd import cli
+    from hubotd.cli import hubotd as cli
 
     parser = cli.build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hubotd.control_loop import FixedRateTimer
+from hubotd.service.control_loop import FixedRateTimer
 
 
 class FakeClock:

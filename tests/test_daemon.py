@@ -11,7 +11,7 @@ import pytest
 from drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
 from drivers.cansimple import ODriveBus
 from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from hubotd.daemon import Daemon, DaemonState, Estop, MoveJoints, Reset, SetTwist
+from hubotd.service.daemon import Daemon, DaemonState, Estop, MoveJoints, Reset, SetTwist
 from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault, build_robot
 
 PERIOD = 0.01

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hubotd.experiment import block_summary, scores_by_trial
+from hubotd.experiments.handover import block_summary, scores_by_trial
 from knowledge.store import EvaluationRecord, KnowledgeStore, TrialRecord
 
 FAST = ["--physics", "none", "--rate-hz", "50", "--quiet"]

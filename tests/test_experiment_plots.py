@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from hubotd.experiment_plots import (
+from hubotd.experiments.handover_plots import (
     goodness,
     grid_edges,
     plot_blocks,

@@ -16,11 +16,11 @@ from typing import Any
 
 import zenoh
 
-from hubotd.zenoh_config import loopback_config
+from hubotd.api.session import loopback_config
 from knowledge.params import SOMParams
 from knowledge.store import KnowledgeStore
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")

@@ -39,14 +39,14 @@ import numpy as np
 import pytest
 import zenoh
 
-from hubotd.handover import ARM_JOINTS
-from hubotd.zenoh_config import loopback_config
+from hubotd.api.session import loopback_config
+from hubotd.behaviours.handover import ARM_JOINTS
 from knowledge.fsvf import StateValueFunction
 from knowledge.params import FSVFParams, SOMParams
 from knowledge.som import SelfOrganizingMap
 from knowledge.store import KnowledgeStore
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")

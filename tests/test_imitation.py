@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hubotd.imitation import GestureMemory, dtw_distance, imitation_error
+from hubotd.behaviours.imitation import GestureMemory, dtw_distance, imitation_error
 from knowledge.store import KnowledgeStore
 from sim_backend.people import GESTURES, gesture_offsets
 
@@ -113,7 +113,7 @@ WRITER = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from hubotd.imitation import GestureMemory
+    from hubotd.behaviours.imitation import GestureMemory
     from knowledge.store import KnowledgeStore
     from sim_backend.people import GESTURES, gesture_offsets
 

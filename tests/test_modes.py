@@ -7,7 +7,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from hubotd.modes import Mode, ModeMachine, TransitionTable
+from hubotd.behaviours.modes import Mode, ModeMachine, TransitionTable
 
 
 def test_found_human_goes_to_interaction_or_imitation_by_the_probabilities() -> None:

@@ -23,11 +23,11 @@ import pytest
 import serial
 import zenoh
 
-from hubotd.zenoh_config import loopback_config
+from hubotd.api.session import loopback_config
 from protocol import dynamixel as dx
 from protocol.control_table import XM430_W350
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 BIN = Path(sys.executable).parent

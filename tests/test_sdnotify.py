@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from hubotd.sdnotify import SystemdNotifier
+from hubotd.service.sdnotify import SystemdNotifier
 
 VARIABLES = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
 
@@ -155,7 +155,7 @@ def test_a_missing_socket_is_logged_at_debug_and_never_raises(
 ) -> None:
     monkeypatch.setenv("NOTIFY_SOCKET", str(tmp_path / "gone"))
     notifier = SystemdNotifier()
-    with caplog.at_level(logging.DEBUG, logger="hubotd.sdnotify"):
+    with caplog.at_level(logging.DEBUG, logger="hubotd.service.sdnotify"):
         assert notifier.ready() is False
         assert notifier.watchdog() is False
     assert [r.levelno for r in caplog.records] == [logging.DEBUG, logging.DEBUG]

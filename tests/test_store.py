@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hubotd import knowledge_cli
+from hubotd.cli.hubotd import knowledge as knowledge_cli
 from knowledge.fsvf import StateValueFunction
 from knowledge.migrations import APPLICATION_ID, MIGRATIONS, SCHEMA_VERSION, Migration
 from knowledge.params import FSVFParams, SOMParams

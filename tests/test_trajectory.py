@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hubotd.trajectory import (
+from hubotd.service.trajectory import (
     JointLimits,
     JointTrajectory,
     TrajectoryExecutor,

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hubotd.sim_camera import ZenohCameraSource
+from hubotd.api.camera import ZenohCameraSource
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
 
@@ -84,7 +84,7 @@ def test_bad_camera_size_is_a_usage_error(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("robot_id", ["", "a/b", "x*"])
 def test_robot_ids_that_would_break_the_key_space_are_refused(robot_id: str) -> None:
-    from hubotd.sim_camera import camera_key
+    from hubotd.api.camera import camera_key
 
     with pytest.raises(ValueError, match="robot id"):
         camera_key(robot_id)

@@ -8,7 +8,7 @@ import threading
 
 import zenoh
 
-from hubotd.zenoh_config import loopback_config
+from hubotd.api.session import loopback_config
 
 
 def free_port() -> int:

@@ -27,10 +27,10 @@ from typing import Any
 import pytest
 import zenoh
 
+from hubotd.api.session import loopback_config
 from hubotd.config import CONFIG_DIR, ConfigFileError, load_config
-from hubotd.zenoh_config import loopback_config
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")

@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- Hubot: the partner robot of hubotd (DESIGN.md §2). The single source of geometry, limits
+<!-- Hubot: the partner robot of hubotd (docs/design.md §2). The single source of geometry, limits
      and masses: the PyBullet twin loads it, and the planners' numpy kinematics are parsed from it.
      Frames follow REP-103 (x forward, y left, z up; metres, radians). base_link is on the floor
      under the robot's centre. With every joint at 0 the arms hang straight down and the head

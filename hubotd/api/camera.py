@@ -5,7 +5,7 @@ The twin renders its head camera at a fixed rate and puts each frame, JPEG or PN
 "height": h, "format": f}`` (UTF-8 JSON). A daemon in another process subscribes with
 :class:`ZenohCameraSource`, which feeds the frames to the same :class:`EncodedFrameSource` a real
 transport would, so perception code reads them through the ordinary camera-source interface.
-Sessions come from :func:`hubotd.zenoh_config.loopback_config`: multicast and gossip off.
+Sessions come from :func:`hubotd.api.session.loopback_config`: multicast and gossip off.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from typing import Any
 
 import zenoh
 
+from hubotd.api.session import loopback_config
 from hubotd.perception.sources import EncodedFrameSource, encode_frame
-from hubotd.zenoh_config import loopback_config
 from sim_backend.camera import HeadCamera
 
 log = logging.getLogger(__name__)

@@ -5,14 +5,14 @@
   tracking — and, once the whole head sweep has found nothing, turn the base; a person is found
   when the glove is seen near the image centre.
 - **imitative learning**: stop in front of the person, detect the hand over T frames (SSGA-1),
-  learn the gesture (SNN, gesture SOM, SSGA-2; :class:`hubotd.imitation.GestureMemory`) and
-  display the imitation on the arm.
+  learn the gesture (SNN, gesture SOM, SSGA-2;
+  :class:`hubotd.behaviours.imitation.GestureMemory`) and display the imitation on the arm.
 - **interaction with the human**: detect the hand over T frames, recognise the gesture, and
   replay the behaviour stored for it.
 
 :class:`ModeMachine` picks the next mode when one ends. Everything moves through the daemon's
-command queue, and time passes through a :class:`hubotd.handover.Waiter`: the wall clock when
-the daemon runs its own loop, the daemon's cycles in lockstep experiments — the same code both
+command queue, and time passes through a :class:`hubotd.behaviours.handover.Waiter`: the wall clock
+when the daemon runs its own loop, the daemon's cycles in lockstep experiments — the same code both
 ways. ``on_phase`` lets an experiment script its simulated person at each phase's start.
 """
 
@@ -27,15 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from hubotd.daemon import Brake, Daemon, DaemonState, MoveJoints, SetTwist
-from hubotd.handover import Waiter
-from hubotd.imitation import ARM_JOINTS, GestureMemory, LearnedGesture, Recognition
-from hubotd.modes import Mode, ModeMachine
+from hubotd.behaviours.handover import Waiter
+from hubotd.behaviours.imitation import ARM_JOINTS, GestureMemory, LearnedGesture, Recognition
+from hubotd.behaviours.modes import Mode, ModeMachine
 from hubotd.perception.glove import GloveParams, glove_mask
 from hubotd.perception.motion import MotionParams, extract_motion
 from hubotd.perception.sources import CameraSource
 from hubotd.perception.ssga1 import HandDetector
 from hubotd.planning.kinematics import arm
+from hubotd.service.daemon import Brake, Daemon, DaemonState, MoveJoints, SetTwist
 
 log = logging.getLogger(__name__)
 

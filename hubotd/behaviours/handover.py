@@ -6,10 +6,10 @@ One trial per handover target::
     GA    ← the unit's FSVF and stored best trajectory            (eq. 10)
     repeat h = 1..H:
         candidate = GA after T internal evaluations               (eq. 11-12)
-        display it: the right arm moves through its configurations, then back
+        display it: the right arm moves through its configurations and holds the last
         wait for the person's score S (0 = excellent .. 9)        (the `eval` queryable)
         FSVF update at the candidate's hand path                  (eq. 9)
-        the score and the FSVF are stored in one transaction
+        the score and the FSVF are stored in one transaction, then the arm goes back
     until S = 0 or h = H
     store the trial's best trajectory for the unit, train the SOM (eq. 5), one transaction
 
@@ -32,9 +32,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hubotd.daemon import Daemon, DaemonState, MoveJoints
 from hubotd.planning.iga import IGAParams, InteractiveGA
 from hubotd.planning.kinematics import KinematicChain, arm
+from hubotd.service.daemon import Daemon, DaemonState, MoveJoints
 from knowledge.fsvf import StateValueFunction
 from knowledge.params import FSVFParams, SOMParams, TrialParams
 from knowledge.som import SelfOrganizingMap

@@ -1,6 +1,6 @@
 """Trajectory execution: waypoints time-parameterised within joint limits, and base twists.
 
-A planned trajectory is a list of intermediate configurations (DESIGN.md §7: the IGA's six
+A planned trajectory is a list of intermediate configurations (docs/design.md §10: the IGA's six
 configurations of four arm joints, SSGA-2's four). :class:`JointTrajectory` turns them into a
 function of time that the control loop samples once per period; :class:`TrajectoryExecutor` holds
 the one that is running and lets it be pre-empted (a new trajectory, an e-stop, a mode change)

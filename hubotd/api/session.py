@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-#: Where the daemon listens by default (DESIGN.md §4.1).
+#: Where the daemon listens by default (docs/design.md §5).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 

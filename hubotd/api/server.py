@@ -1,6 +1,6 @@
 """The daemon's Zenoh API: state out, commands in, all under ``hubot/<robot_id>/``.
 
-Keys (DESIGN.md §4.3; payloads in ``docs/api.md``):
+Keys (``docs/design.md`` §8; payloads in ``docs/api.md``):
 
 - publications: ``state/joints`` (decimated from the control loop, default 50 Hz),
   ``state/base``, ``state/health`` (1 Hz), ``state/mode`` (on change);
@@ -11,15 +11,15 @@ Keys (DESIGN.md §4.3; payloads in ``docs/api.md``):
 - liveliness token ``alive``.
 
 Payloads are UTF-8 JSON objects with ``"schema": 1``, validated on receipt; a bad payload gets a
-``reply_err`` naming the field and what was expected, and changes nothing. Callbacks only
-validate and queue (the daemon's bounded command queue): nothing touches a bus off the control
-loop's thread, and nothing on the network blocks the loop — publishing uses congestion control
-DROP. Declared keys are exact, never wildcards, so an access-control policy applies as written.
+``reply_err`` naming the field and what was expected, and changes nothing. Callbacks validate
+and queue (the daemon's bounded command queue; ``eval`` then waits, up to 5 s, until the score is
+committed): nothing touches a bus off the control loop's thread, and nothing on the network
+blocks the loop — publishing uses congestion control DROP. Declared keys are exact, never
+wildcards, so an access-control policy applies as written.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import queue
@@ -30,58 +30,13 @@ from typing import Any
 import zenoh
 
 from drivers.base import ControlMode
-from hubotd.daemon import Brake, Daemon, Estop, MoveJoints, Reset, SetTwist
+from hubotd.api.payloads import MODES, PayloadError, decode, encode, number
+from hubotd.service.daemon import Brake, Daemon, Estop, MoveJoints, Reset, SetTwist
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 log = logging.getLogger(__name__)
-
-SCHEMA = 1
-MODES = ("manual", "search", "interaction", "imitation")
-
-
-class PayloadError(ValueError):
-    """A payload that is not what the key expects; the message is the reply."""
-
-
-def encode(obj: Mapping[str, Any]) -> bytes:
-    return json.dumps({"schema": SCHEMA, **obj}, separators=(",", ":")).encode()
-
-
-def decode(
-    raw: bytes, *, required: tuple[str, ...] = (), allowed: tuple[str, ...] | None = None
-) -> dict[str, Any]:
-    """The JSON object of a payload; raises :class:`PayloadError` naming what is wrong."""
-    try:
-        obj = json.loads(raw.decode("utf-8")) if raw else {}
-    except UnicodeDecodeError:
-        raise PayloadError("payload is not UTF-8 text: expected a JSON object") from None
-    except json.JSONDecodeError as exc:
-        raise PayloadError(
-            f"payload is not JSON ({exc.msg} at {exc.pos}): expected an object"
-        ) from None
-    if not isinstance(obj, dict):
-        raise PayloadError(f"payload is a JSON {type(obj).__name__}: expected an object")
-    schema = obj.get("schema", SCHEMA)
-    if schema != SCHEMA:
-        raise PayloadError(f"schema {schema!r}: this daemon speaks schema {SCHEMA}")
-    missing = [k for k in required if k not in obj]
-    if missing:
-        raise PayloadError(f"missing field(s) {', '.join(missing)}")
-    if allowed is not None:
-        extra = sorted(set(obj) - {"schema", *allowed})
-        if extra:
-            expected = ", ".join(allowed) or "no fields"
-            raise PayloadError(f"unknown field(s) {', '.join(extra)}: expected {expected}")
-    return obj
-
-
-def _number(obj: Mapping[str, Any], key: str) -> float:
-    value = obj.get(key)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise PayloadError(f"field {key!r} = {value!r}: expected a finite number")
-    return float(value)
 
 
 class ZenohApi:
@@ -221,7 +176,7 @@ class ZenohApi:
                 raise PayloadError(f"unknown joint {name!r}; the joints are {', '.join(known)}")
             if known[name].mode is not ControlMode.POSITION:
                 raise PayloadError(f"joint {name} is velocity-controlled: use cmd/base")
-            parsed[name] = _number(goals, name)
+            parsed[name] = number(goals, name)
             lim = known[name].limits
             if not lim.position_min <= parsed[name] <= lim.position_max:
                 raise PayloadError(
@@ -241,7 +196,7 @@ class ZenohApi:
         target = obj.get("target")
         if not isinstance(target, list) or len(target) != 3:
             raise PayloadError(f"field 'target' = {target!r}: expected [x, y, z] in metres")
-        point = tuple(_number({f"target[{i}]": v}, f"target[{i}]") for i, v in enumerate(target))
+        point = tuple(number({f"target[{i}]": v}, f"target[{i}]") for i, v in enumerate(target))
         self._loop().submit_target(point)
         return {"target": list(point)}
 
@@ -279,8 +234,8 @@ class ZenohApi:
         self._refuse_when_stopped()
         b = self.daemon.base
         # Clamped here as the loop will: the reply says what will actually be driven.
-        v = max(-b.max_linear, min(b.max_linear, _number(obj, "v")))
-        w = max(-b.max_angular, min(b.max_angular, _number(obj, "w")))
+        v = max(-b.max_linear, min(b.max_linear, number(obj, "v")))
+        w = max(-b.max_angular, min(b.max_angular, number(obj, "w")))
         self.daemon.submit(SetTwist(v, w))
         return {"v": v, "w": w}
 

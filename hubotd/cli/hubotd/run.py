@@ -21,22 +21,20 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drivers.base import MotorBus
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus
 from drivers.errors import ConfigError
-from hubotd.api import ZenohApi
+from hubotd.api.server import ZenohApi
+from hubotd.api.session import loopback_config
+from hubotd.behaviours.handover import HandoverLoop
 from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
-from hubotd.daemon import Daemon, DaemonState
-from hubotd.handover import HandoverLoop
-from hubotd.sdnotify import SystemdNotifier
-from hubotd.zenoh_config import loopback_config
+from hubotd.config.buses import build_buses
+from hubotd.service.daemon import Daemon, DaemonState
+from hubotd.service.sdnotify import SystemdNotifier
 from knowledge.store import KnowledgeStore, KnowledgeStoreError
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only with --sim
     from sim_backend.robot import EmulatedRobot
 
-# Zenoh sessions here are built by hubotd.zenoh_config.loopback_config: multicast and gossip
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
 
 log = logging.getLogger("hubotd")
@@ -74,42 +72,15 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.set_defaults(handler=run)
 
 
-def build_buses(config: HubotConfig, robot: EmulatedRobot | None) -> list[MotorBus]:
-    """The bus drivers of ``config``; buses marked ``twin`` attach to ``robot``'s links."""
-    buses: list[MotorBus] = []
-    for name, settings in config.buses.items():
-        joints = config.joint_configs(name)
-        if settings.twin and robot is None:
-            raise ConfigError(
-                f"{config.source}: bus {name!r} is on the in-process twin; run with --sim, or "
-                "point it at a separate twin with endpoints_file"
-            )
-        if settings.kind == "dynamixel":
-            dxl = config.dynamixel_settings(name)
-            port = robot.serial_port if settings.twin and robot is not None else None
-            buses.append(DynamixelBus(name, joints, dxl, port=port))
-        else:
-            kwargs = robot.can_kwargs if settings.twin and robot is not None else None
-            buses.append(
-                ODriveBus(
-                    name,
-                    joints,
-                    can_kwargs=kwargs or config.can_kwargs(name),
-                    **config.odrive_settings(name),
-                )
-            )
-    return buses
-
-
 def _start_behaviour(
     daemon: Daemon, robot: EmulatedRobot, store: KnowledgeStore, api: ZenohApi, config: HubotConfig
 ) -> Any:
     """The behaviour modes on the twin's head camera (``hubot mode search`` starts them)."""
     import threading
 
-    from hubotd.behaviour import BehaviourCoordinator, BehaviourThread
-    from hubotd.handover import WallClockWaiter
-    from hubotd.imitation import GestureMemory
+    from hubotd.behaviours.coordinator import BehaviourCoordinator, BehaviourThread
+    from hubotd.behaviours.handover import WallClockWaiter
+    from hubotd.behaviours.imitation import GestureMemory
     from hubotd.perception.sources import TwinCameraSource
     from hubotd.perception.ssga1 import HandDetector
     from sim_backend.camera import HeadCamera

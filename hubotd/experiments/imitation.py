@@ -1,14 +1,14 @@
 """``hubotd experiment imitation``: the imitation paper's experiment (seed 2004 §3) on the twin.
 
-The twin (PyBullet behind the emulated servos, lockstep with the daemon's cycles) holds a
-simulated person wearing the blue glove. For each of N gestures the person stands somewhere in
-front of the robot (a new bearing each time, so it has to be found) and the robot runs the
-behaviour coordination of :mod:`hubotd.behaviour`: human search (head sweep, differential
-extraction, visual tracking, base turns) → imitative learning (the person performs the gesture;
-SSGA-1 over T head-camera frames, SNN, gesture SOM, SSGA-2, the imitation displayed on the arm)
-→ interaction (the person performs the same kind again; the robot recognises it and replays
-what it stored). Gesture kinds cycle through right-to-left and top-to-bottom (the paper's cases
-1 and 2), circle and wave, each with its own size, speed and noise.
+The twin (PyBullet behind the emulated servos, lockstep with the daemon's cycles) holds a simulated
+person wearing the blue glove. For each of N gestures the person stands somewhere in front of the
+robot (a new bearing each time, so it has to be found) and the robot runs the behaviour coordination
+of :mod:`hubotd.behaviours.coordinator`: human search (head sweep, differential extraction, visual
+tracking, base turns) → imitative learning (the person performs the gesture; SSGA-1 over T
+head-camera frames, SNN, gesture SOM, SSGA-2, the imitation displayed on the arm) → interaction (the
+person performs the same kind again; the robot recognises it and replays what it stored). Gesture
+kinds cycle through right-to-left and top-to-bottom (the paper's cases 1 and 2), circle and wave,
+each with its own size, speed and noise.
 
 Outputs in ``--out DIR``: ``summary.json`` (``detection_error_px`` median/p95 against the
 glove's projected ground truth, ``gesture_ari`` and ``gesture_purity`` of the learned gestures'
@@ -37,9 +37,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drivers.errors import ConfigError
+from hubotd.behaviours.modes import Mode, ModeMachine, TransitionTable
 from hubotd.config import load_config, sim_config_path
-from hubotd.experiment import DEFAULT_RATE_HZ, _derived_seed, _Progress, _write_json_atomic
-from hubotd.modes import Mode, ModeMachine, TransitionTable
+from hubotd.experiments.common import (
+    DEFAULT_RATE_HZ,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    Progress,
+    derived_seed,
+    write_json_atomic,
+)
 from knowledge.gesture_som import adjusted_rand_index, purity
 from knowledge.store import KnowledgeStore, KnowledgeStoreError
 
@@ -49,8 +58,6 @@ if TYPE_CHECKING:
     from sim_backend.people import SimulatedPerson
 
 log = logging.getLogger("hubotd.experiment")
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: The experiment's protocol as selection probabilities: each gesture is learned, then answered.
 PROTOCOL = {
@@ -64,30 +71,6 @@ KINDS = ("right-to-left", "top-to-bottom", "circle", "wave")
 #: The robot starts watching this long (s) before the stroke begins: a person starts a gesture
 #: once they see the robot attending, not at the robot's first frame.
 LEAD_S = 0.2
-
-
-def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = commands.add_parser(
-        "imitation",
-        help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-11)",
-        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
-    )
-    p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
-    p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    p.add_argument(
-        "--db",
-        type=Path,
-        metavar="FILE",
-        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
-    )
-    p.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
-    p.add_argument(
-        "--rate-hz", type=float, metavar="HZ", help="control rate during the run (default 50)"
-    )
-    p.add_argument("--no-plots", action="store_true", help="write the CSVs and summary.json only")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(handler=run_imitation)
 
 
 class _RecordingSource:
@@ -159,18 +142,18 @@ def run_imitation(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: float) -> int:
-    from hubotd.behaviour import BehaviourCoordinator
-    from hubotd.daemon import Daemon
-    from hubotd.handover import LockstepWaiter
-    from hubotd.imitation import GestureMemory, imitation_error
+    from hubotd.behaviours.coordinator import BehaviourCoordinator
+    from hubotd.behaviours.handover import LockstepWaiter
+    from hubotd.behaviours.imitation import GestureMemory, imitation_error
+    from hubotd.config.buses import build_buses
     from hubotd.perception.ssga1 import HandDetector
-    from hubotd.run_cli import build_buses
+    from hubotd.service.daemon import Daemon
     from sim_backend.camera import HeadCamera
     from sim_backend.people import SimulatedPerson
     from sim_backend.robot import build_robot
 
     out: Path = args.out
-    rng = np.random.default_rng(_derived_seed(args.seed, store.gesture_count(), 3))
+    rng = np.random.default_rng(derived_seed(args.seed, store.gesture_count(), 3))
     robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=1 / rate_hz)
     robot.start()
     world = robot.world
@@ -196,7 +179,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         im = config.imitation
         memory = GestureMemory(
             store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping,
-            seed=_derived_seed(args.seed, 4),
+            seed=derived_seed(args.seed, 4),
         )  # fmt: skip
         machine = ModeMachine(
             TransitionTable.from_mapping(PROTOCOL), np.random.default_rng(args.seed)
@@ -223,19 +206,19 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         coordinator = BehaviourCoordinator(
             daemon, source, memory, waiter, params=im.behaviour, glove=im.glove,
             motion=im.motion, machine=machine, on_phase=on_phase,
-            detector=HandDetector(im.ssga1, np.random.default_rng(_derived_seed(args.seed, 5))),
+            detector=HandDetector(im.ssga1, np.random.default_rng(derived_seed(args.seed, 5))),
         )  # fmt: skip
         kinds = [KINDS[i % 4] for i in range(args.gestures)]
         order = rng.permutation(args.gestures) if args.gestures > 4 else np.arange(args.gestures)
         kinds = [kinds[i] for i in order]
-        progress = _Progress(args.gestures, sys.stderr, not args.quiet)
+        progress = Progress(args.gestures, sys.stderr, not args.quiet)
         for i, kind in enumerate(kinds):
             for person in people:
                 person.remove()
             people[:] = [
                 SimulatedPerson(
                     world, distance=float(rng.uniform(0.75, 0.9)),
-                    bearing=float(rng.uniform(-0.6, 0.6)), seed=_derived_seed(args.seed, i, 6),
+                    bearing=float(rng.uniform(-0.6, 0.6)), seed=derived_seed(args.seed, i, 6),
                 )
             ]  # fmt: skip
             current.clear()
@@ -282,10 +265,10 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
     }
     _write_rows(out / "gestures.csv", rows)
     if not args.no_plots and rows:
-        from hubotd import imitation_plots
+        from hubotd.experiments import imitation_plots
 
         summary["plots"] = imitation_plots.write_all(out, strips, rows)
-    _write_json_atomic(out / "summary.json", summary)
+    write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
         print(json.dumps({k: summary[k] for k in ("detection_error_px", "gesture_ari",
                                                   "gesture_purity", "imitation_error")}),
@@ -356,8 +339,8 @@ def _episode(
 def _film_display(coordinator: Any, world: Any, trajectory: np.ndarray) -> list[np.ndarray]:
     """The arm going through ``trajectory``, filmed from in front of the robot as its hand
     passes each configuration (the paper's Figs 10-11 (5)-(8))."""
-    from hubotd.daemon import MoveJoints
-    from hubotd.imitation import ARM_JOINTS
+    from hubotd.behaviours.imitation import ARM_JOINTS
+    from hubotd.service.daemon import MoveJoints
 
     daemon = coordinator.daemon
     x, y, yaw = world.base_pose()
@@ -425,7 +408,7 @@ def _summary(
     errors: list[float],
     rate_hz: float,
 ) -> dict[str, Any]:
-    from hubotd.imitation import GestureMemory
+    from hubotd.behaviours.imitation import GestureMemory
 
     learned = [r for r in rows if r["unit"] is not None]
     # The clustering: every learned gesture's path through the final SNN and SOM.

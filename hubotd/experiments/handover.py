@@ -1,11 +1,11 @@
 """``hubotd experiment handover``: the paper's hand-to-hand experiment (seed 2005 §3) on the twin.
 
-The daemon's own trial loop (:class:`hubotd.handover.HandoverLoop`, the code ``hubotd run``
-uses) runs against the in-process twin in lockstep: every candidate is displayed by the twin's
-arm through the real drivers, and the control loop is cycled only by the waits of the trial
-loop, so a run takes as long as its computation and never waits on the wall clock. A synthetic
-person (:mod:`sim_backend.synthetic_person`) offers the hands and scores the displayed hand
-paths by a preference the learner never sees.
+The daemon's own trial loop (:class:`hubotd.behaviours.handover.HandoverLoop`, the code ``hubotd
+run`` uses) runs against the in-process twin in lockstep: every candidate is displayed by the twin's
+arm through the real drivers, and the control loop is cycled only by the waits of the trial loop, so
+a run takes as long as its computation and never waits on the wall clock. A synthetic person
+(:mod:`sim_backend.synthetic_person`) offers the hands and scores the displayed hand paths by a
+preference the learner never sees.
 
 Outputs in ``--out DIR``:
 
@@ -13,7 +13,7 @@ Outputs in ``--out DIR``:
   trial's best so far, and how far the twin's hand ended from the planned one);
 - ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
   the paper's Figs 14-15 quantities (``blocks``);
-- PNGs of the paper's figures (see :mod:`hubotd.experiment_plots`).
+- PNGs of the paper's figures (see :mod:`hubotd.experiments.handover_plots`).
 
 ``--db`` names the knowledge database (default ``DIR/knowledge.db``); an existing one is
 continued, so a run of 300 trials after one of 300 is the life-time learning's trials 301-600.
@@ -25,38 +25,40 @@ database learned in the other mode; 130 interrupted (what was done is written).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import dataclasses
 import json
 import logging
 import math
-import os
 import statistics
 import sys
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
 from drivers.errors import ConfigError
+from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
 from hubotd.config import load_config, sim_config_path
-from hubotd.daemon import Daemon
-from hubotd.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
+from hubotd.experiments.common import (
+    DEFAULT_RATE_HZ,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    Progress,
+    derived_seed,
+    write_json_atomic,
+)
 from hubotd.planning.kinematics import arm
+from hubotd.service.daemon import Daemon
 from knowledge.store import EvaluationRecord, KnowledgeStore, KnowledgeStoreError, TrialRecord
 from sim_backend.synthetic_person import PersonModel, Posture, SyntheticPerson
 
 log = logging.getLogger("hubotd.experiment")
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-#: The experiment's control rate unless --rate-hz says otherwise (see the option's help).
-DEFAULT_RATE_HZ = 50.0
 
 #: Trials per block of the summary (the paper's Figs 14-15 average over 100 trials).
 BLOCK = 100
@@ -65,69 +67,6 @@ CSV_FIELDS = (
     "trial", "h", "unit", "posture", "target_x", "target_y", "target_z",
     "score", "best_so_far", "display_error_mm",
 )  # fmt: skip
-
-
-def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser(
-        "experiment",
-        help="reproduce the papers' experiments on the twin (synthetic people, lockstep)",
-        description="Reproduce the seed papers' experiments on the in-process twin.",
-    )
-    commands = p.add_subparsers(dest="experiment_command", metavar="EXPERIMENT", required=True)
-    h = commands.add_parser(
-        "handover",
-        help="hand-to-hand learning with a synthetic person (seed 2005 §3, Figs 7-15)",
-        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
-    )
-    h.add_argument("--trials", type=int, default=300, metavar="N", help="trials (default 300)")
-    h.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
-    h.add_argument(
-        "--single-fsvf",
-        action="store_true",
-        help="the paper's comparison: one fuzzy state-value function for every target, no SOM",
-    )
-    h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    h.add_argument(
-        "--db",
-        type=Path,
-        metavar="FILE",
-        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
-    )
-    h.add_argument(
-        "--config",
-        type=Path,
-        metavar="FILE",
-        help="robot configuration with its buses on the twin (default config/sim.toml); its "
-        "[learning] tables set the SOM, FSVF and GA parameters",
-    )
-    h.add_argument(
-        "--physics",
-        choices=("pybullet", "none"),
-        default="none",
-        # A handover display needs no contact physics: the emulated servos' own motion model
-        # moves the arm as the drivers command it, and a run takes ~25 % less time.
-        help="the twin's physics (default none: the emulated servos' own motion model; "
-        "pybullet: the full twin)",
-    )
-    h.add_argument(
-        "--rate-hz",
-        type=float,
-        metavar="HZ",
-        help="control rate of the daemon during the run (default 50: a display at the "
-        "joints' speed limits needs no more, and a run takes half the cycles of 100 Hz)",
-    )
-    h.add_argument(
-        "--compare",
-        type=Path,
-        metavar="DIR",
-        help="another run's output directory: its blocks join the Figs 14-15 plot",
-    )
-    h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
-    h.add_argument("--quiet", action="store_true", help="no progress bar")
-    h.set_defaults(handler=run_handover)
-    from hubotd import experiment_imitation  # its own module: the twin's camera and people
-
-    experiment_imitation.add_parser(commands)
 
 
 # ---------------------------------------------------------------------- pure summaries
@@ -181,50 +120,6 @@ def _percentile(values: Sequence[float], q: float) -> float | None:
 
 
 # ---------------------------------------------------------------------- the run
-
-
-class _Progress:
-    """A one-line progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
-
-    def __init__(self, total: int, stream: TextIO, enabled: bool) -> None:
-        self.total, self.stream, self.enabled = total, stream, enabled
-        self.tty = stream.isatty()
-        self.start = time.monotonic()
-        self._last_decile = -1
-
-    def update(self, done: int, text: str) -> None:
-        if not self.enabled or self.total <= 0:
-            return
-        frac = done / self.total
-        elapsed = time.monotonic() - self.start
-        eta = elapsed / done * (self.total - done) if done else 0.0
-        bar = "#" * int(frac * 30)
-        line = f"[{bar:<30}] {done}/{self.total} {text} {elapsed:.0f}s elapsed, ~{eta:.0f}s left"
-        if self.tty:
-            self.stream.write("\r" + line)
-            if done == self.total:
-                self.stream.write("\n")
-        elif int(frac * 10) > self._last_decile:
-            self._last_decile = int(frac * 10)
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _derived_seed(*parts: int) -> int:
-    return int(np.random.SeedSequence([abs(p) for p in parts]).generate_state(1)[0])
 
 
 def run_handover(args: argparse.Namespace) -> int:
@@ -284,13 +179,13 @@ def _run(
     mode: str,
     rate_hz: float,
 ) -> int:
-    from hubotd.run_cli import build_buses  # the daemon's own bus construction
+    from hubotd.config.buses import build_buses  # the daemon's own bus construction
     from sim_backend.robot import build_robot  # pybullet prints on import: load it only here
 
     out: Path = args.out
     done_before = store.trial_count()
     person_model = PersonModel()
-    person = SyntheticPerson(person_model, seed=_derived_seed(args.seed, done_before, 1))
+    person = SyntheticPerson(person_model, seed=derived_seed(args.seed, done_before, 1))
     robot = build_robot(
         link="memory", physics=args.physics, clock="lockstep", period=1.0 / rate_hz
     ).start()
@@ -318,7 +213,7 @@ def _run(
             som=config.som_params(),
             fsvf=config.fsvf_params(),
             trials=config.trial_params(),
-            seed=_derived_seed(args.seed, done_before, 2),
+            seed=derived_seed(args.seed, done_before, 2),
             waiter=LockstepWaiter(daemon),
             single_fsvf=args.single_fsvf,
         )
@@ -326,7 +221,7 @@ def _run(
         som_before = loop.som.reference.copy()
         csv_path = out / "trials.csv"
         new_csv = not csv_path.exists() or done_before == 0
-        progress = _Progress(args.trials, sys.stderr, not args.quiet)
+        progress = Progress(args.trials, sys.stderr, not args.quiet)
         with csv_path.open("w" if new_csv else "a", newline="") as f:
             writer = csv.writer(f)
             if new_csv:
@@ -392,7 +287,7 @@ def _run(
     )
     if not args.no_plots:
         summary["plots"] = _plots(args, store, loop, som_before, summary)
-    _write_json_atomic(out / "summary.json", summary)
+    write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
         for b in summary["blocks"]:
             print(
@@ -451,7 +346,7 @@ def _plots(
     som_before: np.ndarray,
     summary: Mapping[str, Any],
 ) -> list[str]:
-    from hubotd import experiment_plots as plots  # matplotlib loads only when plotting
+    from hubotd.experiments import handover_plots as plots  # matplotlib loads only when plotting
 
     out: Path = args.out
     trials = [t for t in store.trials() if t.status == "finished"]

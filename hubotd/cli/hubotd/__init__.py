@@ -1,6 +1,7 @@
 """The ``hubotd`` command: the robot side (daemon, twin, experiments, knowledge tools).
 
-Subcommands are registered in :func:`build_parser`; each later part of the service adds its own.
+One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``,
+``experiment``), each registering its subparser in :func:`build_parser`.
 """
 
 from __future__ import annotations
@@ -9,7 +10,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from hubotd import __version__, config_cli, experiment, knowledge_cli, run_cli, twin
+from hubotd import __version__
+from hubotd.cli.hubotd import check_config, experiment, knowledge, run, twin
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,10 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"hubotd {__version__}")
     # Each subcommand sets ``handler``: a function of the parsed arguments returning the exit code.
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    run_cli.add_parser(commands)
+    run.add_parser(commands)
     twin.add_parser(commands)
-    knowledge_cli.add_parser(commands)
-    config_cli.add_parser(commands)
+    knowledge.add_parser(commands)
+    check_config.add_parser(commands)
     experiment.add_parser(commands)
     return parser
 
@@ -41,7 +43,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     return int(handler(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -43,7 +43,7 @@ from sim_backend.robot import (
 )
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the heavy parts load in run() only
-    from hubotd.sim_camera import CameraPublisher
+    from hubotd.api.camera import CameraPublisher
     from sim_backend.people import SimulatedPerson
     from sim_backend.world import HubotWorld
 
@@ -265,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError) as exc:
         print(f"hubotd twin: {exc}", file=sys.stderr)
         return 2
-    from hubotd.sim_camera import CameraPublisher
+    from hubotd.api.camera import CameraPublisher
     from sim_backend.camera import HeadCamera
 
     robot.start()

@@ -1,9 +1,9 @@
 """The robot daemon's core: buses up, a fixed-rate control loop, commands, safety, shutdown.
 
-``Daemon`` owns the motor buses (``drivers/``), a :class:`~hubotd.control_loop.FixedRateTimer`
-and a bounded command queue. Other threads (the Zenoh API, signal handlers) only *submit*
-commands or set flags; everything that touches a bus happens on the control loop's thread, in
-this order each period::
+``Daemon`` owns the motor buses (``drivers/``), a
+:class:`~hubotd.service.control_loop.FixedRateTimer` and a bounded command queue. Other threads (the
+Zenoh API, signal handlers) only *submit* commands or set flags; everything that touches a bus
+happens on the control loop's thread, in this order each period::
 
     read every bus → apply queued commands → goals from the trajectory executor / twist →
     write goals → health, watchdog ping → sleep to the next deadline
@@ -33,9 +33,9 @@ from typing import Any
 
 from drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus
 from drivers.cansimple import ODriveBus
-from hubotd.control_loop import FixedRateTimer
-from hubotd.trajectory import JointLimits as MotionLimits
-from hubotd.trajectory import JointTrajectory, TrajectoryExecutor
+from hubotd.service.control_loop import FixedRateTimer
+from hubotd.service.trajectory import JointLimits as MotionLimits
+from hubotd.service.trajectory import JointTrajectory, TrajectoryExecutor
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,40 @@
+"""The one-shot commands of ``hubot``: ``estop``, ``reset``, ``mode``, ``handover``, ``joints``
+and ``base``. Each sends one query to ``cmd/<verb>`` and prints the daemon's answer on one line
+(:func:`~hubotd.cli.hubot.connection.query`); its exit status is that of the answer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from hubotd.cli.hubot.connection import UsageError, query
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    return query(args, "estop", {})
+
+
+def cmd_reset(args: argparse.Namespace) -> int:
+    return query(args, "reset", {})
+
+
+def cmd_mode(args: argparse.Namespace) -> int:
+    return query(args, "mode", {"mode": args.name})
+
+
+def cmd_handover(args: argparse.Namespace) -> int:
+    return query(args, "handover", {"target": [args.x, args.y, args.z]})
+
+
+def cmd_joints(args: argparse.Namespace) -> int:
+    goals: dict[str, float] = {}
+    for name, value in args.goals:
+        if name in goals:
+            raise UsageError(f"joints: {name} is given twice")
+        goals[name] = math.radians(value) if args.deg else value
+    return query(args, "joints", {"goals": goals})
+
+
+def cmd_base(args: argparse.Namespace) -> int:
+    return query(args, "base", {"v": args.v, "w": args.w})

@@ -1,0 +1,98 @@
+"""``hubotd experiment``: the command lines of the papers' experiments (see
+:mod:`hubotd.experiments`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hubotd.experiments import handover, imitation
+
+
+def _first_paragraph(doc: str | None) -> str | None:
+    return doc.split("\n\n")[0].replace("``", "") if doc else None
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "experiment",
+        help="reproduce the papers' experiments on the twin (synthetic people, lockstep)",
+        description="Reproduce the seed papers' experiments on the in-process twin.",
+    )
+    commands = p.add_subparsers(dest="experiment_command", metavar="EXPERIMENT", required=True)
+    h = commands.add_parser(
+        "handover",
+        help="hand-to-hand learning with a synthetic person (seed 2005 §3, Figs 7-15)",
+        description=_first_paragraph(handover.__doc__),
+    )
+    h.add_argument("--trials", type=int, default=300, metavar="N", help="trials (default 300)")
+    h.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
+    h.add_argument(
+        "--single-fsvf",
+        action="store_true",
+        help="the paper's comparison: one fuzzy state-value function for every target, no SOM",
+    )
+    h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    h.add_argument(
+        "--db",
+        type=Path,
+        metavar="FILE",
+        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
+    )
+    h.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="robot configuration with its buses on the twin (default config/sim.toml); its "
+        "[learning] tables set the SOM, FSVF and GA parameters",
+    )
+    h.add_argument(
+        "--physics",
+        choices=("pybullet", "none"),
+        default="none",
+        # A handover display needs no contact physics: the emulated servos' own motion model
+        # moves the arm as the drivers command it, and a run takes ~25 % less time.
+        help="the twin's physics (default none: the emulated servos' own motion model; "
+        "pybullet: the full twin)",
+    )
+    h.add_argument(
+        "--rate-hz",
+        type=float,
+        metavar="HZ",
+        help="control rate of the daemon during the run (default 50: a display at the "
+        "joints' speed limits needs no more, and a run takes half the cycles of 100 Hz)",
+    )
+    h.add_argument(
+        "--compare",
+        type=Path,
+        metavar="DIR",
+        help="another run's output directory: its blocks join the Figs 14-15 plot",
+    )
+    h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
+    h.add_argument("--quiet", action="store_true", help="no progress bar")
+    h.set_defaults(handler=handover.run_handover)
+    _add_imitation(commands)
+
+
+def _add_imitation(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = commands.add_parser(
+        "imitation",
+        help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-11)",
+        description=_first_paragraph(imitation.__doc__),
+    )
+    p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
+    p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--db",
+        type=Path,
+        metavar="FILE",
+        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
+    )
+    p.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
+    p.add_argument(
+        "--rate-hz", type=float, metavar="HZ", help="control rate during the run (default 50)"
+    )
+    p.add_argument("--no-plots", action="store_true", help="write the CSVs and summary.json only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=imitation.run_imitation)

@@ -1,0 +1,942 @@
+"""Reading one TOML configuration file into the schema, with every problem of it reported at once.
+
+This is where Hubot's tables are read (``[control]``, ``[database]``, ``[zenoh]``,
+``[buses.<name>]``, ``[joints.<name>]``, ``[learning.*]``, ``[imitation.*]``) and where the rules
+that span tables are checked: a joint on an unknown bus, an id used twice on a bus, a limit wider
+than the URDF's, a watchdog shorter than a control period, a twin endpoints file. What the keys
+are lives in :mod:`~hubotd.config.schema`; how a value is checked and a problem worded lives in
+:mod:`~hubotd.config.validation`. This module joins the two: for each key, the expectation a
+person reads when it is wrong.
+
+Validation collects every problem of a file (unknown key, wrong type, value out of range, joint
+on an unknown bus, id used twice on a bus, a limit wider than the URDF's, ...) and raises one
+:class:`ConfigFileError` that lists them, one per line, each naming the file, the dotted key, the
+value and what was expected. ``docs/config.md`` is the reference of every key.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import math
+import os
+import re
+import tomllib
+import types
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any, Final, get_type_hints
+
+import zenoh
+
+from drivers.base import ControlMode, JointConfig, JointLimits, LimitPolicy
+from drivers.cansimple import DEFAULT_WATCHDOG_ENDPOINTS, WatchdogEndpoints
+from drivers.dynamixel import DynamixelBusConfig
+from drivers.errors import ConfigError
+from hubotd.config.schema import (
+    BUS_NAME_PATTERN,
+    CAN_INTERFACES,
+    DEFAULT_ACCELERATION_MAX,
+    DYNAMIXEL_BAUDRATES,
+    ENDPOINT_PATTERN,
+    JOINT_NAME_PATTERN,
+    ODRIVE_DEFAULTS,
+    ROBOT_ID_PATTERN,
+    TWIN,
+    TWIN_BUSES,
+    BusSettings,
+    CANSimpleBusSettings,
+    ControlSettings,
+    DynamixelBusSettings,
+    HubotConfig,
+    ImitationSettings,
+    JointSettings,
+    LearningSettings,
+    ODriveSettings,
+    StopPolicy,
+    ZenohSettings,
+    default_database_path,
+)
+from hubotd.config.validation import (
+    REQUIRED,
+    Check,
+    Conversion,
+    Converter,
+    Report,
+    Required,
+    Table,
+    convert,
+    is_int,
+    is_number,
+    one_line,
+    resolve_path,
+    show,
+)
+from hubotd.planning.iga import IGAParams
+from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
+from knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
+from protocol import cansimple as cs
+from protocol import dynamixel as dx
+from protocol.control_table import MODELS, model_by_name
+
+__all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
+
+#: Return Delay Time is a byte in 2 µs steps; 254 steps is the most the servo takes.
+_RETURN_DELAY_MAX = 254 * 2e-6
+#: The Bus Watchdog register is a byte in 20 ms steps, 1..127.
+_BUS_WATCHDOG_MAX = 127 * 0.02
+#: Zenoh link protocols whose address is a host on a network (others are local to the machine).
+_NETWORK_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+#: Keys of a twin endpoints file's CAN entry that are :class:`CANSimpleBusSettings` fields.
+_CAN_LINK_KEYS = ("interface", "channel", "bitrate")
+
+
+# ---------------------------------------------------------------------------- errors
+
+
+class ConfigFileError(ConfigError):
+    """Every problem of one configuration, one per line (``problems``), raised once."""
+
+    def __init__(self, path: str | os.PathLike[str], problems: Sequence[str]) -> None:
+        self.path = Path(path)
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+def _raise_if_any(report: Report, path: str | os.PathLike[str]) -> None:
+    """Raise every problem found as one error (the report is generic; this error is ours)."""
+    if report.problems:
+        raise ConfigFileError(path, report.problems)
+
+
+def _frozen_map(items: Mapping[str, Any]) -> Mapping[str, Any]:
+    return types.MappingProxyType(dict(items))
+
+
+# ---------------------------------------------------------------------------- endpoints
+
+
+def read_endpoints(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The JSON endpoints file of ``hubotd twin --endpoints FILE``; ConfigError if unusable."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigFileError(
+            p,
+            [
+                f"{p}: no such endpoints file: expected the file a running "
+                "`hubotd twin --endpoints FILE` writes once its devices answer"
+            ],
+        ) from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigFileError(
+            p, [f"{p}: unreadable endpoints file: {one_line(str(exc))}; expected JSON"]
+        ) from None
+    if not isinstance(data, dict):
+        raise ConfigFileError(p, [f"{p}: {show(data)}: expected a JSON object"])
+    return data
+
+
+def _bus_from_endpoints(
+    bus: BusSettings,
+    endpoints: Mapping[str, Any],
+    report: Report,
+    where: str,
+    source: Path | None,
+) -> BusSettings:
+    """``bus`` with its port or CAN link taken from a twin's endpoints (problems → report)."""
+    section = "serial" if isinstance(bus, DynamixelBusSettings) else "can"
+    entries = endpoints.get(section)
+    if not isinstance(entries, Mapping) or bus.name not in entries:
+        have = ", ".join(entries) if isinstance(entries, Mapping) else "none"
+        report.note(
+            where,
+            f"the endpoints have no {section}.{bus.name} entry for {bus.kind} bus "
+            f"{bus.name!r} (their {section} entries: {have})",
+        )
+        return bus
+    entry = entries[bus.name]
+    key = f"{where} {section}.{bus.name}"
+    if isinstance(bus, DynamixelBusSettings):
+        if not isinstance(entry, str) or not entry or entry == TWIN:
+            report.bad(key, entry, "the path of the twin's serial device (a pty)")
+            return bus
+        return replace(bus, config=replace(bus.config, port=entry), endpoints_file=source)
+    if not isinstance(entry, Mapping):
+        report.bad(key, entry, "an object with interface, channel, bitrate")
+        return bus
+    interface = entry.get("interface")
+    channel = entry.get("channel")
+    bitrate = entry.get("bitrate")
+    problems = len(report.problems)
+    if interface not in CAN_INTERFACES:
+        report.bad(f"{key}.interface", interface, "a python-can interface")
+    if channel is not None and not isinstance(channel, str | int):
+        report.bad(f"{key}.channel", channel, "a string or an integer")
+    if bitrate is not None and not is_int(bitrate):
+        report.bad(f"{key}.bitrate", bitrate, "an integer (bit/s)")
+    options = {k: v for k, v in entry.items() if k not in _CAN_LINK_KEYS}
+    for k, v in options.items():
+        if not isinstance(v, str | int | float | bool):
+            report.bad(f"{key}.{k}", v, "a string, number or boolean")
+    if len(report.problems) > problems:
+        return bus
+    return replace(
+        bus,
+        interface=str(interface),
+        channel=channel,
+        bitrate=bitrate,
+        options=_frozen_map(options),
+        endpoints_file=source,
+    )
+
+
+def apply_endpoints(
+    config: HubotConfig,
+    endpoints: Mapping[str, Any],
+    *,
+    source: str | os.PathLike[str] | None = None,
+) -> HubotConfig:
+    """A copy of ``config`` whose every bus is on a separate twin's links.
+
+    ``endpoints`` is what ``hubotd twin --endpoints FILE`` writes (:func:`read_endpoints`)::
+
+        {"serial": {"dxl": "/dev/pts/3"},
+         "can": {"can": {"interface": "slcan", "channel": "/dev/pts/4", "bitrate": 1000000}}}
+
+    A Dynamixel bus takes its ``port`` from ``serial.<bus name>``; a CANSimple bus takes
+    interface, channel and bitrate from ``can.<bus name>`` (its ``options`` are replaced by any
+    further keys there, since they belonged to the other interface). Every bus must have an
+    entry: a bus left on hardware while the rest drives the twin would be a surprise.
+    """
+    where = str(source) if source is not None else "endpoints"
+    report = Report(str(config.source))
+    src = Path(source) if source is not None else None
+    buses = {
+        name: _bus_from_endpoints(bus, endpoints, report, where, src)
+        for name, bus in config.buses.items()
+    }
+    _raise_if_any(report, config.source)
+    return replace(config, buses=_frozen_map(buses))
+
+
+# ---------------------------------------------------------------------------- sections
+
+
+def _control(top: Table) -> ControlSettings:
+    d = ControlSettings()
+    t = top.table("control")
+    if t is None:
+        return d
+    rate = t.number("rate_hz", d.rate_hz, "a rate in Hz, 1..1000", lambda v: 1 <= v <= 1000)
+    policy = t.choice("stop_policy", d.stop_policy.value, [p.value for p in StopPolicy])
+    park = t.number(
+        "park_timeout_s", d.park_timeout_s, "a time in s, 0 < t <= 60", lambda v: 0 < v <= 60
+    )
+    estop = t.choice("estop_policy", d.estop_policy, ["hold", "torque_off"])
+    t.finish()
+    return ControlSettings(
+        rate_hz=d.rate_hz if rate is None else rate,
+        stop_policy=d.stop_policy if policy is None else StopPolicy(policy),
+        park_timeout_s=d.park_timeout_s if park is None else park,
+        estop_policy=d.estop_policy if estop is None else estop,
+    )
+
+
+def _database(top: Table, base_dir: Path) -> Path:
+    t = top.table("database")
+    if t is None:
+        return default_database_path()
+    text = t.string("path", None, "a file path (relative to the config file's directory)", bool)
+    t.finish()
+    return default_database_path() if text is None else resolve_path(base_dir, text)
+
+
+def _is_loopback(endpoint: str) -> bool:
+    protocol, _, address = endpoint.partition("/")
+    if protocol not in _NETWORK_PROTOCOLS:
+        return True  # unix sockets, pipes, serial: local to the machine
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    host = address.rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: assume it is on the network
+
+
+def _endpoints(t: Table, name: str, default: tuple[str, ...]) -> tuple[str, ...]:
+    """A list of Zenoh endpoints; a list that is not one keeps ``default`` (reported)."""
+    return t.list_of(
+        name,
+        default,
+        'a list of Zenoh endpoints "PROTOCOL/ADDRESS", e.g. ["tcp/127.0.0.1:7447"]',
+        lambda v: isinstance(v, str) and bool(ENDPOINT_PATTERN.fullmatch(v)),
+        'an endpoint "PROTOCOL/ADDRESS"',
+    )
+
+
+def _zenoh(top: Table) -> ZenohSettings:
+    d = ZenohSettings()
+    t = top.table("zenoh")
+    if t is None:
+        return d
+    listen = _endpoints(t, "listen", d.listen)
+    connect = _endpoints(t, "connect", d.connect)
+    block = t.string("config_json5", None, "a JSON5 object as a string, e.g. '''{...}'''")
+    t.finish()
+    usrpwd = mtls = False
+    if block is not None:
+        try:
+            cfg = zenoh.Config.from_json5(block)
+        except Exception as exc:  # zenoh raises ZError, not a subclass of anything useful
+            reason = one_line(str(exc))
+            t.report.bad(t.dotted("config_json5"), block, f"a valid JSON5 zenoh config ({reason})")
+            block = None
+        else:
+            usrpwd = bool(json.loads(cfg.get_json("transport/auth/usrpwd/dictionary_file")))
+            mtls = json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
+    if not listen and not connect:
+        t.report.note(
+            t.dotted("listen"), "no endpoint to listen on or connect to: expected at least one"
+        )
+    for i, endpoint in enumerate(listen):
+        if _is_loopback(endpoint):
+            continue
+        # Mutual TLS only guards tls/quic links; any other link needs usrpwd.
+        tls_link = endpoint.split("/", 1)[0] in ("tls", "quic")
+        if usrpwd or (tls_link and mtls):
+            continue
+        t.report.bad(
+            f"{t.dotted('listen')}[{i}]",
+            endpoint,
+            "a loopback endpoint, or authentication in zenoh.config_json5: "
+            "transport.auth.usrpwd.dictionary_file for any link, or enable_mtls for a "
+            "tls/quic link; remote use is opt-in and authenticated",
+        )
+    return ZenohSettings(listen=listen, connect=connect, config_json5=block)
+
+
+def _dynamixel_field_defaults() -> dict[str, Any]:
+    return {f.name: f.default for f in fields(DynamixelBusConfig)}
+
+
+#: Per DynamixelBusConfig field: (TOML type check, converter, expectation, range check).
+_DXL_KEYS: Final[Mapping[str, tuple[Check, Callable[[Any], Any], str, Check | None]]] = {
+    "baudrate": (
+        is_int,
+        int,
+        "a Dynamixel baud rate in bit/s: " + ", ".join(str(b) for b in DYNAMIXEL_BAUDRATES),
+        lambda v: v in DYNAMIXEL_BAUDRATES,
+    ),
+    "model": (
+        lambda v: isinstance(v, str),
+        str,
+        "a Dynamixel model: " + ", ".join(t.model for t in MODELS.values()),
+        lambda v: any(t.model.lower() == v.lower() for t in MODELS.values()),
+    ),
+    "timeout": (is_number, float, "a time in s, 0 < t <= 1", lambda v: 0 < v <= 1.0),
+    "retries": (is_int, int, "an integer 0..10", lambda v: 0 <= v <= 10),
+    "setup_timeout": (is_number, float, "a time in s, 0 < t <= 2", lambda v: 0 < v <= 2.0),
+    "setup_retries": (is_int, int, "an integer 0..10", lambda v: 0 <= v <= 10),
+    "fault_after": (is_int, int, "an integer 1..1000 (reads)", lambda v: 1 <= v <= 1000),
+    "return_delay": (
+        is_number,
+        float,
+        f"a time in s, 0..{_RETURN_DELAY_MAX:.6f} (2 µs steps)",
+        lambda v: 0 <= v <= _RETURN_DELAY_MAX,
+    ),
+    "bus_watchdog": (
+        is_number,
+        float,
+        f"a time in s, 0 (off) .. {_BUS_WATCHDOG_MAX:.2f} (20 ms steps)",
+        lambda v: 0 <= v <= _BUS_WATCHDOG_MAX,
+    ),
+    "profile_acceleration": (
+        is_number,
+        float,
+        "an acceleration in rad/s² >= 0 (0 = the servo's maximum)",
+        lambda v: v >= 0,
+    ),
+    "slow_every": (is_int, int, "an integer 2..1000 (cycles)", lambda v: 2 <= v <= 1000),
+    "probe_every": (is_int, int, "an integer 1..10000 (cycles)", lambda v: 1 <= v <= 10_000),
+    "fast_read": (lambda v: isinstance(v, bool), bool, "true or false (omit: automatic)", None),
+}
+
+_ODRIVE_TIMES: Final = {
+    "heartbeat_timeout": "a time in s, 0 < t <= 10",
+    "watchdog_timeout": "a time in s, 0 < t <= 10",
+    "request_timeout": "a time in s, 0 < t <= 10",
+    "estimate_timeout": "a time in s, 0 < t <= 10",
+    "telemetry_period": "a time in s, 0 < t <= 10",
+    "send_timeout": "a time in s, 0 < t <= 10",
+}
+
+
+def _endpoints_file(t: Table, base_dir: Path) -> tuple[Path | None, dict[str, Any] | None]:
+    text = t.string("endpoints_file", None, "the path of a `hubotd twin` endpoints file", bool)
+    if text is None:
+        return None, None
+    path = resolve_path(base_dir, text)
+    try:
+        return path, read_endpoints(path)
+    except ConfigFileError as exc:
+        reason = exc.problems[0].split(": ", 1)[1]
+        t.report.bad(t.dotted("endpoints_file"), text, f"a readable endpoints file ({reason})")
+        return path, None
+
+
+def _attach_endpoints(
+    t: Table, bus: BusSettings, endpoints: Mapping[str, Any], path: Path
+) -> BusSettings | None:
+    """``bus`` on the links an endpoints file names, or None (with the problem reported)."""
+    before = len(t.report.problems)
+    where = f"{t.dotted('endpoints_file')} ({path})"
+    found = _bus_from_endpoints(bus, endpoints, t.report, where, path)
+    return None if len(t.report.problems) > before else found
+
+
+def _dynamixel_bus(t: Table, name: str, base_dir: Path) -> BusSettings | None:
+    defaults = _dynamixel_field_defaults()
+    port_expected = f"a serial port path, or {TWIN!r} (the in-process twin)"
+    port = t.string("port", None, port_expected, bool)
+    endpoints_path, endpoints = _endpoints_file(t, base_dir)
+    kwargs: dict[str, Any] = {}
+    hints = get_type_hints(DynamixelBusConfig)
+    for key in defaults:
+        if key == "port":
+            continue
+        if key in _DXL_KEYS:
+            is_type, convert, expected, check = _DXL_KEYS[key]
+            kwargs[key] = t.value(key, defaults[key], is_type, convert, expected, check)
+            continue
+        # A setting the driver gained after this table was written: typed by its annotation,
+        # range-checked by DynamixelBusConfig itself.
+        t.known.append(key)
+        kwargs[key] = defaults[key]
+        if t.has(key):
+            good, converted, expected = _convert(t.data[key], hints[key])
+            kwargs[key] = converted if good else None
+            if not good:
+                t.report.bad(t.dotted(key), t.data[key], expected)
+    t.finish()
+    if t.has("port") and t.has("endpoints_file"):
+        t.report.bad(t.dotted("endpoints_file"), t.data["endpoints_file"], "port or it, not both")
+        return None
+    if not t.has("port") and not t.has("endpoints_file"):
+        t.report.missing(t.dotted("port"), f"{port_expected}; or an endpoints_file")
+        return None
+    if any(kwargs[k] is None and t.has(k) for k in kwargs):
+        return None
+    try:
+        config = DynamixelBusConfig(port=port or TWIN, **kwargs)
+    except ConfigError as exc:
+        t.report.note(t.key, str(exc))
+        return None
+    bus = DynamixelBusSettings(name, config)
+    if endpoints_path is not None:
+        return None if endpoints is None else _attach_endpoints(t, bus, endpoints, endpoints_path)
+    return None if port is None else bus
+
+
+def _watchdog_endpoints(t: Table) -> WatchdogEndpoints | Required | None:
+    """``watchdog_endpoints``: a table {timeout, enable}, or "unchanged"; REQUIRED = bad."""
+    name = "watchdog_endpoints"
+    t.known.append(name)
+    expected = '{timeout = ID, enable = ID} (flat_endpoints.json ids 0..65535) or "unchanged"'
+    if not t.has(name):
+        return DEFAULT_WATCHDOG_ENDPOINTS
+    raw = t.data[name]
+    if raw == "unchanged":
+        return None
+    if (
+        not isinstance(raw, dict)
+        or set(raw) != {"timeout", "enable"}
+        or not all(is_int(v) and 0 <= v <= 0xFFFF for v in raw.values())
+    ):
+        t.report.bad(t.dotted(name), raw, expected)
+        return REQUIRED
+    return WatchdogEndpoints(timeout=raw["timeout"], enable=raw["enable"])
+
+
+#: python-can interfaces that cannot open anything without a channel (a device or a port).
+_CHANNEL_NEEDED: Final = ("socketcan", "slcan", "serial")
+
+
+def _cansimple_bus(t: Table, name: str, base_dir: Path) -> BusSettings | None:
+    interfaces = (*CAN_INTERFACES, TWIN)
+    interface = t.string(
+        "interface",
+        None,
+        f"a python-can interface ({', '.join(CAN_INTERFACES)}; not udp_multicast, which puts "
+        f"the motor bus on the network) or {TWIN!r}",
+        lambda v: v in interfaces,
+    )
+    channel = t.value(
+        "channel",
+        None,
+        lambda v: isinstance(v, str | int) and not isinstance(v, bool),
+        lambda v: v,
+        "a CAN channel: a string (can0, a device path) or an integer",
+    )
+    bitrate = t.integer(
+        "bitrate",
+        1_000_000,
+        "a CAN bit rate in bit/s, 10000..1000000",
+        lambda v: 10_000 <= v <= 1_000_000,
+    )
+    endpoints_path, endpoints = _endpoints_file(t, base_dir)
+    options: dict[str, Any] = {}
+    opt = t.table("options")
+    if opt is not None:
+        opt.known.extend(opt.data)  # free-form: passed through to can.Bus
+        for key, value in opt.data.items():
+            if key in _CAN_LINK_KEYS:
+                opt.report.bad(opt.dotted(key), value, f"no {key} here: set {t.dotted(key)}")
+            elif not isinstance(value, str | int | float | bool):
+                opt.report.bad(opt.dotted(key), value, "a string, number or boolean")
+            else:
+                options[key] = value
+    odrive: dict[str, Any] = {}
+    for key, expected in _ODRIVE_TIMES.items():
+        odrive[key] = t.number(key, ODRIVE_DEFAULTS[key], expected, lambda v: 0 < v <= 10)
+    odrive["current_limit"] = t.number(
+        "current_limit",
+        ODRIVE_DEFAULTS["current_limit"],
+        "a current in A, 0 < I <= 120",
+        lambda v: 0 < v <= 120,
+    )
+    odrive["trap_accel"] = t.number(
+        "trap_accel",
+        ODRIVE_DEFAULTS["trap_accel"],
+        "an acceleration in rad/s², 0 < a <= 10000",
+        lambda v: 0 < v <= 10_000,
+    )
+    odrive["fault_after"] = t.integer(
+        "fault_after",
+        ODRIVE_DEFAULTS["fault_after"],
+        "an integer 1..1000 (reads)",
+        lambda v: 1 <= v <= 1000,
+    )
+    watchdog = _watchdog_endpoints(t)
+    t.finish()
+    link_keys = [k for k in (*_CAN_LINK_KEYS, "options") if t.has(k)]
+    if t.has("endpoints_file") and link_keys:
+        t.report.bad(
+            t.dotted("endpoints_file"),
+            t.data["endpoints_file"],
+            f"either it or {', '.join(link_keys)}, not both",
+        )
+        return None
+    if not t.has("endpoints_file") and not t.has("interface"):
+        t.report.missing(
+            t.dotted("interface"),
+            f"a python-can interface (e.g. socketcan), {TWIN!r}, or an endpoints_file",
+        )
+        return None
+    if (
+        isinstance(watchdog, Required)
+        or any(v is None for v in odrive.values())
+        or any(v is None and t.has(k) for k, v in (("channel", channel), ("bitrate", bitrate)))
+        or (t.has("interface") and interface is None)
+        or (opt is None and t.has("options"))
+    ):
+        return None
+    bus = CANSimpleBusSettings(
+        name,
+        interface=interface or TWIN,
+        channel=channel,
+        bitrate=bitrate,
+        options=_frozen_map(options),
+        odrive=ODriveSettings(watchdog_endpoints=watchdog, **odrive),
+    )
+    if endpoints_path is not None:
+        if endpoints is None:
+            return None
+        return _attach_endpoints(t, replace(bus, bitrate=None), endpoints, endpoints_path)
+    if interface in _CHANNEL_NEEDED and channel is None:
+        t.report.missing(t.dotted("channel"), f"the channel of interface {interface!r}")
+        return None
+    return bus
+
+
+def _buses(top: Table, base_dir: Path) -> tuple[dict[str, BusSettings], dict[str, str]]:
+    """The buses that validated, and the kind of every bus named (for the joints' checks)."""
+    buses: dict[str, BusSettings] = {}
+    kinds: dict[str, str] = {}
+    t = top.table("buses", required=True)
+    if t is None:
+        return buses, kinds
+    t.known.extend(t.data)
+    if not t.data:
+        t.report.missing(f"{t.key}.<name>", "at least one [buses.<name>] table")
+    for name, raw in t.data.items():
+        key = t.dotted(name)
+        if not isinstance(raw, dict):
+            t.report.bad(key, raw, f'a table [{key}] with kind = "dynamixel" or "cansimple"')
+            continue
+        if not BUS_NAME_PATTERN.fullmatch(name):
+            t.report.bad(key, name, "a bus name of letters, digits, '_' or '-'")
+        b = Table(t.report, key, raw)
+        kind = b.choice("kind", REQUIRED, ("dynamixel", "cansimple"))
+        kinds[name] = kind or ""
+        if kind is None:
+            continue  # its other keys cannot be checked without knowing what it is
+        bus: BusSettings | None = (
+            _dynamixel_bus(b, name, base_dir)
+            if kind == "dynamixel"
+            else _cansimple_bus(b, name, base_dir)
+        )
+        if bus is None:
+            continue
+        if bus.twin and TWIN_BUSES.get(name) != kind:
+            twin = ", ".join(f"{n} ({k})" for n, k in TWIN_BUSES.items())
+            b.report.bad(
+                b.dotted("port" if kind == "dynamixel" else "interface"),
+                TWIN,
+                f"a real link: the twin emulates only the buses {twin}",
+            )
+            continue
+        buses[name] = bus
+    return buses, kinds
+
+
+def _joint(
+    t: Table,
+    name: str,
+    kinds: Mapping[str, str],
+    urdf: Mapping[str, UrdfJoint],
+) -> JointSettings | None:
+    bus = t.string("bus", REQUIRED, "the name of a [buses.<name>] table", bool)
+    kind = kinds.get(bus or "")
+    if bus is not None and bus not in kinds:
+        known = ", ".join(kinds) or "none"
+        t.report.bad(t.dotted("bus"), bus, f"one of the configured buses ({known})")
+    id_max = cs.NODE_ID_MAX if kind == "cansimple" else dx.MAX_ID
+    id_what = "a CANSimple node id" if kind == "cansimple" else "a Dynamixel id"
+    device_id = t.integer("id", REQUIRED, f"{id_what} 0..{id_max}", lambda v: 0 <= v <= id_max)
+    mode = t.choice("mode", ControlMode.POSITION.value, [m.value for m in ControlMode])
+    offset = t.number(
+        "offset",
+        0.0,
+        "a motor angle in rad (calibration data), |offset| <= 2π",
+        lambda v: abs(v) <= 2 * math.pi,
+    )
+    direction = t.integer("direction", 1, "1 or -1", lambda v: v in (1, -1))
+
+    ref = urdf.get(name)
+    if ref is not None and not ref.movable:
+        t.report.note(t.key, f"joint {name!r} is fixed in the URDF: expected a movable joint")
+        ref = None
+    # Limits default to the URDF's; a config may narrow them, never widen them. A continuous
+    # joint (the wheels) has no position limits in the URDF: it gets JointLimits' ±π, which
+    # only matter in position mode. A joint the URDF does not name must state its limits.
+    fallback = JointLimits()
+
+    def urdf_limit(value: float | None) -> float | None:
+        return value if value is not None and math.isfinite(value) else None
+
+    lo = urdf_limit(ref.lower if ref else None)
+    hi = urdf_limit(ref.upper if ref else None)
+    vel = urdf_limit(ref.velocity if ref else None)
+    eff = urdf_limit(ref.effort if ref else None)
+
+    def default(urdf_value: float | None, own: float | None) -> float | Required | None:
+        if urdf_value is not None:
+            return urdf_value
+        return own if ref is not None else REQUIRED
+
+    def bound(what: str, urdf_value: float | None, side: str) -> str:
+        """``what`` and the URDF's bound on it, e.g. "a position in rad >= the URDF's -0.8"."""
+        if urdf_value is None:
+            return what if ref is not None else f"{what} (the URDF has no joint {name!r})"
+        return f"{what}{side} the URDF's {urdf_value:g} (narrower is allowed, wider is not)"
+
+    pmin = t.number(
+        "position_min",
+        default(lo, fallback.position_min),
+        bound("a position in rad", lo, " >="),
+        lambda v: lo is None or v >= lo,
+    )
+    pmax = t.number(
+        "position_max",
+        default(hi, fallback.position_max),
+        bound("a position in rad", hi, " <="),
+        lambda v: hi is None or v <= hi,
+    )
+    vmax = t.number(
+        "velocity_max",
+        default(vel, fallback.velocity_max),
+        bound("a speed in rad/s > 0", vel, ", <="),
+        lambda v: v > 0 and (vel is None or v <= vel),
+    )
+    emax = t.number(
+        "effort_max",
+        eff,
+        bound("a torque in N·m > 0", eff, ", <="),
+        lambda v: v > 0 and (eff is None or v <= eff),
+    )
+    amax = t.number(
+        "acceleration_max",
+        DEFAULT_ACCELERATION_MAX,
+        "an acceleration in rad/s², 0 < a <= 1000",
+        lambda v: 0 < v <= 1000,
+    )
+    safe = t.number("safe_position", 0.0, "a position in rad within the joint's limits")
+    policy = t.choice("limit_policy", LimitPolicy.CLAMP.value, [p.value for p in LimitPolicy])
+    models = ", ".join(m.model for m in MODELS.values())
+    model = t.string(
+        "model",
+        None,
+        f"a Dynamixel model ({models}), and only on a dynamixel bus",
+        lambda v: (
+            kind == "dynamixel" and any(m.model.lower() == v.lower() for m in MODELS.values())
+        ),
+    )
+    t.finish()
+
+    if pmin is not None and pmax is not None and pmin > pmax:
+        t.report.bad(t.dotted("position_min"), pmin, f"<= position_max ({pmax})")
+        return None
+    if (
+        mode == ControlMode.POSITION.value
+        and safe is not None
+        and pmin is not None
+        and pmax is not None
+        and not pmin <= safe <= pmax
+    ):
+        t.report.bad(t.dotted("safe_position"), safe, f"a position in rad within [{pmin}, {pmax}]")
+        return None
+    if (
+        bus is None
+        or kind is None
+        or device_id is None
+        or mode is None
+        or offset is None
+        or direction is None
+        or pmin is None
+        or pmax is None
+        or vmax is None
+        or amax is None
+        or safe is None
+        or policy is None
+        or (t.has("effort_max") and emax is None)
+        or (t.has("model") and model is None)
+        or not JOINT_NAME_PATTERN.fullmatch(name)
+    ):
+        return None
+    try:
+        config = JointConfig(
+            name=name,
+            device_id=device_id,
+            mode=ControlMode(mode),
+            offset=offset,
+            direction=direction,
+            limits=JointLimits(pmin, pmax, vmax, emax),
+            safe_position=safe,
+            limit_policy=LimitPolicy(policy),
+            model=model_by_name(model).model if model else None,
+        )
+    except (ConfigError, ValueError) as exc:
+        t.report.note(t.key, str(exc))
+        return None
+    return JointSettings(bus=bus, config=config, acceleration_max=amax)
+
+
+def _joints(
+    top: Table, kinds: Mapping[str, str], urdf: Mapping[str, UrdfJoint]
+) -> dict[str, JointSettings]:
+    joints: dict[str, JointSettings] = {}
+    t = top.table("joints", required=True)
+    if t is None:
+        return joints
+    t.known.extend(t.data)
+    if not t.data:
+        t.report.missing(f"{t.key}.<name>", "at least one [joints.<name>] table")
+    taken: dict[tuple[str, int], str] = {}
+    for name, raw in t.data.items():
+        key = t.dotted(name)
+        if not JOINT_NAME_PATTERN.fullmatch(name):
+            t.report.bad(key, name, "a joint name of letters, digits and '_'")
+        if not isinstance(raw, dict):
+            t.report.bad(key, raw, f"a table [{key}] with bus, id, ...")
+            continue
+        j = Table(t.report, key, raw)
+        joint = _joint(j, name, kinds, urdf)
+        # Duplicate ids are checked on the raw values, so that they are found even when
+        # something else about the joint is wrong too.
+        bus, device_id = raw.get("bus"), raw.get("id")
+        if isinstance(bus, str) and isinstance(device_id, int) and is_int(device_id):
+            other = taken.setdefault((bus, device_id), name)
+            if other != name:
+                j.report.bad(
+                    j.dotted("id"),
+                    device_id,
+                    f"an id not used by another joint on bus {bus!r} ({other} has id {device_id})",
+                )
+                continue
+        if joint is not None:
+            joints[name] = joint
+    return joints
+
+
+_LEARNING: Final[Mapping[str, type[Any]]] = {
+    "iga": IGAParams,
+    "som": SOMParams,
+    "fsvf": FSVFParams,
+    "trials": TrialParams,
+}
+
+_IMITATION: Final[Mapping[str, type[Any]]] = {
+    f.name: f.default_factory  # type: ignore[misc]
+    for f in fields(ImitationSettings)
+}
+
+
+def _workspace_box(value: Any) -> Conversion:
+    """A ``{lower = [x, y, z], upper = [x, y, z]}`` table as a :class:`WorkspaceBox`."""
+    expected = "a table {lower = [x, y, z], upper = [x, y, z]} in metres, upper > lower"
+    if not isinstance(value, dict) or set(value) != {"lower", "upper"}:
+        return False, None, expected
+    corners = [convert(value[k], tuple[float, float, float]) for k in ("lower", "upper")]
+    if not all(ok for ok, _, _ in corners):
+        return False, None, expected
+    try:
+        return True, WorkspaceBox(corners[0][1], corners[1][1]), expected
+    except ValueError:
+        return False, None, expected
+
+
+#: The parameter fields of a class of this project that :func:`convert` cannot know.
+_CONVERTERS: Final[Mapping[Any, Converter]] = {WorkspaceBox: _workspace_box}
+
+
+def _convert(value: Any, hint: Any) -> Conversion:
+    """(ok, converted, expectation) of a TOML value for a parameter field of type ``hint``."""
+    return convert(value, hint, _CONVERTERS)
+
+
+def _learning(top: Table) -> LearningSettings:
+    return LearningSettings(**_param_tables(top, "learning", _LEARNING))
+
+
+def _imitation(top: Table) -> ImitationSettings:
+    return ImitationSettings(**_param_tables(top, "imitation", _IMITATION))
+
+
+def _param_tables(top: Table, name: str, classes: Mapping[str, type[Any]]) -> dict[str, Any]:
+    """``[name.section]`` tables, each overriding fields of one frozen dataclass by name."""
+    t = top.table(name)
+    if t is None:
+        return {}
+    made: dict[str, Any] = {}
+    for section, cls in classes.items():
+        s = t.table(section)
+        if s is None:
+            continue
+        hints = get_type_hints(cls)
+        overrides: dict[str, Any] = {}
+        ok = True
+        for f in fields(cls):
+            s.known.append(f.name)
+            if f.name not in s.data:
+                continue
+            good, converted, expected = _convert(s.data[f.name], hints[f.name])
+            if good:
+                overrides[f.name] = converted
+            else:
+                s.report.bad(s.dotted(f.name), s.data[f.name], expected)
+                ok = False
+        s.finish()
+        # Built even when a field was unusable (without it), so that the dataclass's own range
+        # checks of the other fields are reported too.
+        try:
+            params = cls(**overrides)
+            if ok:
+                made[section] = params
+        except (ValueError, TypeError) as exc:
+            values = ", ".join(f"{k} = {show(s.data[k])}" for k in overrides)
+            s.report.note(s.key, f"{exc} (given: {values})")
+    t.finish()
+    return made
+
+
+def _check_watchdogs(
+    report: Report, control: ControlSettings, buses: Mapping[str, BusSettings]
+) -> None:
+    """A watchdog shorter than a control period would stop the motors between two cycles."""
+    period = control.period_s
+    for name, bus in buses.items():
+        if isinstance(bus, DynamixelBusSettings):
+            key, value = "bus_watchdog", bus.config.bus_watchdog
+            if value == 0:
+                continue
+        else:
+            key, value = "watchdog_timeout", bus.odrive.watchdog_timeout
+        if value <= period:
+            report.bad(
+                f"buses.{name}.{key}",
+                value,
+                f"more than the control period ({period:g} s at control.rate_hz = "
+                f"{control.rate_hz:g}), or the motors stop between two cycles",
+            )
+
+
+# ---------------------------------------------------------------------------- entry point
+
+
+def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> HubotConfig:
+    """Read and validate one configuration file; :class:`ConfigFileError` lists every problem.
+
+    Relative paths in the file (``database.path``, ``endpoints_file``) are relative to the
+    file's directory. Joint limits default to the URDF's (``urdf``) for joints it names.
+    """
+    source = Path(path)
+    report = Report(str(source))
+    try:
+        text = source.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigFileError(
+            source, [f"{source}: no such file: expected a TOML configuration"]
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigFileError(
+            source, [f"{source}: unreadable ({one_line(str(exc))}): expected UTF-8 TOML"]
+        ) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigFileError(source, [f"{source}: not valid TOML: {exc}"]) from None
+    base_dir = source.resolve().parent
+    top = Table(report, "", data)
+    robot_id = top.string(
+        "robot_id",
+        REQUIRED,
+        "a robot id of letters, digits, '_' or '-' (the Zenoh key prefix hubot/<id>/)",
+        lambda v: bool(ROBOT_ID_PATTERN.fullmatch(v)),
+    )
+    control = _control(top)
+    database_path = _database(top, base_dir)
+    zenoh = _zenoh(top)
+    buses, kinds = _buses(top, base_dir)
+    joints = _joints(top, kinds, parse_joints(urdf))
+    learning = _learning(top)
+    imitation = _imitation(top)
+    top.finish()
+    _check_watchdogs(report, control, buses)
+    _raise_if_any(report, source)
+    assert robot_id is not None
+    return HubotConfig(
+        source=source,
+        robot_id=robot_id,
+        control=control,
+        database_path=database_path,
+        zenoh=zenoh,
+        buses=_frozen_map(buses),
+        joints=_frozen_map(joints),
+        learning=learning,
+        imitation=imitation,
+    )
