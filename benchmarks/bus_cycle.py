@@ -36,9 +36,9 @@ from typing import Any
 
 import dynamixel_sdk as sdk
 
-from drivers.base import JointConfig, JointLimits
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from protocol.control_table import XM430_W350
+from hubotd.drivers.base import JointConfig, JointLimits
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.protocol.control_table import XM430_W350
 
 IDS = list(range(1, 13))
 T = XM430_W350
@@ -49,9 +49,9 @@ class _EmulatedBus:
     """The 12 emulated servos on a pty, served by a thread of the process that makes it."""
 
     def __init__(self) -> None:
-        from sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
-        from sim_backend.physics import MonotonicClock
-        from sim_backend.serial_links import PtyLink
+        from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+        from hubotd.sim_backend.physics import MonotonicClock
+        from hubotd.sim_backend.serial_links import PtyLink
 
         clock = MonotonicClock()
         self.link = PtyLink()

@@ -31,12 +31,12 @@ import subprocess
 import tempfile
 import time
 
-from drivers.base import ControlMode, JointConfig, JointLimits
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
 from hubotd.service.control_loop import FixedRateTimer
 from hubotd.service.daemon import Daemon, MoveJoints, SetTwist
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
 
 
 def start_twin(tmp: Path) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, object]]]:

@@ -45,11 +45,11 @@ import numpy.typing as npt
 
 from hubotd.perception.glove import GloveParams, glove_mask
 from hubotd.perception.ssga1 import HandDetector, SSGA1Params
-from sim_backend.camera import HeadCamera
-from sim_backend.people import GESTURES, SimulatedPerson
-from sim_backend.physics import ActuatorCommand, DriveMode, ManualClock
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.camera import HeadCamera
+from hubotd.sim_backend.people import GESTURES, SimulatedPerson
+from hubotd.sim_backend.physics import ActuatorCommand, DriveMode, ManualClock
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
+from hubotd.sim_backend.world import HubotWorld
 
 SIZES = ((160, 120), (640, 480))
 FRAME_PERIOD = 0.05  # s of simulated time between frames (a 20 fps camera)
@@ -179,11 +179,11 @@ def num(value: float) -> float | None:
 def time_gesture_memory(repeats: int) -> dict[str, object]:
     """SNN + gesture SOM per gesture (T = 40 frames): recognition (no learning) and learning
     (eq. 8 on, one SOM update), against the SNN alone; and SSGA-2's plan for the imitation."""
+    from hubotd.knowledge.gesture_som import GestureMap, GestureSOMParams, pulse_summary
+    from hubotd.knowledge.snn import SNNParams, SpikingNetwork
     from hubotd.planning.kinematics import arm
     from hubotd.planning.ssga2 import ImageToWorkspace, ImitationGA, SSGA2Params, imitation_targets
-    from knowledge.gesture_som import GestureMap, GestureSOMParams, pulse_summary
-    from knowledge.snn import SNNParams, SpikingNetwork
-    from sim_backend.people import GESTURES, gesture_offsets
+    from hubotd.sim_backend.people import GESTURES, gesture_offsets
 
     rng = np.random.default_rng(0)
     snn = SpikingNetwork(SNNParams())

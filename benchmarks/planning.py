@@ -49,10 +49,10 @@ import numpy as np
 import simpful as sf  # type: ignore[import-untyped]
 from deap import base, creator, tools  # type: ignore[import-untyped]
 
+from hubotd.knowledge.fsvf import StateValueFunction, value_rule_by_rule
+from hubotd.knowledge.params import FloatArray, FSVFParams
 from hubotd.planning.iga import IGAParams, InteractiveGA
 from hubotd.planning.kinematics import arm
-from knowledge.fsvf import StateValueFunction, value_rule_by_rule
-from knowledge.params import FloatArray, FSVFParams
 
 TARGET = (0.35, -0.25, 0.95)
 SEED = 2005

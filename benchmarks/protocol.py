@@ -21,8 +21,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-# Run as a script, this file's folder is first on sys.path, and this file's name would shadow
-# the ``protocol`` package it measures.
+# Run as a script, this file's folder is first on sys.path, where a benchmark's name could
+# shadow a package of the same name (this one once shadowed the top-level ``protocol``).
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
@@ -33,8 +33,8 @@ import statistics
 import time
 from collections.abc import Callable
 
-from protocol import dynamixel as dx
-from protocol.control_table import XM430_W350
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import XM430_W350
 
 IDS = tuple(range(1, 13))
 CURRENT = XM430_W350["Present_Current"]

@@ -33,12 +33,12 @@ import time
 
 import pybullet as p
 
-from drivers.base import ControlMode, JointConfig, JointLimits
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from sim_backend.physics import ManualClock
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
-from sim_backend.world import HubotWorld
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.sim_backend.physics import ManualClock
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
+from hubotd.sim_backend.world import HubotWorld
 
 PERIOD = 0.01
 
@@ -100,8 +100,8 @@ def raw_physics(sim_seconds: float) -> float:
 
 def camera_fps(width: int, height: int, frames: int) -> float:
     """Frames per second of the head camera at ``width``×``height``, a person in view."""
-    from sim_backend.camera import HeadCamera
-    from sim_backend.people import SimulatedPerson
+    from hubotd.sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.people import SimulatedPerson
 
     clock = ManualClock()
     world = HubotWorld(clock)

@@ -38,7 +38,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
-from drivers.errors import ConfigError, DriverError, HubotError, LifecycleError
+from hubotd.drivers.errors import ConfigError, DriverError, HubotError, LifecycleError
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """The ODrive bus driver: ODrive axes speaking CANSimple (firmware 0.6.x) on any python-can bus.
 
-:class:`ODriveBus` is a :class:`~drivers.base.MotorBus` whose joints are ODrive axes, one CANSimple
-node id each (``JointConfig.device_id``). The bus is whatever ``can.Bus(**can_kwargs)`` opens:
-SocketCAN, an slcan adapter, a ``virtual`` channel of the twin.
+:class:`ODriveBus` is a :class:`~hubotd.drivers.base.MotorBus` whose joints are ODrive axes, one
+CANSimple node id each (``JointConfig.device_id``). The bus is whatever ``can.Bus(**can_kwargs)``
+opens: SocketCAN, an slcan adapter, a ``virtual`` channel of the twin.
 
 How it reads: ODrives send Heartbeat (100 ms) and Get_Encoder_Estimates (10 ms) by themselves, so
 ``read()`` never waits for the bus. One ``can.Notifier`` thread feeds a listener that caches, per
@@ -22,9 +22,9 @@ Safety below the planner:
 - ``estop()`` sends the CANSimple Estop to every node before the lifecycle bookkeeping.
 
 Failures of the bus itself (unplugged slcan adapter, closed port, bus-off) are reported by the
-listener's ``on_error`` or by a failing send; a :class:`~drivers.supervisor.BusSupervisor` then
-rebuilds the bus from ``read()`` with back-off, and every joint reads as missing meanwhile (the base
-class turns that into stale, then a fault).
+listener's ``on_error`` or by a failing send; a :class:`~hubotd.drivers.supervisor.BusSupervisor`
+then rebuilds the bus from ``read()`` with back-off, and every joint reads as missing meanwhile (the
+base class turns that into stale, then a fault).
 
 Watchdog endpoint ids: CANSimple has no message for the watchdog; firmware 0.6 reaches
 ``axis0.config.watchdog_timeout`` (float) and ``axis0.config.enable_watchdog`` (bool) through
@@ -52,16 +52,16 @@ from typing import Any
 
 import can
 
-from drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
-from drivers.errors import (
+from hubotd.drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
+from hubotd.drivers.errors import (
     BusUnavailableError,
     ConfigError,
     DeviceMismatchError,
     DriverError,
 )
-from drivers.supervisor import Backoff, BusSupervisor
-from protocol import cansimple as cs
-from protocol.errors import LengthError, ProtocolError
+from hubotd.drivers.supervisor import Backoff, BusSupervisor
+from hubotd.protocol import cansimple as cs
+from hubotd.protocol.errors import LengthError, ProtocolError
 
 log = logging.getLogger(__name__)
 

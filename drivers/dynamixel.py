@@ -1,4 +1,4 @@
-"""Dynamixel Protocol 2.0 servos on one serial port, as a :class:`~drivers.base.MotorBus`.
+"""Dynamixel Protocol 2.0 servos on one serial port, as a :class:`~hubotd.drivers.base.MotorBus`.
 
 The port is anything pyserial opens (``/dev/ttyUSB0``, a pty path, ``socket://host:port``,
 ``loop://``) or an already-open object with pyserial's interface (the twin's in-memory link).
@@ -36,18 +36,18 @@ from typing import Protocol
 
 import serial
 
-from drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
-from drivers.errors import (
+from hubotd.drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
+from hubotd.drivers.errors import (
     BusTimeoutError,
     BusUnavailableError,
     ConfigError,
     DeviceMismatchError,
     DriverError,
 )
-from drivers.supervisor import Backoff, BusSupervisor
-from protocol import dynamixel as dx
-from protocol.control_table import ControlTable, model_by_name, model_by_number
-from protocol.errors import ProtocolError
+from hubotd.drivers.supervisor import Backoff, BusSupervisor
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import ControlTable, model_by_name, model_by_number
+from hubotd.protocol.errors import ProtocolError
 
 log = logging.getLogger(__name__)
 

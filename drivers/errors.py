@@ -12,8 +12,8 @@
     │   └── LifecycleError         a call that the bus's lifecycle state does not allow
     └── SafetyError            a goal was refused, or a safety fault stopped a part
 
-Wire-format errors of ``protocol/`` are :class:`protocol.errors.ProtocolError`; the drivers count
-them and, where a caller must see one, wrap it in :class:`DriverProtocolError`.
+Wire-format errors of ``protocol/`` are :class:`hubotd.protocol.errors.ProtocolError`; the drivers
+count them and, where a caller must see one, wrap it in :class:`DriverProtocolError`.
 """
 
 from __future__ import annotations

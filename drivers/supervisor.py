@@ -20,7 +20,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from drivers.errors import ConfigError
+from hubotd.drivers.errors import ConfigError
 
 log = logging.getLogger(__name__)
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from knowledge.params import FloatArray, FSVFParams
+from hubotd.knowledge.params import FloatArray, FSVFParams
 
 
 class StateValueFunction:

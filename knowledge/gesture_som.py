@@ -39,8 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from knowledge.params import FloatArray
-from knowledge.som import GridMap
+from hubotd.knowledge.params import FloatArray
+from hubotd.knowledge.som import GridMap
 
 IntArray = NDArray[np.int64]
 

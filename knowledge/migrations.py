@@ -1,9 +1,9 @@
 """The knowledge database's schema as a list of numbered forward migrations.
 
-A file's schema version is ``PRAGMA user_version`` (0 for a new, empty file). Opening a file
-applies every step above its version, in order, inside the one write transaction that
-:class:`knowledge.store.KnowledgeStore` opens with, so a file is either at its old version or at
-the new one, never half-migrated (SQLite's DDL, ``user_version`` and ``application_id`` are all
+A file's schema version is ``PRAGMA user_version`` (0 for a new, empty file). Opening a file applies
+every step above its version, in order, inside the one write transaction that
+:class:`hubotd.knowledge.store.KnowledgeStore` opens with, so a file is either at its old version or
+at the new one, never half-migrated (SQLite's DDL, ``user_version`` and ``application_id`` are all
 transactional). Each applied step is also logged in ``schema_migrations`` with its time.
 
 Adding a migration: write a function ``_vN(db)`` that changes the schema (and, if needed, moves

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from knowledge.params import FloatArray
+from hubotd.knowledge.params import FloatArray
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from knowledge.params import FloatArray, SOMParams
+from hubotd.knowledge.params import FloatArray, SOMParams
 
 IntArray = NDArray[np.int64]
 

@@ -42,8 +42,8 @@ from urllib.parse import quote
 import numpy as np
 import sqlite_utils
 
-from knowledge.fsvf import StateValueFunction
-from knowledge.migrations import (
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.migrations import (
     APPLICATION_ID,
     MIGRATIONS,
     MIN_SQLITE_VERSION,
@@ -51,8 +51,8 @@ from knowledge.migrations import (
     check_migrations,
     migrate,
 )
-from knowledge.params import FloatArray, FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.params import FloatArray, FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
 
 #: The ``format`` field of an export, so a stray JSON file is told from a backup.
 EXPORT_FORMAT = "hubotd-knowledge"

@@ -13,8 +13,8 @@ voltages in V, temperatures in degrees C and powers in W. All payloads are littl
 are IEEE-754 binary32, so a Python float that is sent comes back rounded to single precision. NaN
 and infinities are valid floats on the wire and are passed through untouched.
 
-Every error is a :class:`~protocol.errors.ProtocolError` subclass: :func:`decode` never raises
-anything else, whatever frame it is given.
+Every error is a :class:`~hubotd.protocol.errors.ProtocolError` subclass: :func:`decode` never
+raises anything else, whatever frame it is given.
 
 Firmware 0.5.x (ODrive v3.6) uses a different command table (0x03-0x06, 0x0A, 0x10, 0x15, 0x19,
 0x1C, 0x1D differ) and a different heartbeat layout; it is not supported here, except that
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import ClassVar, Self, TypeVar
 
-from protocol.errors import LengthError, NodeIdError, ParameterError, UnknownCommandError
+from hubotd.protocol.errors import LengthError, NodeIdError, ParameterError, UnknownCommandError
 
 __all__ = [
     "ARBITRATION_ID_MAX",
@@ -1134,8 +1134,8 @@ def _command_of(node_id: int, cmd_id: int, arb_id: int) -> Command:
 def decode(frame: Frame) -> tuple[int, Message | Query]:
     """``(node_id, message)`` carried by ``frame``; RTR frames give ``Query(command)``.
 
-    Raises only :class:`~protocol.errors.ProtocolError` subclasses: :class:`NodeIdError` for ids
-    beyond 11 bits, :class:`UnknownCommandError` for command ids not in the 0.6 table,
+    Raises only :class:`~hubotd.protocol.errors.ProtocolError` subclasses: :class:`NodeIdError` for
+    ids beyond 11 bits, :class:`UnknownCommandError` for command ids not in the 0.6 table,
     :class:`LengthError` for a DLC that does not match the command, :class:`ParameterError` for
     other malformed frames (e.g. an RTR for a command the ODrive does not send).
     """

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
-from protocol.errors import ParameterError
+from hubotd.protocol.errors import ParameterError
 
 
 class Access(Enum):

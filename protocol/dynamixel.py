@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 from typing import ClassVar, Union
 
-from protocol.errors import (
+from hubotd.protocol.errors import (
     ChecksumError,
     HeaderError,
     LengthError,
@@ -315,7 +315,7 @@ def decode_fast_status(packet: StatusPacket, lengths: Sequence[int]) -> list[Fas
 
 
 def decode(raw: bytes) -> Packet:
-    """Decode exactly one packet. Raises a :class:`~protocol.errors.ProtocolError` subclass."""
+    """Decode exactly one packet. Raises a :class:`~hubotd.protocol.errors.ProtocolError`."""
     if len(raw) < _PREFIX + 2:
         raise LengthError(f"packet of {len(raw)} bytes is shorter than the minimum of 10")
     if raw[:4] != HEADER:

@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import pybullet as p
 
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.world import HubotWorld
 
 #: Where TinyRenderer puts the image of NDC (x, y), in pixels, relative to the ideal pixel-centre
 #: convention ((ndc_x + 1) W/2 - 1/2, (1 - ndc_y) H/2 - 1/2): measured, half a pixel each way.

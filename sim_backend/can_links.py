@@ -5,7 +5,7 @@ driver opens its bus exactly as it would on a robot), and a bus of its own for t
 
 - :func:`virtual_link`: python-can ``virtual`` channel, in-process only (fastest);
 - :func:`slcan_pty_link`: the driver uses python-can's real ``slcan`` interface on a pty served by
-  :class:`~sim_backend.slcan.SlcanEmulator`, which bridges to a ``virtual`` channel;
+  :class:`~hubotd.sim_backend.slcan.SlcanEmulator`, which bridges to a ``virtual`` channel;
 - :func:`vcan_link`: SocketCAN ``vcan0``, where the kernel has it (:func:`vcan_available`).
 
 python-can's UDP multicast interface is never used: it sends to a multicast group on the
@@ -21,7 +21,7 @@ from typing import Any
 
 import can
 
-from sim_backend.slcan import SlcanEmulator
+from hubotd.sim_backend.slcan import SlcanEmulator
 
 __all__ = ["SlcanPtyLink", "slcan_pty_link", "vcan_available", "vcan_link", "virtual_link"]
 
@@ -66,9 +66,10 @@ def vcan_available(channel: str = "vcan0") -> bool:
 class SlcanPtyLink:
     """An slcan adapter emulated on a pty, bridged to a fresh ``virtual`` channel.
 
-    :attr:`driver_kwargs` open the pty with python-can's ``slcan`` interface;
-    :attr:`emulator_bus` is where the emulated ODrives attach; :attr:`emulator` is the
-    :class:`~sim_backend.slcan.SlcanEmulator` (for its fault knobs). :meth:`close` is idempotent.
+    :attr:`driver_kwargs` open the pty with python-can's ``slcan`` interface; :attr:`emulator_bus`
+    is where the emulated ODrives attach; :attr:`emulator` is the
+    :class:`~hubotd.sim_backend.slcan.SlcanEmulator` (for its fault knobs). :meth:`close` is
+    idempotent.
     """
 
     def __init__(self, bitrate: int = 1_000_000) -> None:

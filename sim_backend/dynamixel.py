@@ -2,14 +2,14 @@
 
 Two layers:
 
-- :class:`EmulatedServo` is one servo at firmware level: its whole control table in memory
-  (built from a :class:`~protocol.control_table.ControlTable`), and :meth:`EmulatedServo.handle`,
-  which takes a typed request from :func:`protocol.dynamixel.parse_request` and returns the
+- :class:`EmulatedServo` is one servo at firmware level: its whole control table in memory (built
+  from a :class:`~hubotd.protocol.control_table.ControlTable`), and :meth:`EmulatedServo.handle`,
+  which takes a typed request from :func:`hubotd.protocol.dynamixel.parse_request` and returns the
   status packet bytes the servo would send. Pure logic, no I/O: status return level, EEPROM lock,
-  access/length/limit errors, Reg Write/Action, Reboot, Factory Reset, Clear, hardware errors
-  with Shutdown and the ALERT bit, the bus watchdog, operating modes, Homing Offset and reverse
-  drive mode. What the shaft does is delegated to an injected
-  :class:`~sim_backend.physics.Actuator` (the simple model, or a PyBullet joint in the twin).
+  access/length/limit errors, Reg Write/Action, Reboot, Factory Reset, Clear, hardware errors with
+  Shutdown and the ALERT bit, the bus watchdog, operating modes, Homing Offset and reverse drive
+  mode. What the shaft does is delegated to an injected
+  :class:`~hubotd.sim_backend.physics.Actuator` (the simple model, or a PyBullet joint in the twin).
 - :class:`DynamixelBusEmulator` puts servos on a byte port (an in-memory serial end or the
   device end of a pty, see ``sim_backend/serial_links.py``): a thread parses the incoming stream,
   routes each instruction to the servos it addresses, honours their return delays, combines the
@@ -20,9 +20,9 @@ Facts come from ``shared/reference/dynamixel.md`` and the ROBOTIS e-manual; wher
 silent, the choice made is written next to the code ("Emulator choice").
 
 Time: every timing decision of a servo (watchdog, realtime tick, physics) reads the servo's
-:class:`~sim_backend.physics.Clock`, so with a :class:`~sim_backend.physics.ManualClock` a test
-or a lockstep simulation decides when time passes. Only the return delay is real time: it is
-bus timing, not physics.
+:class:`~hubotd.sim_backend.physics.Clock`, so with a
+:class:`~hubotd.sim_backend.physics.ManualClock` a test or a lockstep simulation decides when time
+passes. Only the return delay is real time: it is bus timing, not physics.
 """
 
 from __future__ import annotations
@@ -37,10 +37,10 @@ from types import TracebackType
 
 import serial
 
-from protocol import dynamixel as dx
-from protocol.control_table import XM430_W350, Area, ControlTable, Register
-from protocol.errors import ProtocolError, UnknownCommandError
-from sim_backend.physics import (
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import XM430_W350, Area, ControlTable, Register
+from hubotd.protocol.errors import ProtocolError, UnknownCommandError
+from hubotd.sim_backend.physics import (
     Actuator,
     ActuatorCommand,
     Clock,
@@ -48,7 +48,7 @@ from sim_backend.physics import (
     FirstOrderActuator,
     MonotonicClock,
 )
-from sim_backend.serial_links import BytePort
+from hubotd.sim_backend.serial_links import BytePort
 
 E = dx.ErrorNumber
 
@@ -238,7 +238,7 @@ class EmulatedServo:
 
     @property
     def hardware_error(self) -> int:
-        """Hardware Error Status (70) bits (see :class:`protocol.dynamixel.HardwareError`)."""
+        """Hardware Error Status (70) bits (:class:`hubotd.protocol.dynamixel.HardwareError`)."""
         with self._lock:
             return self._get("Hardware_Error_Status")
 
@@ -496,7 +496,7 @@ class EmulatedServo:
         """This servo's slot of a Fast Sync/Bulk Read reply, or None if it sends nothing.
 
         Counts as an instruction received (bus watchdog). The bus combines the slots of all
-        listed servos into one packet with :func:`protocol.dynamixel.encode_fast_status`.
+        listed servos into one packet with :func:`hubotd.protocol.dynamixel.encode_fast_status`.
         """
         with self._lock:
             self._touch()
@@ -876,7 +876,7 @@ class DynamixelBusEmulator:
     """A half-duplex Dynamixel bus of emulated servos on a byte port, served by one thread.
 
     The thread reads with a short timeout (so it can stop and poll), feeds a
-    :class:`~protocol.dynamixel.PacketParser`, and for each instruction packet: polls every
+    :class:`~hubotd.protocol.dynamixel.PacketParser`, and for each instruction packet: polls every
     servo (so a watchdog that expired before the packet arrived has tripped), routes the request
     (broadcast ping: every servo in id order; Sync/Bulk Read: in the order listed), waits each
     servo's return delay, and writes its replies. Every ``poll_interval`` seconds of real time

@@ -5,7 +5,7 @@ python-can bus (a ``virtual`` channel in-process, SocketCAN ``vcan``; the slcan 
 pty to such a bus) and behaves, on the wire, like the firmware: it sends Heartbeat and
 Get_Encoder_Estimates cyclically, answers RTR queries for every Get_* message, and obeys the
 commands of the CANSimple table. What its shaft does is delegated to an
-:class:`~sim_backend.physics.Actuator` (positions in rev on the wire, rad at the actuator).
+:class:`~hubotd.sim_backend.physics.Actuator` (positions in rev on the wire, rad at the actuator).
 
 Behaviour that the driver depends on and that tests check:
 
@@ -39,9 +39,9 @@ from typing import ClassVar
 
 import can
 
-from protocol import cansimple as cs
-from protocol.errors import ProtocolError
-from sim_backend.physics import (
+from hubotd.protocol import cansimple as cs
+from hubotd.protocol.errors import ProtocolError
+from hubotd.sim_backend.physics import (
     Actuator,
     ActuatorCommand,
     Clock,
@@ -261,7 +261,7 @@ class EmulatedODriveAxis:
     # ------------------------------------------------------------------ fault knobs
 
     def inject_error(self, bits: int) -> None:
-        """Set axis error ``bits`` (:class:`~protocol.cansimple.AxisError`) and disarm to IDLE."""
+        """Set axis error ``bits`` (:class:`~hubotd.protocol.cansimple.AxisError`), go IDLE."""
         with self._lock:
             self._disarm(bits)
 
@@ -506,7 +506,7 @@ class EmulatedODrive:
     """Several emulated axes on one bus, one per node id, started and stopped together.
 
     ``actuator_factory(node_id)`` makes each axis's actuator; by default a
-    :class:`~sim_backend.physics.FirstOrderActuator` on ``clock`` (real time by default).
+    :class:`~hubotd.sim_backend.physics.FirstOrderActuator` on ``clock`` (real time by default).
     Extra keyword arguments go to every :class:`EmulatedODriveAxis`.
     """
 

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 import pybullet as p
 
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.world import HubotWorld
 
 Vec3 = npt.NDArray[np.float64]
 Posture = Literal["standing", "seated"]

@@ -27,13 +27,13 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from protocol.cansimple import AxisError
-from protocol.control_table import XM430_W350
-from protocol.dynamixel import HardwareError
-from sim_backend.can_links import SlcanPtyLink, vcan_available, vcan_link, virtual_link
-from sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
-from sim_backend.odrive import EmulatedODriveAxis
-from sim_backend.physics import (
+from hubotd.protocol.cansimple import AxisError
+from hubotd.protocol.control_table import XM430_W350
+from hubotd.protocol.dynamixel import HardwareError
+from hubotd.sim_backend.can_links import SlcanPtyLink, vcan_available, vcan_link, virtual_link
+from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+from hubotd.sim_backend.odrive import EmulatedODriveAxis
+from hubotd.sim_backend.physics import (
     Actuator,
     Clock,
     FirstOrderActuator,
@@ -41,10 +41,10 @@ from sim_backend.physics import (
     MonotonicClock,
     MotorModelParams,
 )
-from sim_backend.serial_links import MemorySerial, PtyLink, memory_serial_pair
+from hubotd.sim_backend.serial_links import MemorySerial, PtyLink, memory_serial_pair
 
 if TYPE_CHECKING:  # pybullet prints to stdout when imported: only load it when it is used
-    from sim_backend.world import HubotWorld
+    from hubotd.sim_backend.world import HubotWorld
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,7 @@ def build_robot(
     world = None
     factory: ActuatorFactory = simple_actuators
     if physics == "pybullet":
-        from sim_backend.world import HubotWorld
+        from hubotd.sim_backend.world import HubotWorld
 
         world = HubotWorld(sim_clock, gui=gui)
         pybullet_world = world
@@ -317,7 +317,7 @@ class EmulatedRobot:
             else:
                 self._can_kwargs, self._emulator_can = vcan_link()
         if self.lockstep_period is not None:
-            from sim_backend.world import lockstep_hook
+            from hubotd.sim_backend.world import lockstep_hook
 
             # Lockstep: every cyclic read of the daemon is one control period of sim time.
             self.dxl_bus.on_request = lockstep_hook(self.clock, self.lockstep_period)

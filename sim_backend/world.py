@@ -7,9 +7,10 @@ read back from the simulation. The world is stepped **on demand**: whenever an a
 for its state or given a command, the world first steps (fixed ``time_step``) until it has
 caught up with ``clock.now()``. So the clock decides the mode:
 
-- lockstep: a :class:`~sim_backend.physics.ManualClock` advanced one control period per bus
+- lockstep: a :class:`~hubotd.sim_backend.physics.ManualClock` advanced one control period per bus
   cycle (see :func:`lockstep_hook`) — deterministic and as fast as the CPU allows;
-- real time: a :class:`~sim_backend.physics.MonotonicClock` — the world keeps up with the wall.
+- real time: a :class:`~hubotd.sim_backend.physics.MonotonicClock` — the world keeps up with the
+  wall.
 
 Joint models, per motor:
 
@@ -35,8 +36,8 @@ from pathlib import Path
 import pybullet as p
 import pybullet_data
 
-from protocol import dynamixel as dx
-from sim_backend.physics import (
+from hubotd.protocol import dynamixel as dx
+from hubotd.sim_backend.physics import (
     ActuatorCommand,
     ActuatorState,
     Clock,
@@ -73,7 +74,7 @@ WHEEL_MODEL = JointModel(
 
 
 class JointActuator:
-    """One simulated joint as an :class:`~sim_backend.physics.Actuator`."""
+    """One simulated joint as an :class:`~hubotd.sim_backend.physics.Actuator`."""
 
     def __init__(self, world: HubotWorld, name: str, index: int, model: JointModel) -> None:
         self.world = world

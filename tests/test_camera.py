@@ -27,10 +27,10 @@ from hubotd.perception.sources import (
     decode_frame,
     encode_frame,
 )
-from sim_backend.camera import CameraFrame, HeadCamera
-from sim_backend.people import GLOVE_RADIUS, SimulatedPerson
-from sim_backend.physics import ManualClock
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.camera import CameraFrame, HeadCamera
+from hubotd.sim_backend.people import GLOVE_RADIUS, SimulatedPerson
+from hubotd.sim_backend.physics import ManualClock
+from hubotd.sim_backend.world import HubotWorld
 
 HEAD_POSES = [(0.0, 0.0), (0.3, 0.0), (-0.3, 0.0), (0.0, 0.3), (0.3, 0.3), (-0.3, -0.2)]
 #: Glove positions in the camera's frame (forward, left, up), m: on the axis and off it.

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.cansimple import (
+from hubotd.protocol.cansimple import (
     MESSAGE_TYPES,
     QUERYABLE_COMMANDS,
     Address,
@@ -59,7 +59,7 @@ from protocol.cansimple import (
     query,
     split_arbitration_id,
 )
-from protocol.errors import (
+from hubotd.protocol.errors import (
     LengthError,
     NodeIdError,
     ParameterError,
@@ -212,7 +212,7 @@ def test_every_command_has_a_message_type_with_the_reference_dlc() -> None:
 
 
 def test_constants() -> None:
-    from protocol import cansimple
+    from hubotd.protocol import cansimple
 
     assert cansimple.NODE_ID_MAX == 0x3F
     assert cansimple.UNADDRESSED_NODE_ID == 0x3F

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from protocol import cansimple as cs
+from hubotd.protocol import cansimple as cs
 
 
 def _to_message(frame: cs.Frame) -> can.Message:

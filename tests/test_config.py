@@ -11,10 +11,6 @@ from pathlib import Path
 
 import pytest
 
-from drivers.base import ControlMode, JointConfig, LimitPolicy
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from drivers.errors import ConfigError
 from hubotd.api.session import DEFAULT_ENDPOINT
 from hubotd.cli.hubotd import check_config as config_cli
 from hubotd.config import (
@@ -30,10 +26,14 @@ from hubotd.config import (
     read_endpoints,
     sim_config_path,
 )
+from hubotd.drivers.base import ControlMode, JointConfig, LimitPolicy
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.drivers.errors import ConfigError
+from hubotd.knowledge.params import FSVFParams, SOMParams, WorkspaceBox
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import parse_joints
-from knowledge.params import FSVFParams, SOMParams, WorkspaceBox
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
 
 REAL = CONFIG_DIR / "hubot.toml"
 SIM = sim_config_path()

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from protocol import control_table as ct
-from protocol.errors import ParameterError
+from hubotd.protocol import control_table as ct
+from hubotd.protocol.errors import ParameterError
 
 T = ct.XM430_W350
 

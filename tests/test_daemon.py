@@ -8,11 +8,11 @@ from collections.abc import Iterator
 
 import pytest
 
-from drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
 from hubotd.service.daemon import Daemon, DaemonState, Estop, MoveJoints, Reset, SetTwist
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault, build_robot
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault, build_robot
 
 PERIOD = 0.01
 

@@ -14,15 +14,15 @@ from pathlib import Path
 
 import pytest
 
-from drivers.base import JointConfig, JointLimits, LifecycleState, LimitPolicy
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from drivers.errors import LifecycleError
-from drivers.supervisor import Backoff
-from protocol.control_table import XM430_W210, XM430_W350
-from protocol.dynamixel import HardwareError
-from sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
-from sim_backend.physics import MonotonicClock
-from sim_backend.serial_links import PtyLink, memory_serial_pair
+from hubotd.drivers.base import JointConfig, JointLimits, LifecycleState, LimitPolicy
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.drivers.errors import LifecycleError
+from hubotd.drivers.supervisor import Backoff
+from hubotd.protocol.control_table import XM430_W210, XM430_W350
+from hubotd.protocol.dynamixel import HardwareError
+from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+from hubotd.sim_backend.physics import MonotonicClock
+from hubotd.sim_backend.serial_links import PtyLink, memory_serial_pair
 
 NAMES = {1: "r_shoulder_pitch", 2: "r_shoulder_roll", 3: "r_shoulder_yaw", 4: "r_elbow"}
 LIMITS = JointLimits(position_min=-1.5, position_max=1.5, velocity_max=3.0)

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol import dynamixel as dx
-from protocol.errors import (
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.errors import (
     ChecksumError,
     HeaderError,
     LengthError,

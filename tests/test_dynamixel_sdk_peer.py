@@ -14,10 +14,10 @@ from typing import Any
 import dynamixel_sdk as sdk
 import pytest
 
-from protocol.control_table import XM430_W350
-from sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
-from sim_backend.physics import FirstOrderActuator, MonotonicClock
-from sim_backend.serial_links import PtyLink
+from hubotd.protocol.control_table import XM430_W350
+from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+from hubotd.sim_backend.physics import FirstOrderActuator, MonotonicClock
+from hubotd.sim_backend.serial_links import PtyLink
 
 T = XM430_W350
 PRESENT = T["Present_Position"].address

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from hubotd.experiments.handover import block_summary, scores_by_trial
-from knowledge.store import EvaluationRecord, KnowledgeStore, TrialRecord
+from hubotd.knowledge.store import EvaluationRecord, KnowledgeStore, TrialRecord
 
 FAST = ["--physics", "none", "--rate-hz", "50", "--quiet"]
 

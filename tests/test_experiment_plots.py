@@ -19,9 +19,9 @@ from hubotd.experiments.handover_plots import (
     plot_unit_scores,
     running_mean,
 )
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FloatArray, FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FloatArray, FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from knowledge.fsvf import StateValueFunction, value_rule_by_rule
-from knowledge.params import FSVFParams, WorkspaceBox
+from hubotd.knowledge.fsvf import StateValueFunction, value_rule_by_rule
+from hubotd.knowledge.params import FSVFParams, WorkspaceBox
 
 PARAMS = FSVFParams()
 LO = PARAMS.workspace.lower_array

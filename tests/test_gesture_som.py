@@ -6,15 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from knowledge.gesture_som import (
+from hubotd.knowledge.gesture_som import (
     GestureMap,
     GestureSOMParams,
     adjusted_rand_index,
     pulse_summary,
     purity,
 )
-from knowledge.snn import SNNParams, SpikingNetwork
-from sim_backend.people import GESTURE_DURATION, GESTURES, gesture_offsets
+from hubotd.knowledge.snn import SNNParams, SpikingNetwork
+from hubotd.sim_backend.people import GESTURE_DURATION, GESTURES, gesture_offsets
 
 #: Pixels per metre of the person's gesture plane in the 160 × 120 image: a person ~1 m from
 #: the camera; a 0.3 m gesture spans ~75 px.

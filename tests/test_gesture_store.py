@@ -30,11 +30,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from knowledge.fsvf import StateValueFunction
-from knowledge.migrations import MIGRATIONS, SCHEMA_VERSION
-from knowledge.params import FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
-from knowledge.store import (
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.migrations import MIGRATIONS, SCHEMA_VERSION
+from hubotd.knowledge.params import FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store import (
     GestureMemory,
     ImportRefusedError,
     KnowledgeStore,
@@ -640,7 +640,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 import numpy as np
-from knowledge.store import KnowledgeStore
+from hubotd.knowledge.store import KnowledgeStore
 
 """
     + inspect.getsource(gesture_inputs)

@@ -17,8 +17,8 @@ from typing import Any
 import zenoh
 
 from hubotd.api.session import loopback_config
-from knowledge.params import SOMParams
-from knowledge.store import KnowledgeStore
+from hubotd.knowledge.params import SOMParams
+from hubotd.knowledge.store import KnowledgeStore
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).

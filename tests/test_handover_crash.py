@@ -41,10 +41,10 @@ import zenoh
 
 from hubotd.api.session import loopback_config
 from hubotd.behaviours.handover import ARM_JOINTS
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
-from knowledge.store import KnowledgeStore
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store import KnowledgeStore
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).

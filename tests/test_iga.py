@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FloatArray, FSVFParams
 from hubotd.planning.iga import IGAParams, InteractiveGA
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FloatArray, FSVFParams
 
 # A right arm like Hubot's: shoulder 1.0 m up and 0.19 m right of the centre, upper arm and
 # forearm 0.25 m each, hanging straight down at q = 0. Shoulder pitch (positive raises the arm

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from hubotd.behaviours.imitation import GestureMemory, dtw_distance, imitation_error
-from knowledge.store import KnowledgeStore
-from sim_backend.people import GESTURES, gesture_offsets
+from hubotd.knowledge.store import KnowledgeStore
+from hubotd.sim_backend.people import GESTURES, gesture_offsets
 
 
 def image_path(kind: str, rng: np.random.Generator, t: int = 30) -> np.ndarray:
@@ -114,8 +114,8 @@ WRITER = textwrap.dedent(
     import sys
     import numpy as np
     from hubotd.behaviours.imitation import GestureMemory
-    from knowledge.store import KnowledgeStore
-    from sim_backend.people import GESTURES, gesture_offsets
+    from hubotd.knowledge.store import KnowledgeStore
+    from hubotd.sim_backend.people import GESTURES, gesture_offsets
 
     rng = np.random.default_rng(int(sys.argv[2]))
     store = KnowledgeStore(sys.argv[1])

@@ -10,6 +10,7 @@ it is shown to fail when it should.
 from __future__ import annotations
 
 import ast
+import os
 import re
 import shutil
 from dataclasses import dataclass
@@ -20,6 +21,8 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = REPO / "docs" / "design.md"
 ROOT_MODULE = "hubotd"  # only __version__: any hubotd.* package may import it
+#: The folders installed as hubotd.<name> through the symlinks hubotd/<name> -> ../<name>.
+LINKED = ("protocol", "drivers", "knowledge", "sim_backend")
 
 
 @dataclass(frozen=True)
@@ -47,14 +50,20 @@ def layer_table(design: Path = DESIGN) -> dict[str, int]:
 
 
 def module_files(root: Path, packages: dict[str, int]) -> dict[str, Path]:
-    """Every module of the table's top-level packages under ``root``: ``{module name: file}``."""
+    """Every module of the table's top-level packages under ``root``: ``{module name: file}``.
+
+    Symlinked folders are followed: ``hubotd/protocol`` is ``protocol/`` (docs/design.md §13).
+    """
     modules: dict[str, Path] = {}
     for top in sorted({p.split(".")[0] for p in packages}):
-        for path in sorted((root / top).rglob("*.py")):
-            parts = list(path.relative_to(root).with_suffix("").parts)
-            if parts[-1] == "__init__":
-                parts.pop()
-            modules[".".join(parts)] = path
+        for folder, dirs, files in os.walk(root / top, followlinks=True):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            for file in sorted(f for f in files if f.endswith(".py")):
+                path = Path(folder) / file
+                parts = list(path.relative_to(root).with_suffix("").parts)
+                if parts[-1] == "__init__":
+                    parts.pop()
+                modules[".".join(parts)] = path
     return modules
 
 
@@ -180,14 +189,40 @@ def test_no_two_modules_import_each_other() -> None:
     assert found == [], "import circles:\n" + "\n".join(" ↔ ".join(c) for c in found)
 
 
+def test_the_peer_folders_are_linked_into_the_one_import_name() -> None:
+    for name in LINKED:
+        link = REPO / "hubotd" / name
+        assert link.is_symlink() and os.readlink(link) == f"../{name}", link
+        assert (link / "__init__.py").resolve() == (REPO / name / "__init__.py").resolve()
+
+
+def test_nothing_imports_a_peer_folder_by_its_top_level_name() -> None:
+    """``import protocol`` would load a second copy of ``hubotd.protocol`` beside it (and, in a
+    user's environment, another distribution's package of that name)."""
+    found = []
+    for folder in ("hubotd", *LINKED, "tests", "benchmarks"):
+        for path in sorted((REPO / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                    names = [node.module]
+                for name in names:
+                    if name.split(".")[0] in LINKED:
+                        found.append(f"{path.relative_to(REPO)}:{node.lineno}: import {name}")
+    assert found == [], "\n".join(found)
+
+
 # ---------------------------------------------------------------------- the checker can fail
 
 
 @pytest.fixture
 def tree(tmp_path: Path) -> Path:
     """A copy of the project's packages, to plant bad imports in."""
-    for top in {p.split(".")[0] for p in layer_table()}:
-        shutil.copytree(REPO / top, tmp_path / top, ignore=shutil.ignore_patterns("__pycache__"))
+    skip = shutil.ignore_patterns("__pycache__")
+    for top in ("hubotd", *LINKED):  # the links stay links, pointing into the copy
+        shutil.copytree(REPO / top, tmp_path / top, symlinks=True, ignore=skip)
     return tmp_path
 
 
@@ -204,19 +239,21 @@ def test_a_planted_upward_import_is_caught(tree: Path) -> None:
     table = layer_table()
     assert upward_imports(tree, table) == []  # the copy is as clean as the project
     _plant(tree / "hubotd" / "service" / "control_loop.py", "from hubotd.api import server")
-    _plant(tree / "protocol" / "errors.py", "import drivers.errors", in_function=True)
+    # planted in protocol/, seen through the link as hubotd.protocol
+    _plant(tree / "protocol" / "errors.py", "import hubotd.drivers.errors", in_function=True)
     problems = upward_imports(tree, table)
     assert len(problems) == 2, problems
     assert "hubotd.service.control_loop (layer 3, hubotd.service) imports hubotd.api.server" in (
         problems[0] + problems[1]
     )
     assert any(
-        p.startswith("protocol/errors.py:") and "imports drivers.errors" in p for p in problems
+        p.startswith("hubotd/protocol/errors.py:") and "imports hubotd.drivers.errors" in p
+        for p in problems
     ), problems
 
 
 def test_an_import_between_peers_of_one_layer_is_caught(tree: Path) -> None:
-    _plant(tree / "drivers" / "base.py", "from sim_backend import physics")
+    _plant(tree / "drivers" / "base.py", "from hubotd.sim_backend import physics")
     problems = upward_imports(tree, layer_table())
     assert len(problems) == 1 and "its own layer" in problems[0], problems
 

@@ -20,14 +20,14 @@ from typing import Any
 import can
 import pytest
 
-from drivers.base import ControlMode, JointConfig, JointLimits, JointState, LifecycleState
-from drivers.cansimple import ODriveBus, frame_to_message, message_to_frame
-from drivers.supervisor import Backoff, BusSupervisor
-from protocol import cansimple as cs
-from sim_backend.can_links import SlcanPtyLink, vcan_link, virtual_link
-from sim_backend.odrive import WATCHDOG_ENDPOINTS, EmulatedODrive, EmulatedODriveAxis
-from sim_backend.physics import FirstOrderActuator, MonotonicClock
-from sim_backend.slcan import SlcanEmulator
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, JointState, LifecycleState
+from hubotd.drivers.cansimple import ODriveBus, frame_to_message, message_to_frame
+from hubotd.drivers.supervisor import Backoff, BusSupervisor
+from hubotd.protocol import cansimple as cs
+from hubotd.sim_backend.can_links import SlcanPtyLink, vcan_link, virtual_link
+from hubotd.sim_backend.odrive import WATCHDOG_ENDPOINTS, EmulatedODrive, EmulatedODriveAxis
+from hubotd.sim_backend.physics import FirstOrderActuator, MonotonicClock
+from hubotd.sim_backend.slcan import SlcanEmulator
 
 WHEEL_VMAX = 3.0  # rad/s, below the simple actuator's own 4.8 rad/s so that clamping shows
 WHEEL, SHOULDER = 1, 2  # node ids

@@ -15,16 +15,16 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim_backend.camera import HeadCamera
-from sim_backend.people import (
+from hubotd.sim_backend.camera import HeadCamera
+from hubotd.sim_backend.people import (
     GESTURE_DURATION,
     GESTURES,
     WAVE_CYCLES,
     SimulatedPerson,
     gesture_offsets,
 )
-from sim_backend.physics import ManualClock
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.physics import ManualClock
+from hubotd.sim_backend.world import HubotWorld
 
 
 @pytest.fixture

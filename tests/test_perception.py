@@ -33,11 +33,11 @@ from hubotd.perception.ssga1 import (
     star_pixel_counts,
     star_vertices,
 )
-from sim_backend.camera import HeadCamera
-from sim_backend.people import SimulatedPerson
-from sim_backend.physics import ActuatorCommand, DriveMode, ManualClock
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
-from sim_backend.world import HubotWorld
+from hubotd.sim_backend.camera import HeadCamera
+from hubotd.sim_backend.people import SimulatedPerson
+from hubotd.sim_backend.physics import ActuatorCommand, DriveMode, ManualClock
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
+from hubotd.sim_backend.world import HubotWorld
 
 SIZES = [(160, 120), (320, 240)]  # the paper's image size, and the twin camera's default
 HEAD_POSES = [(0.0, 0.0), (0.3, 0.0), (-0.3, 0.2)]

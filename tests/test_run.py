@@ -24,8 +24,8 @@ import serial
 import zenoh
 
 from hubotd.api.session import loopback_config
-from protocol import dynamixel as dx
-from protocol.control_table import XM430_W350
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import XM430_W350
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).

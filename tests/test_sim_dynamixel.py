@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import pytest
 import serial
 
-from protocol import dynamixel as dx
-from protocol.control_table import XM430_W350
-from sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
-from sim_backend.physics import FirstOrderActuator, ManualClock
-from sim_backend.serial_links import BytePort, PtyLink, memory_serial_pair
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import XM430_W350
+from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+from hubotd.sim_backend.physics import FirstOrderActuator, ManualClock
+from hubotd.sim_backend.serial_links import BytePort, PtyLink, memory_serial_pair
 
 E = dx.ErrorNumber
 T = XM430_W350

@@ -15,8 +15,8 @@ import can
 import pytest
 import serial
 
-from sim_backend.can_links import virtual_link
-from sim_backend.slcan import SlcanEmulator
+from hubotd.sim_backend.can_links import virtual_link
+from hubotd.sim_backend.slcan import SlcanEmulator
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from knowledge.snn import SNNParams, SpikingNetwork
+from hubotd.knowledge.snn import SNNParams, SpikingNetwork
 
 
 def sweep(v: float, frames: int = 30) -> np.ndarray:

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from knowledge.params import FloatArray, SOMParams, WorkspaceBox
-from knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.params import FloatArray, SOMParams, WorkspaceBox
+from hubotd.knowledge.som import SelfOrganizingMap
 
 # Two postures of the person (standing: chest height; seated: lower), as in the paper's Fig. 9.
 STANDING = np.array([0.45, -0.20, 1.05])

@@ -14,7 +14,7 @@ from hubotd.planning.ssga2 import (
     imitation_targets,
     resample_path,
 )
-from sim_backend.people import gesture_offsets
+from hubotd.sim_backend.people import gesture_offsets
 
 ARM = arm("r")
 LIMITS = np.column_stack([ARM.lower, ARM.upper])

@@ -17,11 +17,11 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from hubotd.cli.hubotd import knowledge as knowledge_cli
-from knowledge.fsvf import StateValueFunction
-from knowledge.migrations import APPLICATION_ID, MIGRATIONS, SCHEMA_VERSION, Migration
-from knowledge.params import FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
-from knowledge.store import (
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.migrations import APPLICATION_ID, MIGRATIONS, SCHEMA_VERSION, Migration
+from hubotd.knowledge.params import FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store import (
     EXPORT_FORMAT,
     ImportRefusedError,
     KnowledgeStore,

@@ -23,8 +23,8 @@ from typing import IO
 
 import numpy as np
 
-from knowledge.params import FSVFParams, SOMParams
-from knowledge.store import KnowledgeStore
+from hubotd.knowledge.params import FSVFParams, SOMParams
+from hubotd.knowledge.store import KnowledgeStore
 
 REPO = Path(__file__).resolve().parent.parent
 ROUNDS = 5
@@ -32,10 +32,10 @@ ROUNDS = 5
 CHILD = r"""
 import sys
 import numpy as np
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FSVFParams, SOMParams
-from knowledge.som import SelfOrganizingMap
-from knowledge.store import KnowledgeStore
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FSVFParams, SOMParams
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store import KnowledgeStore
 
 path, seed = sys.argv[1], int(sys.argv[2])
 rng = np.random.default_rng(seed)

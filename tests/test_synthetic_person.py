@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_backend.synthetic_person import REST_HAND, PersonModel, SyntheticPerson
+from hubotd.sim_backend.synthetic_person import REST_HAND, PersonModel, SyntheticPerson
 
 
 def path_through(corners: np.ndarray, m: int = 6) -> np.ndarray:

@@ -9,10 +9,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from drivers.base import ControlMode, JointConfig, JointLimits
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, build_robot
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, build_robot
 
 PERIOD = 0.01
 ARM = JointLimits(-0.8, 2.4, velocity_max=2.0)

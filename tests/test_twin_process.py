@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
 ARM = JointLimits(-2.0, 2.0, velocity_max=3.0)

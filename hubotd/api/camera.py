@@ -21,7 +21,7 @@ import zenoh
 
 from hubotd.api.session import loopback_config
 from hubotd.perception.sources import EncodedFrameSource, encode_frame
-from sim_backend.camera import HeadCamera
+from hubotd.sim_backend.camera import HeadCamera
 
 log = logging.getLogger(__name__)
 

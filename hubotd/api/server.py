@@ -29,8 +29,8 @@ from typing import Any
 
 import zenoh
 
-from drivers.base import ControlMode
 from hubotd.api.payloads import MODES, PayloadError, decode, encode, number
+from hubotd.drivers.base import ControlMode
 from hubotd.service.daemon import Brake, Daemon, Estop, MoveJoints, Reset, SetTwist
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip

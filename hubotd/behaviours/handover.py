@@ -32,13 +32,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store import KnowledgeStore
 from hubotd.planning.iga import IGAParams, InteractiveGA
 from hubotd.planning.kinematics import KinematicChain, arm
 from hubotd.service.daemon import Daemon, DaemonState, MoveJoints
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FSVFParams, SOMParams, TrialParams
-from knowledge.som import SelfOrganizingMap
-from knowledge.store import KnowledgeStore
 
 log = logging.getLogger(__name__)
 

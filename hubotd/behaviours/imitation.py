@@ -10,7 +10,7 @@
 :class:`GestureMemory` holds the three learned parts (the SNN's weights, the gesture SOM, a
 trajectory per unit) and keeps them in the knowledge database: :meth:`GestureMemory.learn`
 commits a gesture and the models it changed in one transaction
-(:meth:`knowledge.store.KnowledgeStore.record_gesture`), so a restart (or a ``kill -9``)
+(:meth:`hubotd.knowledge.store.KnowledgeStore.record_gesture`), so a restart (or a ``kill -9``)
 continues from the last learned gesture. :meth:`GestureMemory.recognise` is the interaction
 mode's question — which learned gesture is this, and is it one at all — and changes nothing.
 
@@ -25,12 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hubotd.knowledge.gesture_som import GestureMap, GestureSOMParams, pulse_summary
+from hubotd.knowledge.params import FloatArray
+from hubotd.knowledge.snn import SNNParams, SpikingNetwork
+from hubotd.knowledge.store import KnowledgeStore
 from hubotd.planning.kinematics import KinematicChain, arm
 from hubotd.planning.ssga2 import ImageToWorkspace, ImitationGA, SSGA2Params, imitation_targets
-from knowledge.gesture_som import GestureMap, GestureSOMParams, pulse_summary
-from knowledge.params import FloatArray
-from knowledge.snn import SNNParams, SpikingNetwork
-from knowledge.store import KnowledgeStore
 
 ARM_JOINTS = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
 

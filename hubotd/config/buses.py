@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from drivers.base import MotorBus
-from drivers.cansimple import ODriveBus
-from drivers.dynamixel import DynamixelBus
-from drivers.errors import ConfigError
 from hubotd.config.schema import HubotConfig
+from hubotd.drivers.base import MotorBus
+from hubotd.drivers.cansimple import ODriveBus
+from hubotd.drivers.dynamixel import DynamixelBus
+from hubotd.drivers.errors import ConfigError
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only where it runs
-    from sim_backend.robot import EmulatedRobot
+    from hubotd.sim_backend.robot import EmulatedRobot
 
 
 def build_buses(config: HubotConfig, robot: EmulatedRobot | None) -> list[MotorBus]:

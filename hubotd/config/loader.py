@@ -30,10 +30,6 @@ from typing import Any, Final, get_type_hints
 
 import zenoh
 
-from drivers.base import ControlMode, JointConfig, JointLimits, LimitPolicy
-from drivers.cansimple import DEFAULT_WATCHDOG_ENDPOINTS, WatchdogEndpoints
-from drivers.dynamixel import DynamixelBusConfig
-from drivers.errors import ConfigError
 from hubotd.config.schema import (
     BUS_NAME_PATTERN,
     CAN_INTERFACES,
@@ -73,12 +69,16 @@ from hubotd.config.validation import (
     resolve_path,
     show,
 )
+from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, LimitPolicy
+from hubotd.drivers.cansimple import DEFAULT_WATCHDOG_ENDPOINTS, WatchdogEndpoints
+from hubotd.drivers.dynamixel import DynamixelBusConfig
+from hubotd.drivers.errors import ConfigError
+from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
-from knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
-from protocol import cansimple as cs
-from protocol import dynamixel as dx
-from protocol.control_table import MODELS, model_by_name
+from hubotd.protocol import cansimple as cs
+from hubotd.protocol import dynamixel as dx
+from hubotd.protocol.control_table import MODELS, model_by_name
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
 

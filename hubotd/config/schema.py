@@ -31,20 +31,20 @@ from typing import Any, Final, Literal
 
 import can
 
-from drivers.base import JointConfig
-from drivers.cansimple import ODriveBus, WatchdogEndpoints
-from drivers.dynamixel import DynamixelBusConfig
-from drivers.errors import ConfigError
 from hubotd.api.session import DEFAULT_ENDPOINT
 from hubotd.behaviours.coordinator import BehaviourParams
+from hubotd.drivers.base import JointConfig
+from hubotd.drivers.cansimple import ODriveBus, WatchdogEndpoints
+from hubotd.drivers.dynamixel import DynamixelBusConfig
+from hubotd.drivers.errors import ConfigError
+from hubotd.knowledge.gesture_som import GestureSOMParams
+from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
+from hubotd.knowledge.snn import SNNParams
 from hubotd.perception.glove import GloveParams
 from hubotd.perception.motion import MotionParams
 from hubotd.perception.ssga1 import SSGA1Params
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
-from knowledge.gesture_som import GestureSOMParams
-from knowledge.params import FSVFParams, SOMParams, TrialParams
-from knowledge.snn import SNNParams
 
 __all__ = [
     "BUS_NAME_PATTERN",
@@ -168,8 +168,8 @@ class DynamixelBusSettings:
         return self.config.port == TWIN
 
 
-#: The keyword settings of :class:`drivers.cansimple.ODriveBus` that a config may set, with the
-#: driver's own defaults (read from its signature, so the two cannot drift apart).
+#: The keyword settings of :class:`hubotd.drivers.cansimple.ODriveBus` that a config may set, with
+#: the driver's own defaults (read from its signature, so the two cannot drift apart).
 ODRIVE_DEFAULTS: Final[Mapping[str, Any]] = types.MappingProxyType(
     {
         p.name: p.default
@@ -181,7 +181,7 @@ ODRIVE_DEFAULTS: Final[Mapping[str, Any]] = types.MappingProxyType(
 
 @dataclass(frozen=True, slots=True)
 class ODriveSettings:
-    """The keyword settings of :class:`drivers.cansimple.ODriveBus` (s, A, rad/s²)."""
+    """The keyword settings of :class:`hubotd.drivers.cansimple.ODriveBus` (s, A, rad/s²)."""
 
     heartbeat_timeout: float = ODRIVE_DEFAULTS["heartbeat_timeout"]
     fault_after: int = ODRIVE_DEFAULTS["fault_after"]

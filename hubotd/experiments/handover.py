@@ -1,11 +1,11 @@
 """``hubotd experiment handover``: the paper's hand-to-hand experiment (seed 2005 §3) on the twin.
 
-The daemon's own trial loop (:class:`hubotd.behaviours.handover.HandoverLoop`, the code ``hubotd
-run`` uses) runs against the in-process twin in lockstep: every candidate is displayed by the twin's
-arm through the real drivers, and the control loop is cycled only by the waits of the trial loop, so
-a run takes as long as its computation and never waits on the wall clock. A synthetic person
-(:mod:`sim_backend.synthetic_person`) offers the hands and scores the displayed hand paths by a
-preference the learner never sees.
+The daemon's own trial loop (:class:`hubotd.behaviours.handover.HandoverLoop`, the code
+``hubotd run`` uses) runs against the in-process twin in lockstep: every candidate is displayed by
+the twin's arm through the real drivers, and the control loop is cycled only by the waits of the
+trial loop, so a run takes as long as its computation and never waits on the wall clock. A synthetic
+person (:mod:`hubotd.sim_backend.synthetic_person`) offers the hands and scores the displayed hand
+paths by a preference the learner never sees.
 
 Outputs in ``--out DIR``:
 
@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from drivers.errors import ConfigError
 from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
 from hubotd.config import load_config, sim_config_path
+from hubotd.drivers.errors import ConfigError
 from hubotd.experiments.common import (
     DEFAULT_RATE_HZ,
     EXIT_FAILED,
@@ -53,10 +53,15 @@ from hubotd.experiments.common import (
     derived_seed,
     write_json_atomic,
 )
+from hubotd.knowledge.store import (
+    EvaluationRecord,
+    KnowledgeStore,
+    KnowledgeStoreError,
+    TrialRecord,
+)
 from hubotd.planning.kinematics import arm
 from hubotd.service.daemon import Daemon
-from knowledge.store import EvaluationRecord, KnowledgeStore, KnowledgeStoreError, TrialRecord
-from sim_backend.synthetic_person import PersonModel, Posture, SyntheticPerson
+from hubotd.sim_backend.synthetic_person import PersonModel, Posture, SyntheticPerson
 
 log = logging.getLogger("hubotd.experiment")
 
@@ -180,7 +185,7 @@ def _run(
     rate_hz: float,
 ) -> int:
     from hubotd.config.buses import build_buses  # the daemon's own bus construction
-    from sim_backend.robot import build_robot  # pybullet prints on import: load it only here
+    from hubotd.sim_backend.robot import build_robot  # pybullet prints on import: load it only here
 
     out: Path = args.out
     done_before = store.trial_count()

@@ -36,9 +36,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drivers.errors import ConfigError
 from hubotd.behaviours.modes import Mode, ModeMachine, TransitionTable
 from hubotd.config import load_config, sim_config_path
+from hubotd.drivers.errors import ConfigError
 from hubotd.experiments.common import (
     DEFAULT_RATE_HZ,
     EXIT_FAILED,
@@ -49,13 +49,13 @@ from hubotd.experiments.common import (
     derived_seed,
     write_json_atomic,
 )
-from knowledge.gesture_som import adjusted_rand_index, purity
-from knowledge.store import KnowledgeStore, KnowledgeStoreError
+from hubotd.knowledge.gesture_som import adjusted_rand_index, purity
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
 
 if TYPE_CHECKING:
     from hubotd.perception.sources import Frame
-    from sim_backend.camera import HeadCamera
-    from sim_backend.people import SimulatedPerson
+    from hubotd.sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.people import SimulatedPerson
 
 log = logging.getLogger("hubotd.experiment")
 
@@ -148,9 +148,9 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
     from hubotd.config.buses import build_buses
     from hubotd.perception.ssga1 import HandDetector
     from hubotd.service.daemon import Daemon
-    from sim_backend.camera import HeadCamera
-    from sim_backend.people import SimulatedPerson
-    from sim_backend.robot import build_robot
+    from hubotd.sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.people import SimulatedPerson
+    from hubotd.sim_backend.robot import build_robot
 
     out: Path = args.out
     rng = np.random.default_rng(derived_seed(args.seed, store.gesture_count(), 3))

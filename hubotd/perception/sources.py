@@ -31,10 +31,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from drivers.errors import HubotError
+from hubotd.drivers.errors import HubotError
 
 if TYPE_CHECKING:  # the twin (and pybullet) is only loaded by whoever makes a twin source
-    from sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.camera import HeadCamera
 
 log = logging.getLogger(__name__)
 

@@ -40,9 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.params import FloatArray
 from hubotd.planning.steady_state import breed
-from knowledge.fsvf import StateValueFunction
-from knowledge.params import FloatArray
 
 ForwardKinematics = Callable[[FloatArray], FloatArray]
 

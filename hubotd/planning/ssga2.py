@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hubotd.knowledge.params import FloatArray
 from hubotd.planning.iga import ForwardKinematics, PerJoint
 from hubotd.planning.steady_state import breed
-from knowledge.params import FloatArray
 
 # ---------------------------------------------------------------------- image → workspace
 
@@ -64,7 +64,7 @@ class ImageToWorkspace:
 
     image_size: tuple[float, float] = (160.0, 120.0)  # §3: (X, Y) pixels
     # 0.30 m in front of the shoulder: the hand works in front of the chest with the elbow bent,
-    # as the simulated people gesture (sim_backend.people.GESTURE_REACH); every point of the
+    # as the simulated people gesture (hubotd.sim_backend.people.GESTURE_REACH); every point of the
     # default 0.30 × 0.225 m rectangle there is within the arm's reach (≤ 0.37 m from the
     # shoulder, inside the joint limits: sampled, ≤ 1 cm from a sampled hand position).
     plane_x: float = 0.30

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
-from drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus
-from drivers.cansimple import ODriveBus
+from hubotd.drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus
+from hubotd.drivers.cansimple import ODriveBus
 from hubotd.service.control_loop import FixedRateTimer
 from hubotd.service.trajectory import JointLimits as MotionLimits
 from hubotd.service.trajectory import JointTrajectory, TrajectoryExecutor

@@ -14,8 +14,6 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any, TextIO
 
-from drivers.base import ControlMode
-from drivers.errors import ConfigError
 from hubotd.config import (
     TWIN,
     CANSimpleBusSettings,
@@ -23,6 +21,8 @@ from hubotd.config import (
     HubotConfig,
     load_config,
 )
+from hubotd.drivers.base import ControlMode
+from hubotd.drivers.errors import ConfigError
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from knowledge.store import (
+from hubotd.knowledge.store import (
     ImportRefusedError,
     KnowledgeStore,
     KnowledgeStoreError,

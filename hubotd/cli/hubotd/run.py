@@ -21,18 +21,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from drivers.errors import ConfigError
 from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
 from hubotd.behaviours.handover import HandoverLoop
 from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
 from hubotd.config.buses import build_buses
+from hubotd.drivers.errors import ConfigError
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
 from hubotd.service.daemon import Daemon, DaemonState
 from hubotd.service.sdnotify import SystemdNotifier
-from knowledge.store import KnowledgeStore, KnowledgeStoreError
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only with --sim
-    from sim_backend.robot import EmulatedRobot
+    from hubotd.sim_backend.robot import EmulatedRobot
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
@@ -83,7 +83,7 @@ def _start_behaviour(
     from hubotd.behaviours.imitation import GestureMemory
     from hubotd.perception.sources import TwinCameraSource
     from hubotd.perception.ssga1 import HandDetector
-    from sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.camera import HeadCamera
 
     assert robot.world is not None
     source = TwinCameraSource(HeadCamera(robot.world, 160, 120))  # the paper's image size
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         if not config.twin_buses:
             print(f"hubotd run --sim: {path} has no bus on the twin", file=sys.stderr)
             return 2
-        from sim_backend.robot import build_robot
+        from hubotd.sim_backend.robot import build_robot
 
         robot = build_robot(
             link="memory",

@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING, Any
 import can
 import serial
 
-from protocol import cansimple as cs
-from protocol import dynamixel as dx
-from sim_backend.robot import (
+from hubotd.protocol import cansimple as cs
+from hubotd.protocol import dynamixel as dx
+from hubotd.sim_backend.robot import (
     CLOCKS,
     FAULT_HELP,
     HUBOT_SERVOS,
@@ -44,8 +44,8 @@ from sim_backend.robot import (
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the heavy parts load in run() only
     from hubotd.api.camera import CameraPublisher
-    from sim_backend.people import SimulatedPerson
-    from sim_backend.world import HubotWorld
+    from hubotd.sim_backend.people import SimulatedPerson
+    from hubotd.sim_backend.world import HubotWorld
 
 log = logging.getLogger("hubotd.twin")
 
@@ -201,7 +201,7 @@ def _size(text: str) -> tuple[int, int]:
 def _make_person(world: HubotWorld, args: argparse.Namespace) -> SimulatedPerson | None:
     if args.person == "none":
         return None
-    from sim_backend.people import SimulatedPerson
+    from hubotd.sim_backend.people import SimulatedPerson
 
     person = SimulatedPerson(
         world,
@@ -266,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"hubotd twin: {exc}", file=sys.stderr)
         return 2
     from hubotd.api.camera import CameraPublisher
-    from sim_backend.camera import HeadCamera
+    from hubotd.sim_backend.camera import HeadCamera
 
     robot.start()
     endpoints_file: Path = args.endpoints
