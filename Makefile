@@ -2,18 +2,28 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# Two stamps: the runtime install (`make run`) and the dev install (`make test`: the runtime
+# plus ruff, mypy, pytest and the experiments' extras), so `make run` never pulls in the dev extra.
+RUNTIME_STAMP := $(VENV)/.installed-runtime
+STAMP         := $(VENV)/.installed-dev
 
 .PHONY: test run lint typecheck pytest bench clean
 
 test: $(STAMP) lint typecheck pytest
 
-# Re-install whenever the project's metadata changes; the stamp keeps re-runs fast.
+# Re-install whenever the project's metadata changes; the stamps keep re-runs fast.
+$(RUNTIME_STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(RUNTIME_STAMP)
+
+# The dev install includes the runtime one, so it renews that stamp too.
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	touch $(STAMP) $(RUNTIME_STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -26,7 +36,7 @@ pytest: $(STAMP)
 	$(BIN)/python -m pytest
 
 # The daemon against the in-process twin; Ctrl-C parks the arms and stops it.
-run: $(STAMP)
+run: $(RUNTIME_STAMP)
 	$(BIN)/hubotd run --sim
 
 bench: $(STAMP)
@@ -37,6 +47,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/zenoh_state.py
 	$(BIN)/python benchmarks/planning.py
 	$(BIN)/python benchmarks/perception.py
+	$(BIN)/python benchmarks/api_flood.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -157,7 +157,10 @@ class StateValueFunction:
     def update_point(self, point: FloatArray, score: float) -> float:
         """One eq. 9 step towards ``score`` (0–9) at one hand position; returns v before it."""
         _check_score(score)
-        phi = self.firing(point)
+        p = np.asarray(point, dtype=np.float64)
+        if not np.all(np.isfinite(p)):  # a NaN would spread to every rule's weight
+            raise ValueError(f"FSVF update at {p.tolist()}: expected a finite hand position (m)")
+        phi = self.firing(p)
         v = float(np.sum(phi * self.weights))
         self.weights += self.params.learning_rate * (score / 10.0 - v) * phi
         return v
@@ -165,7 +168,10 @@ class StateValueFunction:
     def update(self, hand_positions: FloatArray, score: float) -> None:
         """Eq. 9 at every intermediate configuration's hand position (m, 3), in order."""
         _check_score(score)
-        for p in np.asarray(hand_positions, dtype=np.float64).reshape(-1, 3):
+        points = np.asarray(hand_positions, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(points)):  # checked first: a path is learned whole or not at all
+            raise ValueError("FSVF update along a hand path with a non-finite position (m)")
+        for p in points:
             self.update_point(p, score)
 
 
@@ -181,7 +187,7 @@ _BLOCK = 400
 
 
 def _check_score(score: float) -> None:
-    if not 0.0 <= score <= 9.0:
+    if not 0.0 <= score <= 9.0:  # also refuses NaN
         raise ValueError(f"human score {score}: expected 0 (excellent) … 9")
 
 

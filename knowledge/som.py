@@ -169,6 +169,8 @@ class SelfOrganizingMap(GridMap):
     def update(self, target: FloatArray) -> int:
         """Learn one target (eq. 5 on the vector difference); returns the winner."""
         q = np.asarray(target, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(q)):  # one NaN or 1e300 would ruin every reference vector
+            raise ValueError(f"SOM target {q.tolist()}: expected three finite numbers (m)")
         k = self.winner(q)
         step = self.learning_rate() * self.neighbourhood(k)
         self.reference += step[:, None] * (q[None, :] - self.reference)

@@ -21,15 +21,20 @@ describes the schema.
 
 One writer per file: opening read-write is what the daemon does at start, and it marks the
 trials a crash left ``running`` as ``aborted``. Tools that only look (``hubotd knowledge show``)
-open with ``readonly=True`` and disturb nothing.
+open with ``readonly=True`` and disturb nothing. A process that writes takes :class:`WriterLock`
+first (``hubotd run``, ``hubotd experiment``, ``hubotd knowledge import``): an exclusive
+``flock`` on ``<db>.lock`` beside the file, holding the writer's PID, for as long as it writes,
+so a second writer is refused before it changes anything, naming the holder.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import importlib.metadata
 import json
 import math
+import os
 import sqlite3
 import threading
 from collections.abc import Iterator, Mapping, Sequence
@@ -83,6 +88,81 @@ _COUNTERS = ("trials", "evaluations", "gestures")
 
 class KnowledgeStoreError(Exception):
     """The database file cannot be used: not a knowledge database, unreadable, closed …"""
+
+
+class DatabaseLockedError(KnowledgeStoreError):
+    """Another process writes to this database (it holds its :class:`WriterLock`)."""
+
+    def __init__(self, message: str, holder: int | None) -> None:
+        super().__init__(message)
+        #: The PID the lock file names, if it could be read.
+        self.holder = holder
+
+
+class WriterLock:
+    """The one-writer-per-file lock: an exclusive ``flock`` on ``<db>.lock``, holding the PID.
+
+    :meth:`acquire` never waits: it raises :class:`DatabaseLockedError` naming the holder's PID
+    when another process holds it. The kernel drops a ``flock`` when its holder dies, however it
+    dies, so a stale lock file (left behind by ``kill -9``) never blocks the next writer; the file
+    itself is left in place (removing it would let two writers lock two different files).
+    Read-only opens do not take it.
+    """
+
+    def __init__(self, db_path: str | os.PathLike[str]) -> None:
+        self.db_path = Path(db_path)
+        self.path = self.db_path.with_name(self.db_path.name + ".lock")
+        self._fd: int | None = None
+
+    def acquire(self) -> WriterLock:
+        if self._fd is not None:
+            return self
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise KnowledgeStoreError(
+                f"{self.db_path}: cannot create the lock file {self.path}: {exc.strerror}"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _read_pid(fd)
+            os.close(fd)
+            who = f"PID {holder}" if holder is not None else "another process"
+            raise DatabaseLockedError(
+                f"{self.db_path}: in use by another hubotd ({who} holds {self.path}); "
+                "one daemon per database: stop it, or give this one another --db",
+                holder,
+            ) from None
+        except OSError as exc:
+            os.close(fd)
+            raise KnowledgeStoreError(
+                f"{self.db_path}: cannot lock {self.path}: {exc.strerror}"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Drop the lock (closing the descriptor releases the ``flock``)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> WriterLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        return int(text) if text else None
+    except (OSError, ValueError):
+        return None
 
 
 class SchemaVersionError(KnowledgeStoreError):

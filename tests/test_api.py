@@ -26,6 +26,7 @@ from hubotd.api.session import loopback_config
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
+REPO = Path(__file__).resolve().parents[1]
 
 
 def free_port() -> int:
@@ -40,9 +41,14 @@ class Robot:
         self.robot_id = robot_id
         env = {**os.environ, "XDG_STATE_HOME": str(tmp / "state")}
         log = (tmp / f"{robot_id}.log").open("w")
+        # The shipped sim config with the per-key rate limit out of the way: these tests send
+        # tens of thousands of queries in a row, and each must reach the payload checks.
+        config = tmp / f"{robot_id}.toml"
+        text = (REPO / "config" / "sim.toml").read_text()
+        config.write_text(text.replace("[zenoh]\n", "[zenoh]\nquery_rate = 100000\n", 1))
         self.proc = subprocess.Popen(
-            [HUBOTD, "run", "--sim", "--robot-id", robot_id, "--zenoh-listen", self.endpoint,
-             "--db", str(tmp / f"{robot_id}.db")],
+            [HUBOTD, "run", "--sim", "--config", str(config), "--robot-id", robot_id,
+             "--zenoh-listen", self.endpoint, "--db", str(tmp / f"{robot_id}.db")],
             stdout=log, stderr=subprocess.STDOUT, env=env,
         )  # fmt: skip
         log.close()
@@ -322,7 +328,9 @@ def test_ten_thousand_malformed_payloads_to_each_queryable(client: zenoh.Session
                 assert len(replies) == 1, (key, payload)
                 r = replies[0]
                 body = (r.ok or r.err).payload.to_bytes()  # type: ignore[union-attr]
-                assert json.loads(body)["schema"] == 1, (key, payload, body)
+                reply = json.loads(body)
+                assert reply["schema"] == 1, (key, payload, body)
+                assert "rate limit" not in reply.get("error", ""), reply  # each one was read
         finally:
             querier.undeclare()
     assert list(client.liveliness().get("hubot/r1/alive", timeout=1.0))  # still alive

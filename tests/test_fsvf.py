@@ -147,3 +147,14 @@ def test_scores_outside_0_to_9_and_bad_shapes_are_refused() -> None:
         fsvf.value(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="weights"):
         StateValueFunction(PARAMS, weights=np.zeros((7, 7)))
+
+
+def test_a_non_finite_hand_position_is_refused_and_leaves_the_weights() -> None:
+    """A NaN hand position would spread NaN to every rule's weight through eq. 9."""
+    fsvf = StateValueFunction(PARAMS)
+    before = fsvf.weights.copy()
+    with pytest.raises(ValueError, match="finite"):  # all or nothing: the first point neither
+        fsvf.update(np.array([[0.3, -0.2, 1.0], [math.nan, 0.0, 1.0]]), 3)
+    with pytest.raises(ValueError, match="finite"):
+        fsvf.update_point(np.array([math.inf, 0.0, 1.0]), 3)
+    np.testing.assert_array_equal(fsvf.weights, before)

@@ -128,3 +128,17 @@ def test_bad_shapes_and_parameters_are_refused_with_their_name() -> None:
         SOMParams(learning_rate_start=0.01, learning_rate_end=0.02)
     with pytest.raises(ValueError, match="connectivity"):
         SelfOrganizingMap(SOMParams(), np.zeros((36, 3))).topographic_error(np.zeros((1, 3)), 8)
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0, 1.0), (0.3, math.inf, 1.0)])
+def test_a_non_finite_target_is_refused_and_leaves_the_map_as_it_was(
+    bad: tuple[float, ...],
+) -> None:
+    """Defence below the API (issue 13 item 5): the map refuses what is not a point. (A finite
+    target far outside, like 1e300, is the trial loop's to refuse: see test_hardening_api.)"""
+    som = SelfOrganizingMap.random(SOMParams(), np.random.default_rng(3))
+    before = som.reference.copy()
+    with pytest.raises(ValueError, match="finite"):
+        som.update(np.array(bad))
+    np.testing.assert_array_equal(som.reference, before)
+    assert som.updates == 0

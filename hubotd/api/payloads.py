@@ -6,6 +6,7 @@ agree on :data:`SCHEMA` and :data:`MODES`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Mapping
@@ -17,20 +18,93 @@ SCHEMA = 1
 #: The behaviour modes ``cmd/mode`` accepts (seed 2004 Fig. 8, and manual).
 MODES = ("manual", "search", "interaction", "imitation")
 
+#: The largest payload decoded, unless the daemon is configured otherwise. The longest valid
+#: command (``cmd/joints`` naming every joint) is under 400 bytes; 64 KiB leaves room for any
+#: future payload while a 10 MB one is refused before a byte of it is parsed.
+MAX_PAYLOAD_BYTES = 64 * 1024
+
+#: Queries per second each key answers in full, by default; more are refused at once, before
+#: decoding, with a short error. A person scores a few times a minute and an operator sends a few
+#: commands a second; a client streaming joint goals at the 100 Hz control rate stays under it.
+#: ``cmd/estop`` and ``cmd/reset`` are never limited.
+DEFAULT_QUERY_RATE = 200.0
+
+#: The deepest nesting of arrays and objects a payload may have. Valid payloads nest two deep;
+#: Python's JSON parser recurses and raises RecursionError near 1,000.
+MAX_DEPTH = 16
+
+#: How much of an offending value an error reply repeats.
+SHOW_CHARS = 60
+
 
 class PayloadError(ValueError):
     """A payload that is not what the key expects; the message is the reply."""
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
-    """A payload: ``obj`` as compact UTF-8 JSON with the schema version."""
-    return json.dumps({"schema": SCHEMA, **obj}, separators=(",", ":")).encode()
+    """A payload: ``obj`` as compact UTF-8 JSON with the schema version.
+
+    JSON has no NaN or infinity: a non-finite float is sent as ``null``, so every receiver can
+    parse what the daemon publishes.
+    """
+    body = {"schema": SCHEMA, **obj}
+    try:
+        return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:  # rare (a NaN fitness, an unknown temperature): the slow path
+        return json.dumps(_finite(body), separators=(",", ":"), allow_nan=False).encode()
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def show(value: object, limit: int = SHOW_CHARS) -> str:
+    """``repr(value)``, cut to ``limit`` characters: an error reply never echoes a whole payload."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # ValueError: an int too long for repr
+        return f"<a {type(value).__name__}>"
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… ({len(text)} characters)"
+
+
+def _depth_exceeds(obj: Any, limit: int) -> bool:
+    stack = [(obj, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            children: Any = value.values()
+        elif isinstance(value, list):
+            children = value
+        else:
+            continue
+        if depth > limit:
+            return True
+        stack.extend((child, depth + 1) for child in children)
+    return False
 
 
 def decode(
-    raw: bytes, *, required: tuple[str, ...] = (), allowed: tuple[str, ...] | None = None
+    raw: bytes,
+    *,
+    required: tuple[str, ...] = (),
+    allowed: tuple[str, ...] | None = None,
+    max_bytes: int = MAX_PAYLOAD_BYTES,
 ) -> dict[str, Any]:
-    """The JSON object of a payload; raises :class:`PayloadError` naming what is wrong."""
+    """The JSON object of a payload; raises :class:`PayloadError` naming what is wrong.
+
+    Whatever ``raw`` holds, this returns or raises PayloadError: never RecursionError,
+    OverflowError or a parse of more than ``max_bytes``.
+    """
+    if len(raw) > max_bytes:
+        raise PayloadError(f"payload of {len(raw)} bytes: the limit is {max_bytes} bytes")
     try:
         obj = json.loads(raw.decode("utf-8")) if raw else {}
     except UnicodeDecodeError:
@@ -39,11 +113,17 @@ def decode(
         raise PayloadError(
             f"payload is not JSON ({exc.msg} at {exc.pos}): expected an object"
         ) from None
+    except RecursionError:
+        raise PayloadError(f"payload nests deeper than {MAX_DEPTH} levels") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise PayloadError(f"payload is not usable JSON ({show(str(exc))})") from None
     if not isinstance(obj, dict):
         raise PayloadError(f"payload is a JSON {type(obj).__name__}: expected an object")
+    if _depth_exceeds(obj, MAX_DEPTH):
+        raise PayloadError(f"payload nests deeper than {MAX_DEPTH} levels")
     schema = obj.get("schema", SCHEMA)
-    if schema != SCHEMA:
-        raise PayloadError(f"schema {schema!r}: this daemon speaks schema {SCHEMA}")
+    if type(schema) is not int or schema != SCHEMA:  # true == 1 in Python, not in the schema
+        raise PayloadError(f"schema {show(schema)}: this daemon speaks schema {SCHEMA}")
     missing = [k for k in required if k not in obj]
     if missing:
         raise PayloadError(f"missing field(s) {', '.join(missing)}")
@@ -51,13 +131,18 @@ def decode(
         extra = sorted(set(obj) - {"schema", *allowed})
         if extra:
             expected = ", ".join(allowed) or "no fields"
-            raise PayloadError(f"unknown field(s) {', '.join(extra)}: expected {expected}")
+            names = show(", ".join(extra), 120).strip("'")
+            raise PayloadError(f"unknown field(s) {names}: expected {expected}")
     return obj
 
 
 def number(obj: Mapping[str, Any], key: str) -> float:
     """Field ``key`` of ``obj`` as a finite float; raises :class:`PayloadError` otherwise."""
     value = obj.get(key)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise PayloadError(f"field {key!r} = {value!r}: expected a finite number")
-    return float(value)
+    result = math.nan
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        with contextlib.suppress(OverflowError):  # float() of a 400-digit integer
+            result = float(value)
+    if not math.isfinite(result):
+        raise PayloadError(f"field {show(key)} = {show(value)}: expected a finite number")
+    return result

@@ -29,14 +29,55 @@ from typing import Any
 
 import zenoh
 
-from hubotd.api.payloads import MODES, PayloadError, decode, encode, number
+from hubotd.api.payloads import (
+    DEFAULT_QUERY_RATE,
+    MAX_PAYLOAD_BYTES,
+    MODES,
+    PayloadError,
+    decode,
+    encode,
+    number,
+    show,
+)
 from hubotd.drivers.base import ControlMode
-from hubotd.service.daemon import Brake, Daemon, Estop, MoveJoints, Reset, SetTwist
+from hubotd.service.daemon import PARTS, Brake, Daemon, MoveJoints, SetTwist
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 log = logging.getLogger(__name__)
+
+#: The longest error text a reply carries (the value it names is cut shorter still).
+_ERROR_CHARS = 300
+
+#: How long ``cmd/estop`` waits for the control loop to apply the stop before replying.
+_ESTOP_CONFIRM_S = 0.5
+
+#: Keys that are never rate-limited: a stop, and the reset that follows it, always get through.
+_UNLIMITED = frozenset({"cmd/estop", "cmd/reset"})
+
+
+class RateLimit:
+    """A token bucket: ``rate`` queries a second, bursts of up to ``burst``. Not thread-safe by
+    design: a refusal of one query too many under a race is harmless, and a lock would make the
+    cheap refusal dearer."""
+
+    __slots__ = ("_stamp", "_tokens", "burst", "rate")
+
+    def __init__(self, rate: float, burst: float | None = None) -> None:
+        self.rate = rate
+        self.burst = burst if burst is not None else max(1.0, rate / 4.0)
+        self._tokens = self.burst
+        self._stamp = time.monotonic()
+
+    def allow(self) -> bool:
+        now = time.monotonic()
+        self._tokens = min(self.burst, self._tokens + (now - self._stamp) * self.rate)
+        self._stamp = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        return False
 
 
 class ZenohApi:
@@ -50,6 +91,8 @@ class ZenohApi:
         *,
         joints_rate_hz: float = 50.0,
         health_rate_hz: float = 1.0,
+        max_payload_bytes: int = MAX_PAYLOAD_BYTES,
+        query_rate: float = DEFAULT_QUERY_RATE,
     ) -> None:
         self.daemon = daemon
         self.robot_id = robot_id
@@ -70,6 +113,10 @@ class ZenohApi:
         self._last_state: str | None = None
         #: The hand-to-hand learning loop, when the daemon runs one (``cmd/handover``, ``eval``).
         self.handover: Any = None
+        self.max_payload_bytes = max_payload_bytes
+        self.query_rate = query_rate
+        #: Queries refused by the rate limit or the size cap, per key (``state/health``).
+        self.refused: dict[str, int] = {}
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -124,33 +171,59 @@ class ZenohApi:
         handler: Callable[[dict[str, Any]], dict[str, Any]],
         fields: tuple[str, ...],
     ) -> Callable[[zenoh.Query], None]:
+        # Replies carry this robot's own key, whatever the query's key expression: a fleet
+        # e-stop on hubot/*/cmd/estop gets one reply per robot, each saying which robot it is.
+        key = f"{self.prefix}/{name}"
+        limit = None if name in _UNLIMITED else RateLimit(self.query_rate)
+        max_bytes = self.max_payload_bytes
+
+        def refuse(query: zenoh.Query, error: str) -> None:
+            if len(error) > _ERROR_CHARS:
+                error = error[: _ERROR_CHARS - 1] + "…"
+            query.reply_err(encode({"ok": False, "error": f"{name}: {error}"}))
+
         def on_query(query: zenoh.Query) -> None:
             with query:  # finalises the query at once, whatever happens
-                raw = query.payload.to_bytes() if query.payload is not None else b""
+                if limit is not None and not limit.allow():  # cheap: nothing decoded
+                    self.refused[name] = self.refused.get(name, 0) + 1
+                    refuse(query, f"rate limit {self.query_rate:g} queries/s: retry later")
+                    return
+                payload = query.payload
+                size = len(payload) if payload is not None else 0
+                if size > max_bytes:  # before the bytes are even copied out
+                    self.refused[name] = self.refused.get(name, 0) + 1
+                    refuse(query, f"payload of {size} bytes: the limit is {max_bytes} bytes")
+                    return
+                raw = payload.to_bytes() if payload is not None else b""
                 try:
-                    reply = handler(decode(raw, allowed=fields))
+                    reply = handler(decode(raw, allowed=fields, max_bytes=max_bytes))
                 except ValueError as exc:  # PayloadError, and the loop's own refusals
-                    query.reply_err(encode({"ok": False, "error": f"{name}: {exc}"}))
+                    refuse(query, str(exc))
                     return
                 except queue.Full:
-                    query.reply_err(encode({"ok": False, "error": f"{name}: busy, retry"}))
+                    refuse(query, "busy, retry")
                     return
-                query.reply(query.key_expr, encode({"ok": True, **reply}))
+                except Exception as exc:  # a bug must still answer, and never kill the thread
+                    log.exception("%s: %s", name, exc)
+                    refuse(query, f"internal error ({type(exc).__name__}); see the daemon's log")
+                    return
+                query.reply(key, encode({"ok": True, **reply}))
 
         return on_query
 
     def _on_estop(self, _obj: dict[str, Any]) -> dict[str, Any]:
-        self.daemon.submit(Estop())
-        return {}
+        # Never queued behind motion and never refused: a flag the loop reads every cycle.
+        ticket = self.daemon.request_estop()
+        return {"applied": self.daemon.wait_applied(ticket, _ESTOP_CONFIRM_S)}
 
     def _on_reset(self, _obj: dict[str, Any]) -> dict[str, Any]:
-        self.daemon.submit(Reset())
+        self.daemon.request_reset()
         return {}
 
     def _on_mode(self, obj: dict[str, Any]) -> dict[str, Any]:
         mode = obj.get("mode")
         if mode not in MODES:
-            raise PayloadError(f"field 'mode' = {mode!r}: expected one of {', '.join(MODES)}")
+            raise PayloadError(f"field 'mode' = {show(mode)}: expected one of {', '.join(MODES)}")
         if mode != self.mode:
             self.daemon.submit(Brake())  # what the old mode was doing stops, gently
         self.mode = str(mode)
@@ -162,18 +235,23 @@ class ZenohApi:
             hint = ": reset first" if state == "estopped" else ""
             raise PayloadError(f"the robot is {state}{hint}")
 
+    def _refuse_when_part_stopped(self, joints: Any) -> None:
+        why = self.daemon.stopped_part_of(joints)
+        if why:
+            raise PayloadError(f"{why}: cmd/reset clears its faults")
+
     def _on_joints(self, obj: dict[str, Any]) -> dict[str, Any]:
         self._refuse_when_stopped()
         if self.mode != "manual":
             raise PayloadError(f"joint goals are for manual mode; the mode is {self.mode!r}")
         goals = obj.get("goals")
         if not isinstance(goals, dict) or not goals:
-            raise PayloadError(f"field 'goals' = {goals!r}: expected an object {{joint: rad}}")
+            raise PayloadError(f"field 'goals' = {show(goals)}: expected an object {{joint: rad}}")
         known = self.daemon.joints
         parsed: dict[str, float] = {}
         for name in goals:
             if not isinstance(name, str) or name not in known:
-                raise PayloadError(f"unknown joint {name!r}; the joints are {', '.join(known)}")
+                raise PayloadError(f"unknown joint {show(name)}; the joints are {', '.join(known)}")
             if known[name].mode is not ControlMode.POSITION:
                 raise PayloadError(f"joint {name} is velocity-controlled: use cmd/base")
             parsed[name] = number(goals, name)
@@ -183,6 +261,7 @@ class ZenohApi:
                     f"joint {name} goal {parsed[name]} outside its limits "
                     f"[{lim.position_min}, {lim.position_max}] rad"
                 )
+        self._refuse_when_part_stopped(parsed)
         self.daemon.submit(MoveJoints((parsed,)))
         return {"goals": parsed}
 
@@ -195,8 +274,9 @@ class ZenohApi:
         self._refuse_when_stopped()
         target = obj.get("target")
         if not isinstance(target, list) or len(target) != 3:
-            raise PayloadError(f"field 'target' = {target!r}: expected [x, y, z] in metres")
+            raise PayloadError(f"field 'target' = {show(target)}: expected [x, y, z] in metres")
         point = tuple(number({f"target[{i}]": v}, f"target[{i}]") for i, v in enumerate(target))
+        self._refuse_when_part_stopped(PARTS["right_arm"])
         self._loop().submit_target(point)
         return {"target": list(point)}
 
@@ -205,7 +285,7 @@ class ZenohApi:
         for key in ("trial", "h", "score"):
             value = obj.get(key)
             if isinstance(value, bool) or not isinstance(value, int):
-                raise PayloadError(f"field {key!r} = {value!r}: expected an integer")
+                raise PayloadError(f"field {key!r} = {show(value)}: expected an integer")
             ints[key] = value
         error = self._loop().submit_score(ints["trial"], ints["h"], ints["score"])
         if error:
@@ -232,6 +312,7 @@ class ZenohApi:
 
     def _on_base(self, obj: dict[str, Any]) -> dict[str, Any]:
         self._refuse_when_stopped()
+        self._refuse_when_part_stopped(("wheel_left", "wheel_right"))
         b = self.daemon.base
         # Clamped here as the loop will: the reply says what will actually be driven.
         v = max(-b.max_linear, min(b.max_linear, number(obj, "v")))
@@ -304,4 +385,5 @@ class ZenohApi:
             "buses": h.buses,
             "faults": h.faults,
             "stopped_parts": h.stopped_parts,
+            "refused": dict(self.refused),
         }

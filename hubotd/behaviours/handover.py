@@ -127,6 +127,12 @@ class _Pending:
     error: str = ""
 
 
+def show_target(target: object) -> str:
+    """A target as an error names it: its numbers, cut short."""
+    text = repr(target)
+    return text if len(text) <= 60 else f"{text[:60]}…"
+
+
 class HandoverLoop:
     """Runs handover trials against ``daemon``, keeping what it learns in ``store``."""
 
@@ -206,7 +212,18 @@ class HandoverLoop:
         """Queue a handover at ``target`` (m, base frame); raises queue.Full when 8 wait."""
         point = np.asarray(target, dtype=float)
         if point.shape != (3,) or not np.all(np.isfinite(point)):
-            raise ValueError(f"target {target!r}: expected three finite numbers (m)")
+            raise ValueError(f"target {show_target(target)}: expected three finite numbers (m)")
+        # A target outside the workspace would drag the SOM's reference vectors out of it for
+        # good (eq. 5 moves them towards any target): refused here, and the models refuse
+        # non-finite input themselves.
+        box = self.fsvf_params.workspace
+        if not np.all((point >= box.lower_array) & (point <= box.upper_array)):
+            lo = ", ".join(f"{v:g}" for v in box.lower)
+            hi = ", ".join(f"{v:g}" for v in box.upper)
+            raise ValueError(
+                f"target {show_target(target)} is outside the workspace [{lo}] .. [{hi}] m "
+                "([learning.fsvf] workspace)"
+            )
         self._targets.put_nowait(point)
 
     def submit_score(self, trial: int, h: int, score: int, timeout: float = 5.0) -> str:

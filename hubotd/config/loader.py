@@ -16,11 +16,9 @@ value and what was expected. ``docs/config.md`` is the reference of every key.
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import math
 import os
-import re
 import tomllib
 import types
 from collections.abc import Callable, Mapping, Sequence
@@ -28,8 +26,12 @@ from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, Final, get_type_hints
 
-import zenoh
-
+from hubotd.api.session import (
+    EXPOSED_LISTEN_EXPECTED,
+    authentication,
+    is_loopback,
+    unauthenticated_listen,
+)
 from hubotd.config.schema import (
     BUS_NAME_PATTERN,
     CAN_INTERFACES,
@@ -86,8 +88,6 @@ __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"
 _RETURN_DELAY_MAX = 254 * 2e-6
 #: The Bus Watchdog register is a byte in 20 ms steps, 1..127.
 _BUS_WATCHDOG_MAX = 127 * 0.02
-#: Zenoh link protocols whose address is a host on a network (others are local to the machine).
-_NETWORK_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 #: Keys of a twin endpoints file's CAN entry that are :class:`CANSimpleBusSettings` fields.
 _CAN_LINK_KEYS = ("interface", "channel", "bitrate")
 
@@ -255,17 +255,7 @@ def _database(top: Table, base_dir: Path) -> Path:
 
 
 def _is_loopback(endpoint: str) -> bool:
-    protocol, _, address = endpoint.partition("/")
-    if protocol not in _NETWORK_PROTOCOLS:
-        return True  # unix sockets, pipes, serial: local to the machine
-    address = re.split(r"[?#]", address, maxsplit=1)[0]
-    host = address.rpartition(":")[0].strip("[]")
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False  # a host name: assume it is on the network
+    return is_loopback(endpoint)
 
 
 def _endpoints(t: Table, name: str, default: tuple[str, ...]) -> tuple[str, ...]:
@@ -287,37 +277,41 @@ def _zenoh(top: Table) -> ZenohSettings:
     listen = _endpoints(t, "listen", d.listen)
     connect = _endpoints(t, "connect", d.connect)
     block = t.string("config_json5", None, "a JSON5 object as a string, e.g. '''{...}'''")
+    max_bytes = t.integer(
+        "max_payload_bytes",
+        d.max_payload_bytes,
+        "a payload size in bytes, 1024..16777216",
+        lambda v: 1024 <= v <= 16 * 1024 * 1024,
+    )
+    rate = t.number(
+        "query_rate",
+        d.query_rate,
+        "queries per second per key, 1..100000",
+        lambda v: 1 <= v <= 100_000,
+    )
     t.finish()
     usrpwd = mtls = False
     if block is not None:
         try:
-            cfg = zenoh.Config.from_json5(block)
+            usrpwd, mtls = authentication(block)
         except Exception as exc:  # zenoh raises ZError, not a subclass of anything useful
             reason = one_line(str(exc))
             t.report.bad(t.dotted("config_json5"), block, f"a valid JSON5 zenoh config ({reason})")
             block = None
-        else:
-            usrpwd = bool(json.loads(cfg.get_json("transport/auth/usrpwd/dictionary_file")))
-            mtls = json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
     if not listen and not connect:
         t.report.note(
             t.dotted("listen"), "no endpoint to listen on or connect to: expected at least one"
         )
-    for i, endpoint in enumerate(listen):
-        if _is_loopback(endpoint):
-            continue
-        # Mutual TLS only guards tls/quic links; any other link needs usrpwd.
-        tls_link = endpoint.split("/", 1)[0] in ("tls", "quic")
-        if usrpwd or (tls_link and mtls):
-            continue
-        t.report.bad(
-            f"{t.dotted('listen')}[{i}]",
-            endpoint,
-            "a loopback endpoint, or authentication in zenoh.config_json5: "
-            "transport.auth.usrpwd.dictionary_file for any link, or enable_mtls for a "
-            "tls/quic link; remote use is opt-in and authenticated",
-        )
-    return ZenohSettings(listen=listen, connect=connect, config_json5=block)
+    # Mutual TLS only guards tls/quic links; any other link needs usrpwd.
+    for i in unauthenticated_listen(listen, usrpwd=usrpwd, mtls=mtls):
+        t.report.bad(f"{t.dotted('listen')}[{i}]", listen[i], EXPOSED_LISTEN_EXPECTED)
+    return ZenohSettings(
+        listen=listen,
+        connect=connect,
+        config_json5=block,
+        max_payload_bytes=max_bytes if max_bytes is not None else d.max_payload_bytes,
+        query_rate=rate if rate is not None else d.query_rate,
+    )
 
 
 def _dynamixel_field_defaults() -> dict[str, Any]:

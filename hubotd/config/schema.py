@@ -31,7 +31,13 @@ from typing import Any, Final, Literal
 
 import can
 
-from hubotd.api.session import DEFAULT_ENDPOINT
+from hubotd.api.payloads import DEFAULT_QUERY_RATE, MAX_PAYLOAD_BYTES
+from hubotd.api.session import (
+    DEFAULT_ENDPOINT,
+    EXPOSED_LISTEN_EXPECTED,
+    authentication,
+    unauthenticated_listen,
+)
 from hubotd.behaviours.coordinator import BehaviourParams
 from hubotd.drivers.base import JointConfig
 from hubotd.drivers.cansimple import ODriveBus, WatchdogEndpoints
@@ -148,6 +154,10 @@ class ZenohSettings:
     #: A user's JSON5 block (auth, TLS, access control) applied under the listen/connect
     #: endpoints above and the scouting switches, which always win.
     config_json5: str | None = None
+    #: The largest request payload the API decodes, bytes (hubotd.api.payloads).
+    max_payload_bytes: int = MAX_PAYLOAD_BYTES
+    #: Queries per second each queryable answers in full; cmd/estop and cmd/reset are exempt.
+    query_rate: float = DEFAULT_QUERY_RATE
 
 
 @dataclass(frozen=True, slots=True)
@@ -369,6 +379,15 @@ class HubotConfig:
         for endpoint in zenoh_listen or ():
             if not ENDPOINT_PATTERN.fullmatch(endpoint):
                 problems.append(f"--zenoh-listen {endpoint!r}: expected PROTOCOL/ADDRESS")
+        if zenoh_listen:
+            # The rule of the file's zenoh.listen: beyond loopback only with authentication,
+            # which only the file's zenoh.config_json5 can turn on.
+            usrpwd, mtls = authentication(self.zenoh.config_json5)
+            for i in unauthenticated_listen(zenoh_listen, usrpwd=usrpwd, mtls=mtls):
+                problems.append(
+                    f"--zenoh-listen {zenoh_listen[i]!r}: expected {EXPOSED_LISTEN_EXPECTED} "
+                    f"(in {self.source})"
+                )
         if problems:
             raise ConfigError("\n".join(problems))
         config = self
@@ -428,11 +447,7 @@ class HubotConfig:
                 "estop_policy": self.control.estop_policy,
             },
             "database": {"path": str(self.database_path)},
-            "zenoh": {
-                "listen": list(self.zenoh.listen),
-                "connect": list(self.zenoh.connect),
-                "config_json5": self.zenoh.config_json5,
-            },
+            "zenoh": _plain(self.zenoh),
             "buses": buses,
             "joints": joints,
             "learning": {

@@ -58,6 +58,7 @@ from hubotd.knowledge.store import (
     KnowledgeStore,
     KnowledgeStoreError,
     TrialRecord,
+    WriterLock,
 )
 from hubotd.planning.kinematics import arm
 from hubotd.service.daemon import Daemon
@@ -153,11 +154,14 @@ def run_handover(args: argparse.Namespace) -> int:
             f"hubotd experiment handover: --rate-hz {rate_hz}: expected 1 … 1000", file=sys.stderr
         )
         return EXIT_USAGE
+    lock = WriterLock(db_path)
     try:
         out.mkdir(parents=True, exist_ok=True)
         db_path.parent.mkdir(parents=True, exist_ok=True)
+        lock.acquire()  # one writer per database, as hubotd run
         store = KnowledgeStore(db_path, robot_id=config.robot_id)
     except (OSError, KnowledgeStoreError) as exc:
+        lock.release()
         print(f"hubotd experiment handover: {db_path}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     try:
@@ -174,6 +178,7 @@ def run_handover(args: argparse.Namespace) -> int:
         return _run(args, config, store, db_path, mode, rate_hz)
     finally:
         store.close()
+        lock.release()
 
 
 def _run(

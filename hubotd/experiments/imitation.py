@@ -50,7 +50,7 @@ from hubotd.experiments.common import (
     write_json_atomic,
 )
 from hubotd.knowledge.gesture_som import adjusted_rand_index, purity
-from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
 
 if TYPE_CHECKING:
     from hubotd.perception.sources import Frame
@@ -129,16 +129,21 @@ def run_imitation(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out: Path = args.out
     db_path: Path = args.db or out / "knowledge.db"
+    lock = WriterLock(db_path)
     try:
         (out / "gestures").mkdir(parents=True, exist_ok=True)
+        db_path.parent.mkdir(parents=True, exist_ok=True)
+        lock.acquire()  # one writer per database, as hubotd run
         store = KnowledgeStore(db_path, robot_id=config.robot_id)
     except (OSError, KnowledgeStoreError) as exc:
+        lock.release()
         print(f"hubotd experiment imitation: {db_path}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     try:
         return _run(args, config, store, rate_hz)
     finally:
         store.close()
+        lock.release()
 
 
 def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: float) -> int:

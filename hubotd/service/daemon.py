@@ -172,6 +172,18 @@ class Daemon:
         self.health = Health()
         self.odometry = Odometry()
         self._commands: queue.Queue[Command] = queue.Queue(maxsize=64)
+        # The e-stop and reset path: not a queue, so it can never be full. A request bumps a
+        # ticket; the loop reads the flags at the start of every cycle (and again before it
+        # writes goals), applies them, and records the last ticket it applied.
+        self._safety = threading.Condition(threading.Lock())
+        self._estop_ticket = 0  # the last e-stop requested
+        self._reset_ticket = 0  # the last reset requested
+        self._applied_ticket = 0  # the last e-stop or reset the loop applied
+        self._pending_estop = False
+        self._pending_reset = False
+        # Where each joint of the running motion is going: a motion that pre-empts it and does
+        # not name a joint keeps that joint's goal (docs/api.md, cmd/joints).
+        self._motion_goal: dict[str, float] = {}
         self._stop = threading.Event()
         self._force_off = threading.Event()
         self._joint_bus: dict[str, MotorBus] = {}
@@ -199,8 +211,38 @@ class Daemon:
         return time.monotonic() if self.paced else self._cycles * self.period
 
     def submit(self, command: Command) -> None:
-        """Queue a command for the control loop; raises queue.Full when 64 are waiting."""
-        self._commands.put_nowait(command)
+        """Queue a command for the control loop; raises queue.Full when 64 are waiting.
+
+        :class:`Estop` and :class:`Reset` never wait in that queue and are never refused: they
+        go the way of :meth:`request_estop` and :meth:`request_reset`.
+        """
+        if isinstance(command, Estop):
+            self.request_estop()
+        elif isinstance(command, Reset):
+            self.request_reset()
+        else:
+            self._commands.put_nowait(command)
+
+    def request_estop(self) -> int:
+        """Stop the robot at the start of the next cycle, whatever else is queued. Any thread;
+        never blocks on the loop, never refused. Returns a ticket for :meth:`wait_applied`."""
+        with self._safety:
+            self._estop_ticket = max(self._estop_ticket, self._reset_ticket) + 1
+            self._pending_estop, self._pending_reset = True, False  # a later reset is void
+            return self._estop_ticket
+
+    def request_reset(self) -> int:
+        """Clear faults and leave the e-stop at the start of the next cycle (after an e-stop
+        requested before it). Any thread; never refused. Returns a ticket."""
+        with self._safety:
+            self._reset_ticket = max(self._estop_ticket, self._reset_ticket) + 1
+            self._pending_reset = True
+            return self._reset_ticket
+
+    def wait_applied(self, ticket: int, timeout: float) -> bool:
+        """Whether the loop applied the request ``ticket`` (or a later one) within ``timeout``."""
+        with self._safety:
+            return self._safety.wait_for(lambda: self._applied_ticket >= ticket, timeout)
 
     def request_stop(self) -> None:
         """First signal: park and stop. A second one forces torque off at once."""
@@ -212,6 +254,17 @@ class Daemon:
     @property
     def joints(self) -> dict[str, JointConfig]:
         return dict(self._configs)
+
+    def stopped_part_of(self, joints: Iterable[str]) -> str | None:
+        """Why a command to ``joints`` cannot move them, or None: the first of their parts that
+        holds because one of its joints is faulted or stale, with the faults the loop last saw.
+        Any thread (it reads the health the loop published)."""
+        h = self.health
+        stopped, faults = h.stopped_parts, h.faults  # replaced each cycle, never mutated
+        for part in sorted({_part_of(n) for n in joints} & set(stopped)):
+            why = ", ".join(f"{n} {faults[n]}" for n in PARTS[part] if n in faults)
+            return f"the {part.replace('_', ' ')} is stopped ({why or 'not answering'})"
+        return None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -258,7 +311,9 @@ class Daemon:
         timer = self.timer
         if timer is not None:
             timer.begin()
+        self._apply_safety()  # first: an e-stop never waits for the bus reads
         states = self._read_all()
+        self._apply_safety()  # and one that came in while they ran is not a cycle late
         self._apply_commands()
         goals = self._goals(self.now())
         self._write(goals)
@@ -273,9 +328,15 @@ class Daemon:
         """Apply the stop policy and close the buses. Safe to call twice."""
         if self.state is DaemonState.STOPPED:
             return
+        # E-stopped with the hold policy, the servos hold where the e-stop left them: turning
+        # the torque off would let the arms fall, which is a motion too. A second stop request
+        # (force off) still turns it off.
+        holding = self.state is DaemonState.ESTOPPED and self.estop_policy == "hold"
+        if holding and not self._force_off.is_set() and self.stop_policy != "hold":
+            log.warning("e-stopped: the servos keep holding, torque on; stop again for torque off")
         self.state = DaemonState.STOPPING
         for bus in self.buses:
-            if self.stop_policy == "hold" and not self._force_off.is_set():
+            if (self.stop_policy == "hold" or holding) and not self._force_off.is_set():
                 bus.release()  # the servos keep holding, torque on
             else:
                 bus.shutdown()  # torque off, close
@@ -299,22 +360,34 @@ class Daemon:
                 self.positions[name] = s.position
         return states
 
+    def _apply_safety(self) -> None:
+        with self._safety:
+            estop, reset = self._pending_estop, self._pending_reset
+            ticket = max(self._estop_ticket, self._reset_ticket)
+            self._pending_estop = self._pending_reset = False
+        if not (estop or reset):
+            return
+        if estop:
+            self._estop()
+        if reset:
+            self._reset()
+        with self._safety:
+            self._applied_ticket = max(self._applied_ticket, ticket)
+            self._safety.notify_all()
+
     def _apply_commands(self) -> None:
         while True:
             try:
                 command = self._commands.get_nowait()
             except queue.Empty:
                 return
-            if isinstance(command, Estop):
-                self._estop()
-            elif isinstance(command, Reset):
-                self._reset()
-            elif self.state in (DaemonState.ESTOPPED, DaemonState.STOPPING):
+            if self.state in (DaemonState.ESTOPPED, DaemonState.STOPPING):
                 log.warning("command %s ignored: %s", type(command).__name__, self.state.value)
             elif isinstance(command, MoveJoints):
                 self._start_trajectory(command.waypoints)
             elif isinstance(command, Brake):
                 self._executor.brake(self.now())
+                self._motion_goal.clear()
                 self._twist = (0.0, 0.0)
             elif isinstance(command, SetTwist):
                 b = self.base
@@ -323,9 +396,12 @@ class Daemon:
                 self._twist = (v, w)
 
     def _estop(self) -> None:
+        if self.state is DaemonState.ESTOPPED:
+            return  # already stopped: a repeated e-stop changes nothing
         log.warning("e-stop")
         self.state = DaemonState.ESTOPPED
         self._executor.stop(self.now())
+        self._motion_goal.clear()
         self._twist = (0.0, 0.0)
         self._wheels = (0.0, 0.0)
         for name, cfg in self._configs.items():
@@ -361,6 +437,7 @@ class Daemon:
                 if self._configs[name].mode is ControlMode.POSITION:
                     self._hold[name] = s.position
         self._executor.stop(self.now())
+        self._motion_goal.clear()
         self.state = DaemonState.RUNNING
 
     def _start_trajectory(self, waypoints: tuple[Mapping[str, float], ...]) -> None:
@@ -368,18 +445,30 @@ class Daemon:
         if unknown:
             log.warning("trajectory refused: unknown joints %s", unknown)
             return
-        names = sorted({n for w in waypoints for n in w})
+        named = {n for w in waypoints for n in w}
+        # Joints of the running motion that this one does not name keep going to their goals.
+        carried = (
+            {n: q for n, q in self._motion_goal.items() if n not in named}
+            if self._executor.active
+            else {}
+        )
+        names = sorted(named | set(carried))
         # From where the goals are now (the hold is updated from a running motion every
         # cycle): a pre-empted motion continues without a jump.
         start = {n: self._hold.get(n, self.positions.get(n, 0.0)) for n in names}
         points = []
         previous = dict(start)
-        for w in waypoints:  # a waypoint that leaves a joint out keeps it where it was
-            previous = {**previous, **{n: float(v) for n, v in w.items()}}
+        for i, w in enumerate(waypoints):  # a waypoint that leaves a joint out keeps it
+            previous = {
+                **previous,
+                **(carried if i == 0 else {}),
+                **{n: float(v) for n, v in w.items()},
+            }
             points.append(previous)
-        self._begin_motion(start, points)
+        if self._begin_motion(start, points):
+            self._motion_goal = dict(points[-1]) if points else {}
 
-    def _begin_motion(self, start: Mapping[str, float], points: list[dict[str, float]]) -> None:
+    def _begin_motion(self, start: Mapping[str, float], points: list[dict[str, float]]) -> bool:
         limits = {
             n: MotionLimits(
                 self._configs[n].limits.velocity_max,
@@ -391,11 +480,12 @@ class Daemon:
             trajectory = JointTrajectory(start, points, limits)
         except ValueError as exc:
             log.warning("trajectory refused: %s", exc)
-            return
+            return False
         if self._executor.active:
             self._executor.preempt(trajectory, self.now())
         else:
             self._executor.start(trajectory, self.now())
+        return True
 
     def _stopped_parts(self) -> set[str]:
         bad = set()
@@ -484,6 +574,12 @@ class Daemon:
         """Go to the safe pose within ``park_timeout`` (unless told to stop at once)."""
         if self._force_off.is_set() or self.state is DaemonState.FAILED:
             return
+        self._apply_safety()  # an e-stop sent just before the stop request still counts
+        if self.state is DaemonState.ESTOPPED:
+            # An e-stopped robot does not move again until a person resets it, not even to
+            # park: the joints stay as the e-stop left them (see shutdown()).
+            log.warning("e-stopped: not parking; the joints stay where the e-stop left them")
+            return
         self.state = DaemonState.STOPPING
         self._twist = (0.0, 0.0)
         safe = {
@@ -500,6 +596,9 @@ class Daemon:
         self.timer = timer
         while time.monotonic() < deadline and not self._force_off.is_set():
             self.cycle()
+            if self.state is DaemonState.ESTOPPED:
+                log.warning("park stopped by an e-stop")
+                return
             if not self._executor.active and all(
                 abs(self.positions.get(n, math.inf) - q) < 0.02 for n, q in safe.items()
             ):
@@ -508,7 +607,10 @@ class Daemon:
             if self.paced:
                 timer.wait()
         else:
-            log.warning("park did not finish within %.1f s", self.park_timeout)
+            if self._force_off.is_set():
+                log.warning("park cut short: torque off now")
+            else:
+                log.warning("park did not finish within %.1f s", self.park_timeout)
         self.state = DaemonState.STOPPING
 
 

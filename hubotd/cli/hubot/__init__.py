@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -53,6 +54,7 @@ exit status:
   2  usage error: bad arguments, robot id or --config file
   3  no daemon answers: nobody listens at the endpoint, no reply or state within --timeout,
      no liveliness token for the robot id; watch, eval: the daemon disappeared
+  141  the reader of the output went away (`hubot status | head`); nothing more is printed
 
 An ok reply means the daemon validated the command and queued it for its control loop; the
 effect shows in `hubot status` within a control cycle (health is published once a second).
@@ -228,6 +230,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The exit status when stdout's reader went away: what a shell reports for death by SIGPIPE.
+EXIT_BROKEN_PIPE = 141
+
+
+def _broken_pipe() -> int:
+    """stdout's reader is gone (``| head``): exit quietly, with nothing left to flush."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``hubot`` with ``argv``; the exit status (the epilog's table, 130 on Ctrl-C)."""
     parser = build_parser()
@@ -237,7 +251,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
     try:
-        return int(handler(args))
+        code = int(handler(args))
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return code
+    except BrokenPipeError:
+        return _broken_pipe()
     except UsageError as exc:
         print(f"hubot: {exc}", file=sys.stderr)
         return EXIT_USAGE

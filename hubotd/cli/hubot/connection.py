@@ -51,9 +51,23 @@ class DaemonError(Exception):
 # --------------------------------------------------------------------------- sessions
 
 
+#: A Zenoh endpoint: ``PROTOCOL/ADDRESS`` (the rule of the configuration file's endpoints).
+_ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")
+
+
 def endpoints(args: argparse.Namespace) -> list[str]:
     """The daemon's endpoints: those of ``--connect``, else the default one."""
     return list(args.connect or [DEFAULT_ENDPOINT])
+
+
+def check_endpoints(args: argparse.Namespace) -> None:
+    """:class:`UsageError` for a ``--connect`` value that is not ``PROTOCOL/ADDRESS``."""
+    for endpoint in endpoints(args):
+        if not _ENDPOINT.fullmatch(endpoint):
+            raise UsageError(
+                f"--connect {endpoint!r}: Endpoints must be of the form PROTOCOL/HOST:PORT, "
+                f"e.g. {DEFAULT_ENDPOINT}"
+            )
 
 
 def _zenoh_config(args: argparse.Namespace) -> zenoh.Config:
@@ -63,6 +77,7 @@ def _zenoh_config(args: argparse.Namespace) -> zenoh.Config:
             extra = Path(args.config).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise UsageError(f"--config {args.config}: {exc}") from None
+    check_endpoints(args)
     try:
         return loopback_config("client", connect=endpoints(args), extra_json5=extra)
     except zenoh.ZError as exc:

@@ -164,7 +164,8 @@ def describe(config: HubotConfig, out: TextIO) -> None:
     line(
         "zenoh",
         f"listen {', '.join(z.listen) or 'nowhere'}; connect {', '.join(z.connect) or 'none'}; "
-        f"JSON5 block {'given' if z.config_json5 else 'none'}",
+        f"JSON5 block {'given' if z.config_json5 else 'none'}; payloads up to "
+        f"{z.max_payload_bytes} bytes, {z.query_rate:g} queries/s per key",
     )
     for name, bus in config.buses.items():
         joints = config.joint_configs(name)

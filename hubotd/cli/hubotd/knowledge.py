@@ -25,6 +25,7 @@ from hubotd.knowledge.store import (
     KnowledgeStore,
     KnowledgeStoreError,
     SchemaVersionError,
+    WriterLock,
 )
 
 EXIT_OK = 0
@@ -201,9 +202,13 @@ def import_(args: argparse.Namespace) -> int:
         return _fail(args, f"{source}: not JSON: {exc}", EXIT_REFUSED)
     if not isinstance(data, dict):
         return _fail(args, f"{source}: not a knowledge export (a JSON object)", EXIT_REFUSED)
+    # One writer per database: an import beside a running daemon is refused, naming its PID.
+    lock = WriterLock(args.db)
     try:
+        lock.acquire()
         store = KnowledgeStore(args.db)
     except KnowledgeStoreError as exc:
+        lock.release()
         return _fail(args, str(exc), _store_error_code(exc))
     try:
         store.import_json(data, replace=args.replace)
@@ -218,6 +223,7 @@ def import_(args: argparse.Namespace) -> int:
         return _fail(args, str(exc), EXIT_FILE)
     finally:
         store.close()
+        lock.release()
     print(
         f"{args.db}: imported {stats['trials']} trials and {stats['evaluations']} evaluations "
         f"from {source}",

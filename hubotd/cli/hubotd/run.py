@@ -6,15 +6,26 @@ in-memory links, lockstep with the control loop) and drives it through the real 
 through its endpoints file. Signals only set flags (the first parks and stops, a second forces
 torque off); systemd hears READY=1 after activation, WATCHDOG=1 from the control loop, STATUS=
 with the state, STOPPING=1 on the way out.
+
+Before anything heavy starts (the twin, the buses, the database), :func:`run` refuses what would
+disturb another daemon: a database another process writes (its :class:`WriterLock`, exit 1), a
+listen endpoint that cannot be bound (exit 1), and a robot id whose ``alive`` token already
+answers on the Zenoh network the daemon connects to (exit 1). Command-line endpoints go through
+the configuration file's rules (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
+import re
 import signal
+import socket
 import sys
 import time
+from datetime import datetime
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
@@ -27,7 +38,7 @@ from hubotd.behaviours.handover import HandoverLoop
 from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
 from hubotd.config.buses import build_buses
 from hubotd.drivers.errors import ConfigError
-from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
 from hubotd.service.daemon import Daemon, DaemonState
 from hubotd.service.sdnotify import SystemdNotifier
 
@@ -38,6 +49,110 @@ if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only wi
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
 
 log = logging.getLogger("hubotd")
+
+#: s: how long the start-up asks the Zenoh network whether the robot id is taken.
+ROBOT_ID_CHECK_TIMEOUT_S = 1.0
+
+#: Signals that park and stop like SIGTERM (their default would end the daemon unparked).
+_STOP_SIGNALS = tuple(
+    getattr(signal, name)
+    for name in (
+        "SIGTERM", "SIGINT", "SIGQUIT", "SIGALRM", "SIGVTALRM", "SIGPROF", "SIGXCPU",
+        "SIGXFSZ", "SIGPWR", "SIGSTKFLT",
+    )
+    if hasattr(signal, name)
+)  # fmt: skip
+#: Signals that are logged and change nothing.
+_LOGGED_SIGNALS = (signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2)
+
+
+class _IsoFormatter(logging.Formatter):
+    """Log times as ISO-8601 with milliseconds and the UTC offset: 2025-01-31T14:02:03.141+01:00."""
+
+    def formatTime(self, record: logging.LogRecord, datefmt: str | None = None) -> str:
+        when = datetime.fromtimestamp(record.created).astimezone()
+        return when.isoformat(timespec="milliseconds")
+
+
+def _setup_logging(level: str) -> None:
+    """One line per event on stderr; timestamped unless journald (JOURNAL_STREAM) adds its own."""
+    handler = logging.StreamHandler(sys.stderr)
+    if os.environ.get("JOURNAL_STREAM"):
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    else:
+        handler.setFormatter(_IsoFormatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=level, handlers=[handler])
+
+
+def _tcp_address(endpoint: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp/HOST:PORT`` endpoint with a fixed port, else None."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol != "tcp":
+        return None
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or int(port) == 0:
+        return None
+    return host.strip("[]"), int(port)
+
+
+def check_listen_endpoints(endpoints: list[str] | tuple[str, ...]) -> str | None:
+    """Why a tcp listen endpoint cannot be bound (e.g. another daemon listens there), or None.
+
+    Binds a socket to each tcp endpoint's host and port (as Zenoh's listener will, with
+    SO_REUSEADDR) and closes it at once, so a busy port is refused before the twin, the buses
+    and the database are opened."""
+    for endpoint in endpoints:
+        address = _tcp_address(endpoint)
+        if address is None:
+            continue
+        host, port = address
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except socket.gaierror as exc:
+            return f"Zenoh endpoint {endpoint}: cannot resolve {host!r}: {exc.strerror}"
+        family, kind, proto, _, where = infos[0]
+        with socket.socket(family, kind, proto) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.bind(where)
+            except OSError as exc:
+                return (
+                    f"Zenoh endpoint {endpoint}: cannot listen there ({exc.strerror}); "
+                    "is another hubotd (or another program) using the port? "
+                    "give this one another --zenoh-listen"
+                )
+    return None
+
+
+def check_robot_id(config: HubotConfig, timeout: float = ROBOT_ID_CHECK_TIMEOUT_S) -> str | None:
+    """Why the robot id is taken on the Zenoh network the daemon connects to, or None.
+
+    A short-lived peer session to ``zenoh.connect`` (the daemon's own settings, no listener) asks
+    for ``hubot/<id>/alive``; a reply means another daemon already runs this robot. With no
+    ``connect`` endpoint there is no network to ask: a daemon on the same listen endpoint is
+    found by :func:`check_listen_endpoints`."""
+    import zenoh
+
+    if not config.zenoh.connect:
+        return None
+    key = f"hubot/{config.robot_id}/alive"
+    cfg = loopback_config(
+        "peer", connect=config.zenoh.connect, extra_json5=config.zenoh.config_json5
+    )
+    try:
+        with zenoh.open(cfg) as session:
+            replies = list(session.liveliness().get(key, timeout=timeout))
+    except zenoh.ZError as exc:  # the daemon's own session will meet (and report) the same
+        log.warning("could not ask %s whether %s is taken: %s", config.zenoh.connect, key, exc)
+        return None
+    if any(r.ok is not None for r in replies):
+        return (
+            f"robot id {config.robot_id!r} is taken: {key} answers on the Zenoh network of "
+            f"{', '.join(config.zenoh.connect)} (another hubotd runs this robot); "
+            "stop it, or give this one another --robot-id"
+        )
+    return None
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -110,9 +225,7 @@ def _start_behaviour(
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(
-        level=args.log_level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s"
-    )
+    _setup_logging(args.log_level)
     path = args.config or (sim_config_path() if args.sim else None)
     if path is None:
         print("hubotd run: give --config FILE, or --sim for the in-process twin", file=sys.stderr)
@@ -124,6 +237,31 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd run: {exc}", file=sys.stderr)
         return 2
+    # One daemon per database: the lock is taken before the file is opened for writing, and
+    # held until the daemon exits (the kernel drops it however the process ends).
+    lock = WriterLock(config.database_path)
+    try:
+        config.database_path.parent.mkdir(parents=True, exist_ok=True)
+        lock.acquire()
+    except (OSError, KnowledgeStoreError) as exc:
+        print(f"hubotd run: knowledge database {config.database_path}: {exc}", file=sys.stderr)
+        return 1
+    try:
+        problem = check_listen_endpoints(config.zenoh.listen) or check_robot_id(config)
+        if problem is not None:
+            print(f"hubotd run: {problem}", file=sys.stderr)
+            return 1
+        return _serve(args, config, path)
+    finally:
+        lock.release()
+        # The daemon has stopped: a late signal must not kill the exiting process (Python
+        # restores the default handlers while it finalizes), so ignore them from here on.
+        for signum in (*_STOP_SIGNALS, *_LOGGED_SIGNALS):
+            with contextlib.suppress(OSError, ValueError):
+                signal.signal(signum, signal.SIG_IGN)
+
+
+def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
     notifier = SystemdNotifier()
     robot = None
     if args.sim:
@@ -159,22 +297,39 @@ def run(args: argparse.Namespace) -> int:
         print(f"hubotd run: {exc}", file=sys.stderr)
         return 2
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        # Only a flag: the control loop does the work on its own thread.
-        log.info("signal %d", signum)
+    api: ZenohApi | None = None
+
+    def on_stop(signum: int, _frame: FrameType | None) -> None:
+        # Only a flag: the control loop does the work on its own thread. The first parks and
+        # stops, a second one forces torque off (Daemon.request_stop).
+        log.info("%s: stopping", signal.Signals(signum).name)
         daemon.request_stop()
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    def on_logged(signum: int, _frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if signum == signal.SIGHUP:
+            log.info("SIGHUP: logged, nothing reloaded (restart the service to apply changes)")
+        elif signum == signal.SIGUSR1:
+            mode = api.mode if api is not None else "-"
+            log.info(
+                "SIGUSR1: status: %s, mode %s, %d joints, robot %s, database %s",
+                daemon.state.value, mode, len(daemon.joints), config.robot_id,
+                config.database_path,
+            )  # fmt: skip
+        else:
+            log.info("%s: ignored", name)
+
+    for signum in _STOP_SIGNALS:
+        signal.signal(signum, on_stop)
+    for signum in _LOGGED_SIGNALS:
+        signal.signal(signum, on_logged)
     try:
-        config.database_path.parent.mkdir(parents=True, exist_ok=True)
         store = KnowledgeStore(config.database_path, robot_id=config.robot_id)
     except (OSError, KnowledgeStoreError) as exc:
         if robot is not None:
             robot.stop()
         print(f"hubotd run: knowledge database {config.database_path}: {exc}", file=sys.stderr)
         return 1
-    api: ZenohApi | None = None
     handover: HandoverLoop | None = None
     behaviour: Any = None
     try:
@@ -203,6 +358,8 @@ def run(args: argparse.Namespace) -> int:
                 connect=config.zenoh.connect,
                 extra_json5=config.zenoh.config_json5,
             ),
+            max_payload_bytes=config.zenoh.max_payload_bytes,
+            query_rate=config.zenoh.query_rate,
         )
         # The trial loop is attached before the API starts: its queryables and liveliness token
         # must never answer "no hand-to-hand learning loop" to an early client.

@@ -1,0 +1,449 @@
+"""Start-up and signal hardening of ``hubotd run`` (issue 13), checked on real daemon processes.
+
+Each test starts ``python -m hubotd.cli run --sim`` on loopback endpoints and a database of its
+own, and talks to it as an operator would: a real Zenoh client, the knowledge CLI, signals, the
+exit code and the log. Timeouts are upper bounds for waiting, never assertions about speed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from hubotd.api.session import EXPOSED_LISTEN_EXPECTED, loopback_config
+from hubotd.config import load_config, sim_config_path
+from hubotd.drivers.errors import ConfigError
+
+# Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
+# scouting off, 127.0.0.1 endpoints only (the network rule).
+
+REPO = Path(__file__).resolve().parents[1]
+HUBOT = str(Path(sys.executable).parent / "hubot")
+HUBOTD = str(Path(sys.executable).parent / "hubotd")
+START_TIMEOUT = 60.0  # s: an upper bound for a --sim daemon to come up on a loaded machine
+EXIT_TIMEOUT = 30.0
+TARGET = [0.35, -0.25, 0.95]  # reachable by the right hand (as in test_handover_crash.py)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Hubotd:
+    """``python -m hubotd.cli run --sim ...`` in a subprocess, its log in a file."""
+
+    def __init__(
+        self,
+        tmp: Path,
+        name: str,
+        *,
+        db: Path | None = None,
+        robot_id: str = "h1",
+        extra: list[str] | None = None,
+        env: dict[str, str] | None = None,
+        listen: bool = True,
+        endpoint: str | None = None,
+    ) -> None:
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+        self.robot_id = robot_id
+        self.db = db or tmp / f"{name}.db"
+        self.log = tmp / f"{name}.log"
+        args = [sys.executable, "-m", "hubotd.cli", "run", "--sim", "--robot-id", robot_id]
+        args += ["--db", str(self.db)]
+        if listen:
+            args += ["--zenoh-listen", self.endpoint]
+        args += extra or []
+        environment = {**os.environ, "XDG_STATE_HOME": str(tmp / "state"), **(env or {})}
+        for key in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID"):
+            environment.pop(key, None)
+        if env is None or "JOURNAL_STREAM" not in env:
+            environment.pop("JOURNAL_STREAM", None)
+        with self.log.open("w") as log:
+            self.proc = subprocess.Popen(
+                args, stdout=log, stderr=subprocess.STDOUT, env=environment, text=True
+            )
+
+    def text(self) -> str:
+        return self.log.read_text()
+
+    def tail(self) -> str:
+        return "\n--- daemon log ---\n" + self.text()[-4000:]
+
+    def wait_alive(self, timeout: float = START_TIMEOUT) -> zenoh.Session:
+        """A client session, once the daemon's liveliness token and its learning loop answer."""
+        deadline = time.monotonic() + timeout
+        while True:
+            assert self.proc.poll() is None, "the daemon exited" + self.tail()
+            assert time.monotonic() < deadline, "the daemon never came alive" + self.tail()
+            try:
+                s = zenoh.open(loopback_config("client", connect=[self.endpoint]))
+            except zenoh.ZError:
+                time.sleep(0.2)
+                continue
+            if list(s.liveliness().get(f"hubot/{self.robot_id}/alive", timeout=1.0)) and (
+                self.reply(s, "knowledge/stats") is not None
+            ):
+                return s
+            s.close()  # type: ignore[no-untyped-call]
+            time.sleep(0.2)
+
+    def reply(self, s: zenoh.Session, name: str, **payload: Any) -> dict[str, Any] | None:
+        data = json.dumps({"schema": 1, **payload}).encode()
+        for r in s.get(f"hubot/{self.robot_id}/{name}", payload=data, timeout=5.0):
+            if r.ok is not None:
+                obj: dict[str, Any] = json.loads(r.ok.payload.to_bytes())
+                return obj
+        return None
+
+    def wait_log(self, text: str, timeout: float = EXIT_TIMEOUT) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.text():
+            assert time.monotonic() < deadline, f"{text!r} never logged" + self.tail()
+            time.sleep(0.05)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(EXIT_TIMEOUT)
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(EXIT_TIMEOUT)
+
+
+@pytest.fixture
+def daemons() -> Iterator[list[Hubotd]]:
+    """Every daemon a test appends is killed at the end, however the test ends."""
+    started: list[Hubotd] = []
+    yield started
+    for d in started:
+        d.kill()
+
+
+def _close(s: zenoh.Session) -> None:
+    s.close()  # type: ignore[no-untyped-call]
+
+
+def _trial_statuses(db: Path) -> dict[int, str]:
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as conn:
+        return dict(conn.execute("SELECT id, status FROM trials").fetchall())
+
+
+def _meta(db: Path, key: str) -> str | None:
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as conn:
+        row = conn.execute("SELECT value FROM meta WHERE key = ?", [key]).fetchone()
+    return None if row is None else str(row[0])
+
+
+# --------------------------------------------------------------------------- item 6
+
+
+def test_item6_second_daemon_on_one_database_is_refused_naming_the_pid(
+    tmp_path: Path, daemons: list[Hubotd]
+) -> None:
+    first = Hubotd(tmp_path, "first")
+    daemons.append(first)
+    s = first.wait_alive()
+    try:
+        reply = first.reply(s, "cmd/handover", target=TARGET)
+        assert reply is not None and reply["ok"], reply
+        deadline = time.monotonic() + START_TIMEOUT
+        while "running" not in _trial_statuses(first.db).values():
+            assert time.monotonic() < deadline, "no trial started" + first.tail()
+            time.sleep(0.05)
+        trials, opened = _trial_statuses(first.db), _meta(first.db, "opened")
+
+        second = Hubotd(tmp_path, "second", db=first.db)
+        daemons.append(second)
+        assert second.proc.wait(START_TIMEOUT) == 1, second.tail()
+        out = second.text()
+        assert f"PID {first.proc.pid}" in out and str(first.db) in out, out
+        assert "Traceback" not in out, out
+        # Refused before it touched the file: the first daemon's trial is still running.
+        assert _trial_statuses(first.db) == trials
+        assert _meta(first.db, "opened") == opened
+
+        # Read-only tools keep working beside the running daemon.
+        shown = subprocess.run(
+            [sys.executable, "-m", "hubotd.cli", "knowledge", "show", "--db", str(first.db)],
+            capture_output=True, text=True, timeout=EXIT_TIMEOUT,
+        )  # fmt: skip
+        assert shown.returncode == 0, shown.stderr
+        assert first.proc.poll() is None
+    finally:
+        _close(s)
+    assert first.stop() == 0, first.tail()
+    # The lock goes with the daemon: the next one on the file starts.
+    third = Hubotd(tmp_path, "third", db=first.db)
+    daemons.append(third)
+    _close(third.wait_alive())
+    assert third.stop() == 0, third.tail()
+
+
+# --------------------------------------------------------------------------- item 9
+
+
+def test_item9_sighup_and_sigusr_are_logged_and_the_daemon_carries_on(
+    tmp_path: Path, daemons: list[Hubotd]
+) -> None:
+    d = Hubotd(tmp_path, "signals")
+    daemons.append(d)
+    _close(d.wait_alive())
+    for sig, logged in (
+        (signal.SIGHUP, "SIGHUP: logged, nothing reloaded"),
+        (signal.SIGUSR1, "SIGUSR1: status: running"),
+        (signal.SIGUSR2, "SIGUSR2: ignored"),
+    ):
+        d.proc.send_signal(sig)
+        d.wait_log(logged)
+        assert d.proc.poll() is None, f"{sig.name} ended the daemon" + d.tail()
+    s = d.wait_alive()  # still serving: token and queryables answer
+    _close(s)
+    assert d.stop() == 0, d.tail()
+    assert "daemon stopped" in d.text()
+
+
+@pytest.mark.parametrize("run", range(3))
+def test_item9_two_sigterms_on_an_idle_daemon_exit_cleanly(
+    tmp_path: Path, daemons: list[Hubotd], run: int
+) -> None:
+    d = Hubotd(tmp_path, f"twice{run}")
+    daemons.append(d)
+    _close(d.wait_alive())
+    d.proc.send_signal(signal.SIGTERM)
+    time.sleep(0.2)  # the issue's spacing; not a timing assertion
+    if d.proc.poll() is None:
+        d.proc.send_signal(signal.SIGTERM)
+    assert d.proc.wait(EXIT_TIMEOUT) == 0, d.tail()
+    assert "daemon stopped" in d.text()
+
+
+# --------------------------------------------------------------------------- item 8
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "[::]"])
+def test_item8_zenoh_listen_beyond_loopback_is_refused_like_the_config_file(
+    tmp_path: Path, host: str
+) -> None:
+    endpoint = f"tcp/{host}:{free_port()}"
+    # The command line's value meets the file's rule (checked first in-process: before the fix
+    # the daemon below would listen on every interface, which a test must never do).
+    with pytest.raises(ConfigError, match=re.escape(EXPOSED_LISTEN_EXPECTED)):
+        load_config(sim_config_path()).override(zenoh_listen=[endpoint])
+    sim = sim_config_path().read_text()
+    bad = tmp_path / "exposed.toml"
+    bad.write_text(sim.replace('listen = ["tcp/127.0.0.1:7447"]', f'listen = ["{endpoint}"]'))
+    env = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state")}
+    db = tmp_path / "k.db"
+    for args in (["--zenoh-listen", endpoint], ["--config", str(bad)]):
+        out = subprocess.run(
+            [sys.executable, "-m", "hubotd.cli", "run", "--sim", "--db", str(db), *args],
+            capture_output=True, text=True, timeout=START_TIMEOUT, env=env,
+        )  # fmt: skip
+        assert out.returncode == 2, out.stderr
+        assert endpoint in out.stderr and EXPOSED_LISTEN_EXPECTED in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr
+    assert not db.exists()
+
+
+# --------------------------------------------------------------------------- item 7
+
+
+@pytest.fixture(scope="module")
+def idle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hubotd]:
+    """One running daemon (robot id h7) for the tests that only look at it or beside it."""
+    tmp = tmp_path_factory.mktemp("idle")
+    d = Hubotd(tmp, "idle", robot_id="h7")
+    try:
+        _close(d.wait_alive())
+        yield d
+    finally:
+        d.kill()
+
+
+def _connecting_config(tmp: Path, listen: str, connect: str) -> Path:
+    text = sim_config_path().read_text()
+    text = text.replace(
+        'listen = ["tcp/127.0.0.1:7447"]\nconnect = []',
+        f'listen = ["{listen}"]\nconnect = ["{connect}"]',
+    )
+    assert connect in text
+    path = tmp / "connecting.toml"
+    path.write_text(text)
+    return path
+
+
+def test_item7_second_daemon_with_a_taken_robot_id_is_refused(
+    tmp_path: Path, idle: Hubotd, daemons: list[Hubotd]
+) -> None:
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    config = _connecting_config(tmp_path, listen, idle.endpoint)
+    twin = Hubotd(
+        tmp_path, "same-id", robot_id=idle.robot_id, listen=False, endpoint=listen,
+        extra=["--config", str(config)],
+    )  # fmt: skip
+    daemons.append(twin)
+    assert twin.proc.wait(START_TIMEOUT) == 1, twin.tail()
+    out = twin.text()
+    assert f"robot id {idle.robot_id!r}" in out and idle.endpoint in out, out
+    assert "Traceback" not in out
+    assert not twin.db.exists()  # refused before the database was opened
+    assert idle.proc.poll() is None
+
+    # Another robot id on the same network starts: the check is about the id, not the network.
+    other = Hubotd(
+        tmp_path, "other-id", robot_id="h7b", listen=False, endpoint=listen,
+        extra=["--config", str(config)],
+    )  # fmt: skip
+    daemons.append(other)
+    _close(other.wait_alive())
+    assert other.stop() == 0, other.tail()
+
+
+# --------------------------------------------------------------------------- item 11
+
+
+def test_item11_hubot_status_into_a_closed_pipe_exits_quietly(idle: Hubotd) -> None:
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before hubot writes a byte (as after `| head -1`)
+    try:
+        out = subprocess.run(
+            [HUBOT, "--connect", idle.endpoint, "--robot-id", idle.robot_id, "status"],
+            stdout=write, stderr=subprocess.PIPE, text=True, timeout=EXIT_TIMEOUT,
+        )  # fmt: skip
+    finally:
+        os.close(write)
+    assert out.returncode == 141, out.stderr
+    assert out.stderr == "", out.stderr
+
+
+def test_item11_connect_without_a_protocol_names_the_endpoint_form() -> None:
+    out = subprocess.run(
+        [HUBOT, "--connect", "localhost:7447", "status"],
+        capture_output=True, text=True, timeout=EXIT_TIMEOUT,
+    )  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    assert "tcp/127.0.0.1:7447" in out.stderr and "localhost:7447" in out.stderr, out.stderr
+    assert "Json5Err" not in out.stderr and "Traceback" not in out.stderr
+
+
+def test_item11_a_busy_zenoh_port_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        endpoint = f"tcp/127.0.0.1:{busy.getsockname()[1]}"
+        d = Hubotd(tmp_path, "busy", endpoint=endpoint)
+        try:
+            assert d.proc.wait(START_TIMEOUT) == 1, d.tail()
+        finally:
+            d.kill()
+    out = d.text()
+    assert endpoint in out and "cannot listen" in out, out
+    assert "Traceback" not in out and "emulated robot started" not in out, out
+    assert not d.db.exists()
+
+
+# --------------------------------------------------------------------------- item 3
+
+_ISO = r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}[+-]\d\d:\d\d"
+
+
+def test_item3_log_lines_carry_timestamps_except_under_journald(
+    tmp_path: Path, daemons: list[Hubotd]
+) -> None:
+    plain = Hubotd(tmp_path, "plain")
+    journal = Hubotd(tmp_path, "journal", env={"JOURNAL_STREAM": "8:12345"})
+    daemons += [plain, journal]
+    for d in (plain, journal):
+        _close(d.wait_alive())
+        assert d.stop() == 0, d.tail()
+    lines = [ln for ln in plain.text().splitlines() if " hubotd" in ln and ": " in ln]
+    assert lines and all(re.match(_ISO + " (INFO|WARNING|ERROR) hubotd", ln) for ln in lines), (
+        plain.tail()
+    )
+    lines = [ln for ln in journal.text().splitlines() if "hubotd" in ln and ": " in ln]
+    assert lines and all(re.match("(INFO|WARNING|ERROR) hubotd", ln) for ln in lines), (
+        journal.tail()
+    )
+
+
+# --------------------------------------------------------------------------- item 12
+
+
+def _make_dry_run(target: str) -> str:
+    out = subprocess.run(
+        ["make", "-n", "-B", target], cwd=REPO, capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_item12_make_run_installs_the_runtime_only_and_make_test_the_dev_extra() -> None:
+    run = _make_dry_run("run")
+    assert "pip install" in run and "[dev]" not in run, run
+    assert "hubotd run --sim" in run
+    test = _make_dry_run("test")
+    assert "'.[dev]'" in test, test
+
+
+def test_item12_systemd_install_leads_with_a_virtualenv() -> None:
+    readme = (REPO / "systemd" / "README.md").read_text()
+    install = readme[readme.index("## Install") :]
+    steps = install[: install.index("```", install.index("```sh") + 5)]
+    assert "python3 -m venv /opt/hubotd/.venv" in steps
+    assert "/opt/hubotd/.venv/bin/python -m pip install" in steps
+    assert "\npython3 -m pip install ." not in steps  # externally-managed-environment on Debian 12
+
+
+def test_item6_knowledge_import_beside_a_writer_is_refused_and_show_still_works(
+    tmp_path: Path,
+) -> None:
+    """``hubotd knowledge import`` takes the writer lock too: while another process holds it
+    (here this test, as a daemon would), the import is refused naming the holder's PID and the
+    file is left as it was; ``show`` (read-only) still answers."""
+    from hubotd.knowledge.store import KnowledgeStore, WriterLock
+
+    db = tmp_path / "k.db"
+    KnowledgeStore(db, robot_id="r").close()
+    export = tmp_path / "export.json"
+    out = subprocess.run(
+        [HUBOTD, "knowledge", "export", "--db", str(db), "--out", str(export)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    before = db.read_bytes()
+    with WriterLock(db):
+        done = subprocess.run(
+            [HUBOTD, "knowledge", "import", "--db", str(db), str(export)],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert done.returncode == 1, (done.stdout, done.stderr)
+        assert f"PID {os.getpid()}" in done.stderr and "one daemon per database" in done.stderr
+        shown = subprocess.run(
+            [HUBOTD, "knowledge", "show", "--db", str(db)],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert shown.returncode == 0, shown.stderr
+    assert db.read_bytes() == before
+    done = subprocess.run(
+        [HUBOTD, "knowledge", "import", "--db", str(db), "--replace", str(export)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr  # and once nobody holds it, it goes through
