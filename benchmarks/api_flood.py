@@ -450,11 +450,15 @@ def source_info(source: Path, env: dict[str, str]) -> tuple[str, str, bool]:
     return imported, commit, dirty
 
 
-def write_config(source: Path, tmp: Path, rate_hz: float) -> Path:
+def write_config(source: Path, tmp: Path, rate_hz: float, endpoints: Path | None = None) -> Path:
+    """config/sim.toml at ``rate_hz``; with ``endpoints``, its buses on a ``hubotd twin``."""
     text = (source / "config" / "sim.toml").read_text()
     text, n = re.subn(r"(?m)^rate_hz\s*=.*$", f"rate_hz = {rate_hz:g}", text, count=1)
     if n != 1:
         raise SystemExit(f"{source}/config/sim.toml: no control.rate_hz line to set")
+    if endpoints is not None:
+        text = text.replace('port = "twin"', f'endpoints_file = "{endpoints}"')
+        text = text.replace('interface = "twin"', f'endpoints_file = "{endpoints}"')
     path = tmp / "sim.toml"
     path.write_text(text)
     return path
@@ -517,11 +521,30 @@ def run(args: argparse.Namespace, source: Path) -> Run:
         tmp = Path(tmp_name)
         env = {**os.environ, "PYTHONPATH": str(source), "XDG_STATE_HOME": str(tmp)}
         imported, commit, dirty = source_info(source, env)
-        config = write_config(source, tmp, args.rate_hz)
+        twin: subprocess.Popen[bytes] | None = None
+        where = ["--sim"]
+        endpoints = None
+        if args.twin == "process":  # the robot's case: the twin is not in the daemon's process
+            endpoints = tmp / "endpoints.json"
+            with (tmp / "twin.log").open("w") as log:
+                twin = subprocess.Popen(
+                    [sys.executable, "-m", "hubotd.cli", "twin", "--link", "pty",
+                     "--endpoints", str(endpoints), "--camera-fps", "0"],
+                    stdout=log, stderr=subprocess.STDOUT, cwd=source, env=env,
+                    start_new_session=True,
+                )  # fmt: skip
+            deadline = time.monotonic() + 60
+            while not endpoints.exists():
+                if time.monotonic() > deadline or twin.poll() is not None:
+                    stop_daemon(twin)
+                    raise SystemExit((tmp / "twin.log").read_text())
+                time.sleep(0.05)
+            where = []
+        config = write_config(source, tmp, args.rate_hz, endpoints)
         log_path = tmp / "daemon.log"
         with log_path.open("w") as log:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "hubotd.cli", "run", "--sim", "--config", str(config),
+                [sys.executable, "-m", "hubotd.cli", "run", *where, "--config", str(config),
                  "--robot-id", ROBOT, "--zenoh-listen", endpoint, "--db", str(tmp / "k.db")],
                 stdout=log, stderr=subprocess.STDOUT, cwd=source, env=env,
                 start_new_session=True,  # Ctrl-C reaches us; we stop the daemon ourselves
@@ -594,6 +617,8 @@ def run(args: argparse.Namespace, source: Path) -> Run:
             if session is not None:
                 session.close()
             stop_daemon(proc)
+            if twin is not None:
+                stop_daemon(twin)
         log_text = log_path.read_text()
     return Run(
         watch, quiet, flooded, (base0, base1), (flood0, flood1), cpu1 - cpu0, cpu3 - cpu2, outs,
@@ -687,6 +712,7 @@ def report(args: argparse.Namespace, r: Run, source: Path, loadavg: Sequence[flo
         "duration_s": args.duration,
         "baseline_s": args.baseline,
         "source": str(source),
+        "twin": args.twin,
         "source_commit": r.commit,
         "source_dirty": r.dirty,
         "daemon_hubotd_file": r.imported,
@@ -756,6 +782,14 @@ def main() -> None:
     parser.add_argument("--query-timeout", type=float, default=2.0, help="flood reply timeout")
     parser.add_argument(
         "--source", type=Path, default=REPO, help="the tree whose daemon runs (default: this one)"
+    )
+    parser.add_argument(
+        "--twin",
+        choices=("in-process", "process"),
+        default="in-process",
+        help="where the emulated robot runs: in the daemon (hubotd run --sim, default) or in a "
+        "hubotd twin process of its own on ptys (the robot's case: the daemon's process holds "
+        "only what it holds on hardware)",
     )
     args = parser.parse_args()
     if args.quick:
