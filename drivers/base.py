@@ -197,6 +197,7 @@ class MotorBus(ABC):
         self.fault_after = fault_after
         self.state = LifecycleState.UNCONFIGURED
         self.last_error = ""
+        self._came_up = False  # activated at least once
         self._lock = threading.RLock()  # one per bus: transitions, reads and writes serialise
         now = time.monotonic()
         self._joints: dict[str, _JointTrack] = {
@@ -320,11 +321,16 @@ class MotorBus(ABC):
                 return False
             self.state = target
             self.last_error = ""
+            if target is LifecycleState.ACTIVE:
+                self._came_up = True
             return True
 
     def _fail(self, reason: str) -> None:
         self.last_error = reason
-        log.error("bus %s: %s", self.name, reason)
+        # Until the bus has come up once, its caller reports a failure with the bus's name
+        # (Daemon.startup: "bus NAME did not come up: REASON"); an ERROR here as well made the
+        # start-up say each failure twice. Later failures (a reset, a recovery) are logged here.
+        log.log(logging.ERROR if self._came_up else logging.DEBUG, "bus %s: %s", self.name, reason)
         self.state = LifecycleState.ERROR
         self.torque_off_all()
 
@@ -478,11 +484,24 @@ class MotorBus(ABC):
         try:
             failed = self._do_torque_off(list(self._joints))
         except Exception as exc:
-            log.warning("bus %s: torque off failed: %s", self.name, exc)
+            if self._never_opened():
+                log.debug("bus %s: never opened, no torque to turn off (%s)", self.name, exc)
+            else:
+                log.warning("bus %s: torque off failed: %s", self.name, exc)
             return list(self._joints)
+        if failed and self._never_opened():
+            # Nothing on this bus was ever reached, so nothing was turned on: no warning per
+            # motor for a bus that never opened (a missing adapter, no SocketCAN).
+            log.debug("bus %s: never opened, no torque to turn off", self.name)
+            return failed
         for name in failed:
             log.warning("bus %s: joint %s did not confirm torque off", self.name, name)
         return failed
+
+    def _never_opened(self) -> bool:
+        """True while the bus has never opened (drivers that know override it); torque-off
+        failures are then not warned about, since no motor could have been reached."""
+        return False
 
     def estop(self) -> None:
         """Cut every goal now: torque off / disarm all motors, then stop accepting goals."""

@@ -40,8 +40,10 @@ and fails, naming the nodes, if they are not what was written.
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
+import os
 import struct
 import threading
 import time
@@ -247,6 +249,7 @@ class ODriveBus(MotorBus):
         self._counts: Counter[str] = Counter()
         self._tx_lock = threading.Lock()  # one sender at a time, and no send during a swap
         self._bus: can.BusABC | None = None
+        self._opened = False  # can.Bus opened at least once (torque-off has a bus to try)
         self._notifier: can.Notifier | None = None
         self._listener: _CanSimpleListener | None = None
         self._last_telemetry = -math.inf
@@ -336,6 +339,9 @@ class ODriveBus(MotorBus):
         query()
         return self._wait_for(nodes, readable, deadline, tick=query, tick_period=0.02)
 
+    def _never_opened(self) -> bool:
+        return not self._opened
+
     # ------------------------------------------------------------------ bus open / close
 
     def _open(self) -> None:
@@ -343,10 +349,9 @@ class ODriveBus(MotorBus):
         try:
             bus = can.Bus(**self.can_kwargs)
         except Exception as exc:  # every interface has its own errors (serial, OS, python-can)
-            raise BusUnavailableError(
-                f"bus {self.name!r}: cannot open CAN bus {self.can_kwargs}: "
-                f"{type(exc).__name__}: {exc}"
-            ) from exc
+            # The bus's name comes with whoever reports this (the daemon, the supervisor).
+            raise BusUnavailableError(_open_failure(self.can_kwargs, exc)) from exc
+        self._opened = True
         listener = _CanSimpleListener(self)
         try:
             notifier = can.Notifier(bus, [listener], timeout=_NOTIFIER_TIMEOUT)
@@ -890,6 +895,48 @@ def _update_cache(c: _NodeCache, message: cs.Message | cs.Query, now: float) -> 
     elif isinstance(message, cs.TxSdo):
         c.sdo[message.endpoint_id] = (message.value, now)
     # Queries and commands are another master's traffic: nothing to record.
+
+
+def _os_error_in(exc: BaseException) -> OSError | None:
+    """The OSError behind ``exc`` (python-can wraps serial errors in CanInitializationError)."""
+    seen: BaseException | None = exc
+    for _ in range(5):
+        if seen is None:
+            return None
+        if isinstance(seen, OSError) and isinstance(seen.errno, int):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def _open_failure(can_kwargs: Mapping[str, Any], exc: BaseException) -> str:
+    """Why ``can.Bus(**can_kwargs)`` did not open, in words, with what to do where it is known.
+
+    Kernels without SocketCAN (``AF_CAN`` sockets fail with errno 97, EAFNOSUPPORT) are common on
+    development machines and CI; a missing interface is errno 19 (ENODEV)."""
+    interface = str(can_kwargs.get("interface"))
+    channel = can_kwargs.get("channel")
+    what = f"cannot open CAN bus ({interface}" + (f", channel {channel!r})" if channel else ")")
+    os_error = _os_error_in(exc)
+    if os_error is None:
+        return f"{what}: {type(exc).__name__}: {exc}"
+    number = os_error.errno
+    if interface == "socketcan" and number == errno.EAFNOSUPPORT:
+        return (
+            f"{what}: this kernel has no SocketCAN (errno {number}): load the can and can_raw "
+            'modules (modprobe can can_raw), or use an slcan adapter (interface = "slcan")'
+        )
+    if interface == "socketcan" and number == errno.ENODEV:
+        up = f"ip link set {channel} up type can bitrate {can_kwargs.get('bitrate', 1000000)}"
+        return (
+            f"{what}: no such network interface (errno {number}): bring it up ({up}), or see "
+            "`ip link` for its name"
+        )
+    words = os.strerror(number) if isinstance(number, int) else str(os_error)
+    words = words[:1].lower() + words[1:]
+    if number == errno.ENOENT and interface == "slcan":
+        words += " (is the adapter plugged in? `ls /dev/serial/by-id/` lists the adapters)"
+    return f"{what}: {words} (errno {number})"
 
 
 def _shutdown_quietly(bus: can.BusABC) -> None:

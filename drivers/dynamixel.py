@@ -26,8 +26,10 @@ and the base class holds the last good values and marks the joint stale, then fa
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import math
+import os
 import struct
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -56,6 +58,23 @@ _CYCLIC_BLOCK = struct.Struct("<hii")
 
 #: Operating Mode (11) values used by hubotd.
 OPERATING_MODE = {ControlMode.POSITION: 3, ControlMode.VELOCITY: 1}
+
+
+def _open_reason(exc: BaseException) -> str:
+    """Why a serial port did not open, without pyserial's repetition of the path (its message is
+    ``could not open port P: [Errno 2] No such file or directory: 'P'``)."""
+    number = getattr(exc, "errno", None)
+    if not isinstance(number, int):
+        return str(exc)
+    words = os.strerror(number)
+    words = words[:1].lower() + words[1:]
+    if number == errno.ENOENT:
+        return f"{words} (is the adapter plugged in? `ls /dev/serial/by-id/` lists the adapters)"
+    if number == errno.EACCES:
+        return f"{words} (the user running hubotd needs the port: the dialout group)"
+    if number == errno.EBUSY:
+        return f"{words} (another program has the port open)"
+    return words
 
 
 class SerialPort(Protocol):
@@ -147,6 +166,7 @@ class DynamixelBus(MotorBus):
                 )
         self._given_port = port
         self._port: SerialPort | None = None
+        self._opened = False  # the port has opened at least once (torque-off has a bus to try)
         self._parser = dx.PacketParser()
         self._cfg = self.joints  # name -> JointConfig, fixed for the bus's life
         self._by_id = {j.device_id: j.name for j in self._cfg.values()}
@@ -195,6 +215,9 @@ class DynamixelBus(MotorBus):
     def uses_fast_read(self) -> bool:
         return self._fast
 
+    def _never_opened(self) -> bool:
+        return not self._opened
+
     # ------------------------------------------------------------------ transport
 
     def _open(self) -> SerialPort:
@@ -208,11 +231,14 @@ class DynamixelBus(MotorBus):
                 self._port = serial.serial_for_url(
                     self.config.port, baudrate=self.config.baudrate, timeout=self.config.timeout
                 )
-                return self._port
             except (serial.SerialException, OSError, ValueError) as exc:
+                # The bus's name comes with whoever reports this (the daemon, the supervisor).
                 raise BusUnavailableError(
-                    f"bus {self.name!r}: cannot open serial port {self.config.port!r}: {exc}"
+                    f"cannot open serial port {self.config.port!r}: {_open_reason(exc)}"
                 ) from exc
+            self._opened = True
+            return self._port
+        self._opened = True
         return self._port
 
     def _send(self, request: dx.Request) -> None:

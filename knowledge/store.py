@@ -120,8 +120,11 @@ class WriterLock:
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except OSError as exc:
+            problem = location_problem(self.db_path)
+            if problem is not None:  # the directory's fault: say so, as the store would
+                raise KnowledgeStoreError(problem) from None
             raise KnowledgeStoreError(
-                f"{self.db_path}: cannot create the lock file {self.path}: {exc.strerror}"
+                f"{self.db_path}: cannot create the lock file {self.path}: {_os_words(exc)}"
             ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -155,6 +158,52 @@ class WriterLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def _os_words(exc: OSError) -> str:
+    """``permission denied``: an OSError's reason in the words of a message."""
+    text = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
+    return text[:1].lower() + text[1:]
+
+
+def _first_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (``/`` at worst)."""
+    for candidate in (path, *path.parents):
+        if os.path.lexists(candidate):
+            return candidate
+    return Path(path.anchor or "/")
+
+
+def location_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why a writer could not create the database file at ``path``, or write it where it is; None
+    when nothing is in the way. Checked without creating anything.
+
+    A writer needs the file's directory (or the first ancestor that exists, when the directory
+    itself is still to be made) to be a directory it may write: SQLite's WAL mode keeps
+    ``<db>-wal`` and ``<db>-shm`` beside the file, and :class:`WriterLock` ``<db>.lock``. The
+    message names the path once, then the reason (``permission denied``, ``not a directory``,
+    ``read-only file system``) and the directory it is about.
+    """
+    db = Path(path)
+    exists = os.path.lexists(db)
+    if exists and db.is_dir():
+        return f"{db}: is a directory, not a database file"
+    what = "cannot write beside it" if exists else "cannot create it"
+    parent = db.parent
+    target = parent if os.path.lexists(parent) else _first_existing(parent)
+    if not target.is_dir():
+        return f"{db}: {what}: {target} is not a directory"
+    if not os.access(target, os.W_OK | os.X_OK):
+        try:
+            readonly_fs = bool(os.statvfs(target).f_flag & os.ST_RDONLY)
+        except OSError:
+            readonly_fs = False
+        if readonly_fs:
+            return f"{db}: {what}: read-only file system (the directory {target} is on it)"
+        return f"{db}: {what}: permission denied (the directory {target} is not writable)"
+    if exists and not os.access(db, os.R_OK | os.W_OK):
+        return f"{db}: cannot write it: permission denied (the file is not writable)"
+    return None
 
 
 def _read_pid(fd: int) -> int | None:
@@ -390,6 +439,12 @@ class KnowledgeStore:
         self._closed = False
         #: The schema version the file had when it was opened (before any migration).
         self.file_version = 0
+        if not readonly and str(path) != ":memory:":
+            # Before SQLite creates anything: its own "unable to open database file" does not
+            # say that the directory is the problem.
+            problem = location_problem(self.path)
+            if problem is not None:
+                raise KnowledgeStoreError(problem)
         conn = None
         try:
             conn = self._connect(busy_timeout_s)
@@ -423,8 +478,9 @@ class KnowledgeStore:
 
     def _open_readwrite(self, robot_id: str | None, code_version: str | None) -> None:
         db = self._db
-        # Refuse a foreign or newer file before anything below changes it (WAL is persistent).
-        self._check_version()
+        # Refuse a foreign, newer or malformed file before anything below changes it: switching
+        # to WAL rewrites the file's header (bytes 18-19), so it is the first write.
+        self._check_schema(self._check_version())
         # Per connection, and they cannot change inside a transaction: set them first.
         db.execute("PRAGMA foreign_keys = ON")
         db.enable_wal()
@@ -457,6 +513,7 @@ class KnowledgeStore:
 
     def _open_readonly(self) -> None:
         found = self._check_version()
+        self._check_schema(found)
         if found == self.schema_version:
             return
         # An older file: migrate a private copy in memory, so show/export work on it while the
@@ -498,6 +555,42 @@ class KnowledgeStore:
                 f"hubotd reads (schema version {self.schema_version}); use a newer hubotd"
             )
         return found
+
+    def _check_schema(self, found: int) -> None:
+        """Refuse a file whose tables are not those of the schema version it claims.
+
+        ``application_id`` and ``user_version`` are two integers anyone can set; the tables
+        (their names and columns, declared types, NOT NULL, primary keys, STRICT) are compared
+        with the ones this code's migrations 1..``found`` build in memory, so a crafted or
+        damaged file is refused, read-only, before anything writes to it.
+        """
+        if found == 0:
+            return  # an empty file: nothing to compare (_check_version refused anything else)
+        reference = sqlite3.connect(":memory:")
+        try:
+            ref = sqlite_utils.Database(reference, execute_plugins=False)
+            reference.execute("BEGIN")
+            migrate(ref, self._migrations[:found], 0, _utc_now())
+            reference.execute("COMMIT")
+            expected = _table_shapes(reference)
+        finally:
+            reference.close()
+        actual = _table_shapes(self._db.conn)
+        problems = []
+        for table, shape in expected.items():
+            if table not in actual:
+                problems.append(f"no table {table}")
+            elif actual[table] != shape:
+                problems.append(f"table {table} is not the schema's")
+        if problems:
+            shown = "; ".join(problems[:4]) + (
+                f"; and {len(problems) - 4} more" if len(problems) > 4 else ""
+            )
+            raise KnowledgeStoreError(
+                f"{self.path}: claims knowledge schema version {found} (application id "
+                f"{APPLICATION_ID:#x}) but its tables are not that version's ({shown}); "
+                "not a usable knowledge database, left as it was"
+            )
 
     # ------------------------------------------------------------------ transactions
 
@@ -1299,6 +1392,27 @@ class KnowledgeStore:
 
 
 # ---------------------------------------------------------------------- row helpers
+
+
+def _table_shapes(conn: sqlite3.Connection) -> dict[str, tuple[Any, ...]]:
+    """Per table: its columns (name, declared type, NOT NULL, primary key) and STRICT flag."""
+    strict_of = {row[1]: row[5] for row in conn.execute("PRAGMA main.table_list")}
+    shapes: dict[str, tuple[Any, ...]] = {}
+    names = conn.execute(  # in the order they were created, for the messages
+        "SELECT name FROM main.sqlite_master WHERE type = 'table' ORDER BY rowid"
+    )
+    for (name,) in names.fetchall():
+        if name.startswith("sqlite_"):
+            continue
+        quoted = name.replace('"', '""')
+        columns = tuple(
+            (col, decl.upper(), bool(notnull), pk)
+            for _cid, col, decl, notnull, _default, pk in conn.execute(
+                f'PRAGMA main.table_info("{quoted}")'
+            )
+        )
+        shapes[name] = (columns, bool(strict_of.get(name)))
+    return shapes
 
 
 def _trial_record(r: Mapping[str, Any]) -> TrialRecord:

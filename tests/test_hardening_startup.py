@@ -447,3 +447,167 @@ def test_item6_knowledge_import_beside_a_writer_is_refused_and_show_still_works(
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr  # and once nobody holds it, it goes through
+
+
+# --------------------------------------------------------------------------- item 11: start-up
+# and error texts of `hubotd run --config config/hubot.toml` on a machine without the hardware.
+
+SHIPPED_PORT = 'port = "/dev/serial/by-id/usb-FTDI_USB__-__Serial_Converter_XXXXXXXX-if00-port0"'
+SHIPPED_DB = 'path = "/var/lib/hubotd/knowledge.db"'
+SHIPPED_CAN = 'interface = "socketcan"\nchannel = "can0"'
+
+
+def _socketcan_missing() -> bool:
+    """True where the kernel has no SocketCAN (AF_CAN sockets fail with errno 97)."""
+    if not hasattr(socket, "AF_CAN"):
+        return True
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError:
+        return True
+    return False
+
+
+def _hardware_config(tmp: Path, *, port: Path, db: Path) -> Path:
+    """config/hubot.toml with its database under ``tmp`` and its servo port at ``port``; its CAN
+    bus as shipped where the kernel has no SocketCAN, else on an interface that does not exist."""
+    text = (REPO / "config" / "hubot.toml").read_text()
+    for shipped in (SHIPPED_PORT, SHIPPED_DB, SHIPPED_CAN):
+        assert shipped in text, shipped
+    text = text.replace(SHIPPED_PORT, f'port = "{port}"').replace(SHIPPED_DB, f'path = "{db}"')
+    if not _socketcan_missing():
+        text = text.replace(SHIPPED_CAN, 'interface = "socketcan"\nchannel = "nohubotcan9"')
+    path = tmp / "hubot.toml"
+    path.write_text(text)
+    return path
+
+
+def _run_hubotd(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    environment = {**os.environ, "XDG_STATE_HOME": str(tmp / "state")}
+    for key in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID", "JOURNAL_STREAM"):
+        environment.pop(key, None)
+    return subprocess.run(
+        [sys.executable, "-m", "hubotd.cli", *args],
+        capture_output=True, text=True, timeout=START_TIMEOUT, env=environment,
+    )  # fmt: skip
+
+
+def test_item11_no_hardware_reports_each_bus_once_and_leaves_no_database(tmp_path: Path) -> None:
+    port = tmp_path / "no-such-adapter"
+    db = tmp_path / "state" / "knowledge.db"
+    config = _hardware_config(tmp_path, port=port, db=db)
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    out = _run_hubotd(tmp_path, "run", "--config", str(config), "--zenoh-listen", listen)
+    err = out.stderr
+    assert out.returncode == 1, err
+    assert "Traceback" not in err, err
+    # One summary line names every bus and its reason; nothing else names a bus.
+    summary = [ln for ln in err.splitlines() if ln.startswith("hubotd run: no bus came up: ")]
+    assert len(summary) == 1, err
+    for name in ("dxl", "can"):
+        assert err.count(f"{name}: ") == 1, (name, err)
+        assert f"bus {name}" not in err and f"bus '{name}'" not in err, (name, err)
+    assert err.count(str(port)) == 1, err  # the path once, and why
+    assert f"cannot open serial port '{port}': no such file or directory" in summary[0], err
+    if _socketcan_missing():
+        assert "this kernel has no SocketCAN (errno 97)" in summary[0], err
+        assert "can_raw" in summary[0] and 'interface = "slcan"' in summary[0], err
+    assert "Errno" not in err, err  # no bare OSError text
+    # Buses that never opened had no motor to turn off.
+    assert "torque off" not in err, err
+    # No database left behind by a daemon that never reached its robot (the lock may be).
+    assert not db.exists(), sorted(p.name for p in db.parent.iterdir())
+    assert not Path(f"{db}-wal").exists()
+
+
+def test_item11_database_under_a_regular_file_names_the_cause_once(tmp_path: Path) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("a regular file, not a directory\n")
+    db = afile / "k.db"
+    config = _hardware_config(tmp_path, port=tmp_path / "no-such-adapter", db=tmp_path / "x.db")
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    out = _run_hubotd(
+        tmp_path, "run", "--config", str(config), "--db", str(db), "--zenoh-listen", listen
+    )
+    err = out.stderr
+    assert out.returncode == 1, err
+    assert (
+        err
+        == f"hubotd run: knowledge database {db}: cannot create it: {afile} is not a directory\n"
+    )
+
+
+def test_item11_database_in_a_read_only_directory_names_the_permission(tmp_path: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip(
+            "runs as root, which ignores directory permissions; the ENOTDIR case, which root "
+            "cannot bypass, is test_item11_database_under_a_regular_file_names_the_cause_once"
+        )
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        db = locked / "k.db"
+        config = _hardware_config(tmp_path, port=tmp_path / "no-adapter", db=tmp_path / "x.db")
+        listen = f"tcp/127.0.0.1:{free_port()}"
+        out = _run_hubotd(
+            tmp_path, "run", "--config", str(config), "--db", str(db), "--zenoh-listen", listen
+        )
+    finally:
+        locked.chmod(0o700)
+    err = out.stderr
+    assert out.returncode == 1, err
+    assert err == (
+        f"hubotd run: knowledge database {db}: cannot create it: permission denied "
+        f"(the directory {locked} is not writable)\n"
+    )
+
+
+def _crafted_database(path: Path, version: int) -> bytes:
+    """An SQLite file with the knowledge application id and ``version`` but not its schema."""
+    from hubotd.knowledge.migrations import APPLICATION_ID
+
+    with contextlib.closing(sqlite3.connect(path)) as conn:
+        conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+        conn.execute(f"PRAGMA user_version = {version}")
+        conn.execute("CREATE TABLE meta (junk)")
+        conn.execute("CREATE TABLE trials (id INTEGER PRIMARY KEY, whatever BLOB)")
+        conn.execute("INSERT INTO meta VALUES ('not json')")
+        conn.commit()
+    data = path.read_bytes()
+    assert data[18:20] == b"\x01\x01"  # rollback journal, not WAL
+    return data
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_item11_crafted_file_with_the_application_id_is_refused_unchanged(
+    tmp_path: Path, version: int
+) -> None:
+    db = tmp_path / "crafted.db"
+    before = _crafted_database(db, version)
+    config = _hardware_config(tmp_path, port=tmp_path / "no-such-adapter", db=db)
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    for args in (
+        ["knowledge", "show", "--db", str(db)],
+        ["run", "--config", str(config), "--db", str(db), "--zenoh-listen", listen],
+    ):
+        out = _run_hubotd(tmp_path, *args)
+        err = out.stderr
+        assert out.returncode == 1, (args, err)
+        assert "Traceback" not in err, err
+        assert err.count(str(db)) == 1, err
+        assert f"claims knowledge schema version {version}" in err, err
+        assert "not a usable knowledge database" in err, err
+        data = db.read_bytes()
+        assert data[18:20] == b"\x01\x01", f"{args[0]} switched the file to WAL"
+        assert data == before, f"{args[0]} changed the file"
+        assert not Path(f"{db}-wal").exists()
+
+
+def test_item11_check_config_prints_watchdog_endpoints_as_endpoint_ids(tmp_path: Path) -> None:
+    out = _run_hubotd(tmp_path, "check-config", str(REPO / "config" / "hubot.toml"))
+    assert out.returncode == 0, out.stderr
+    assert "watchdog_endpoints {timeout endpoint 200, enable endpoint 201}" in out.stdout, (
+        out.stdout
+    )
+    assert "timeout 200 s" not in out.stdout, out.stdout

@@ -22,6 +22,7 @@ from hubotd.config import (
     load_config,
 )
 from hubotd.drivers.base import ControlMode
+from hubotd.drivers.cansimple import WatchdogEndpoints
 from hubotd.drivers.errors import ConfigError
 
 
@@ -95,6 +96,10 @@ def _settings(obj: Any, skip: tuple[str, ...] = ()) -> list[str]:
         value = getattr(obj, f.name)
         if value is None:
             text = "auto" if f.name == "fast_read" else "unchanged"
+        elif isinstance(value, WatchdogEndpoints):
+            # ODrive endpoint ids (flat_endpoints.json), not the watchdog's timeout in seconds
+            ids = (f"{e.name} endpoint {getattr(value, e.name)}" for e in fields(value))
+            text = "{" + ", ".join(ids) + "}"
         elif hasattr(value, "__dataclass_fields__"):
             text = "{" + ", ".join(_settings(value)) + "}"
         else:

@@ -11,7 +11,12 @@ Before anything heavy starts (the twin, the buses, the database), :func:`run` re
 disturb another daemon: a database another process writes (its :class:`WriterLock`, exit 1), a
 listen endpoint that cannot be bound (exit 1), and a robot id whose ``alive`` token already
 answers on the Zenoh network the daemon connects to (exit 1). Command-line endpoints go through
-the configuration file's rules (exit 2).
+the configuration file's rules (exit 2). A database path where the file could not be created or
+written is refused before the lock, naming the reason (exit 1).
+
+An existing database is opened before the buses start, a missing one is created only once a bus
+is up; when none comes up the daemon exits 1 with one line naming every bus and its reason, and
+leaves no database behind.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from types import FrameType
@@ -37,8 +43,14 @@ from hubotd.api.session import loopback_config
 from hubotd.behaviours.handover import HandoverLoop
 from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
 from hubotd.config.buses import build_buses
+from hubotd.drivers.base import MotorBus
 from hubotd.drivers.errors import ConfigError
-from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
+from hubotd.knowledge.store import (
+    KnowledgeStore,
+    KnowledgeStoreError,
+    WriterLock,
+    location_problem,
+)
 from hubotd.service.daemon import Daemon, DaemonState
 from hubotd.service.sdnotify import SystemdNotifier
 
@@ -239,12 +251,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     # One daemon per database: the lock is taken before the file is opened for writing, and
     # held until the daemon exits (the kernel drops it however the process ends).
-    lock = WriterLock(config.database_path)
+    db = config.database_path
+    with contextlib.suppress(OSError):  # what stands in the way is described just below
+        db.parent.mkdir(parents=True, exist_ok=True)
+    lock = WriterLock(db)
     try:
-        config.database_path.parent.mkdir(parents=True, exist_ok=True)
+        problem = location_problem(db)
+        if problem is not None:
+            raise KnowledgeStoreError(problem)
         lock.acquire()
     except (OSError, KnowledgeStoreError) as exc:
-        print(f"hubotd run: knowledge database {config.database_path}: {exc}", file=sys.stderr)
+        print(_database_error(db, exc), file=sys.stderr)
         return 1
     try:
         problem = check_listen_endpoints(config.zenoh.listen) or check_robot_id(config)
@@ -259,6 +276,50 @@ def run(args: argparse.Namespace) -> int:
         for signum in (*_STOP_SIGNALS, *_LOGGED_SIGNALS):
             with contextlib.suppress(OSError, ValueError):
                 signal.signal(signum, signal.SIG_IGN)
+
+
+def _database_error(db: Path, exc: BaseException) -> str:
+    """``hubotd run: knowledge database DB: REASON``, the path once (the store's messages start
+    with it too)."""
+    text = str(exc) if not isinstance(exc, OSError) or not exc.strerror else exc.strerror
+    prefix = f"{db}: "
+    if text.startswith(prefix):
+        text = text[len(prefix) :]
+    return f"hubotd run: knowledge database {db}: {text}"
+
+
+def _open_store(config: HubotConfig) -> KnowledgeStore | None:
+    """The knowledge store (created, or migrated, and opened for writing), or None after saying
+    on stderr why it cannot be."""
+    try:
+        return KnowledgeStore(config.database_path, robot_id=config.robot_id)
+    except (OSError, KnowledgeStoreError) as exc:
+        print(_database_error(config.database_path, exc), file=sys.stderr)
+        return None
+
+
+@contextlib.contextmanager
+def _held_errors(logger: logging.Logger) -> Iterator[list[logging.LogRecord]]:
+    """Hold back the ERROR records of ``logger`` (they are in the list it yields) while the
+    block runs; the caller logs them, or reports them in a line of its own."""
+    held: list[logging.LogRecord] = []
+
+    def hold(record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            held.append(record)
+            return False
+        return True
+
+    logger.addFilter(hold)
+    try:
+        yield held
+    finally:
+        logger.removeFilter(hold)
+
+
+def _bus_reason(bus: MotorBus) -> str:
+    """The bus's last error without the bus's own name in it (the caller names the bus)."""
+    return (bus.last_error or "failed").replace(f"bus {bus.name!r}: ", "")
 
 
 def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
@@ -278,8 +339,9 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
             gui=args.gui,
         ).start()
     try:
+        buses = build_buses(config, robot)
         daemon = Daemon(
-            build_buses(config, robot),
+            buses,
             rate_hz=config.control.rate_hz,
             stop_policy=(
                 "hold" if config.control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
@@ -323,23 +385,41 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
         signal.signal(signum, on_stop)
     for signum in _LOGGED_SIGNALS:
         signal.signal(signum, on_logged)
-    try:
-        store = KnowledgeStore(config.database_path, robot_id=config.robot_id)
-    except (OSError, KnowledgeStoreError) as exc:
-        if robot is not None:
-            robot.stop()
-        print(f"hubotd run: knowledge database {config.database_path}: {exc}", file=sys.stderr)
-        return 1
+    # An existing database is checked, migrated and opened before anything moves, so a file
+    # that cannot be used is refused with the motors untouched and the activation is not
+    # followed by a migration. A missing one is only created once a bus is up: a daemon that
+    # could not reach its robot leaves no empty database behind (its directory was checked with
+    # the lock).
+    store: KnowledgeStore | None = None
+    if os.path.lexists(config.database_path):
+        store = _open_store(config)
+        if store is None:
+            if robot is not None:
+                robot.stop()
+            return 1
     handover: HandoverLoop | None = None
     behaviour: Any = None
     try:
         notifier.status("starting: opening buses")
-        try:
-            daemon.startup()
-        except RuntimeError as exc:
-            log.error("%s", exc)
-            notifier.status(f"failed: {exc}")
+        # Daemon.startup logs each bus that did not come up; when none did, the one summary
+        # line below says it all, so those lines are held back and only logged otherwise.
+        with _held_errors(logging.getLogger(Daemon.__module__)) as held:
+            try:
+                daemon.startup()
+                up = True
+            except RuntimeError:
+                up = False
+        if not up:
+            summary = "no bus came up: " + "; ".join(f"{b.name}: {_bus_reason(b)}" for b in buses)
+            print(f"hubotd run: {summary}", file=sys.stderr)
+            notifier.status(f"failed: {summary}")
             return 1
+        for record in held:
+            logging.getLogger(record.name).handle(record)
+        if store is None:
+            store = _open_store(config)  # created now that a bus is up
+            if store is None:
+                return 1
         where = "the in-process twin" if robot is not None else str(path)
         log.info(
             "hubotd %s running on %s at %g Hz; knowledge database %s (%d trials so far)",
@@ -406,6 +486,7 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
         daemon.shutdown()
         if api is not None:
             api.close()
-        store.close()
+        if store is not None:
+            store.close()
         if robot is not None:
             robot.stop()
