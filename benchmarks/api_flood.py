@@ -450,10 +450,18 @@ def source_info(source: Path, env: dict[str, str]) -> tuple[str, str, bool]:
     return imported, commit, dirty
 
 
-def write_config(source: Path, tmp: Path, rate_hz: float, endpoints: Path | None = None) -> Path:
-    """config/sim.toml at ``rate_hz``; with ``endpoints``, its buses on a ``hubotd twin``."""
+def write_config(
+    source: Path, tmp: Path, rate_hz: float, endpoints: Path | None = None, rt_priority: int = 0
+) -> Path:
+    """config/sim.toml at ``rate_hz``; with ``endpoints``, its buses on a ``hubotd twin``; with
+    ``rt_priority``, the control loop's thread at that SCHED_FIFO priority."""
     text = (source / "config" / "sim.toml").read_text()
     text, n = re.subn(r"(?m)^rate_hz\s*=.*$", f"rate_hz = {rate_hz:g}", text, count=1)
+    if rt_priority:  # a tree from before the key has no line for it: one is added
+        line = f"realtime_priority = {rt_priority}"
+        text, k = re.subn(r"(?m)^realtime_priority\s*=.*$", line, text, count=1)
+        if k == 0:
+            text = re.sub(r"(?m)^rate_hz\s*=.*$", f"\\g<0>\n{line}", text, count=1)
     if n != 1:
         raise SystemExit(f"{source}/config/sim.toml: no control.rate_hz line to set")
     if endpoints is not None:
@@ -540,7 +548,7 @@ def run(args: argparse.Namespace, source: Path) -> Run:
                     raise SystemExit((tmp / "twin.log").read_text())
                 time.sleep(0.05)
             where = []
-        config = write_config(source, tmp, args.rate_hz, endpoints)
+        config = write_config(source, tmp, args.rate_hz, endpoints, args.realtime_priority)
         log_path = tmp / "daemon.log"
         with log_path.open("w") as log:
             proc = subprocess.Popen(
@@ -713,6 +721,7 @@ def report(args: argparse.Namespace, r: Run, source: Path, loadavg: Sequence[flo
         "baseline_s": args.baseline,
         "source": str(source),
         "twin": args.twin,
+        "realtime_priority": args.realtime_priority,
         "source_commit": r.commit,
         "source_dirty": r.dirty,
         "daemon_hubotd_file": r.imported,
@@ -782,6 +791,14 @@ def main() -> None:
     parser.add_argument("--query-timeout", type=float, default=2.0, help="flood reply timeout")
     parser.add_argument(
         "--source", type=Path, default=REPO, help="the tree whose daemon runs (default: this one)"
+    )
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        metavar="P",
+        help="[control] realtime_priority of the daemon: its loop's thread at SCHED_FIFO P "
+        "(needs CAP_SYS_NICE; default 0, the normal scheduler)",
     )
     parser.add_argument(
         "--twin",

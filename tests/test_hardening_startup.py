@@ -611,3 +611,42 @@ def test_item11_check_config_prints_watchdog_endpoints_as_endpoint_ids(tmp_path:
         out.stdout
     )
     assert "timeout 200 s" not in out.stdout, out.stdout
+
+
+def _fifo_threads(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):  # a thread may end between listing and asking
+            if os.sched_getscheduler(int(task.name)) == os.SCHED_FIFO:
+                found.append(int(task.name))
+    return found
+
+
+def test_item3_realtime_priority_puts_the_control_loop_thread_alone_under_fifo(
+    tmp_path: Path, daemons: list[Hubotd]
+) -> None:
+    """``[control] realtime_priority``: with the privilege (root here, or RLIMIT_RTPRIO)
+    exactly one thread of the daemon, the control loop's (the main thread), runs under
+    SCHED_FIFO; the API's and the twin's stay normal. Without it, a warning and the normal
+    scheduler."""
+    import resource
+
+    config = tmp_path / "rt.toml"
+    text = sim_config_path().read_text()
+    text, n = re.subn(r"(?m)^realtime_priority\s*=.*$", "realtime_priority = 10", text, count=1)
+    assert n == 1, "config/sim.toml has no [control] realtime_priority line to set"
+    config.write_text(text)
+    assert load_config(config).control.realtime_priority == 10
+    d = Hubotd(tmp_path, "rt", extra=["--config", str(config)])
+    daemons.append(d)
+    _close(d.wait_alive())
+    allowed = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 10
+    if allowed:
+        d.wait_log("control loop at SCHED_FIFO priority 10")
+        fifo = _fifo_threads(d.proc.pid)
+        assert fifo == [d.proc.pid], fifo  # the loop runs on the main thread, and only it
+        assert os.sched_getparam(fifo[0]).sched_priority == 10
+    else:
+        d.wait_log("real-time priority 10 refused")
+        assert _fifo_threads(d.proc.pid) == []
+    assert d.stop() == 0, d.tail()

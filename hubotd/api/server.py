@@ -177,6 +177,11 @@ class ZenohApi:
         limit = None if name in _UNLIMITED else RateLimit(self.query_rate)
         max_bytes = self.max_payload_bytes
 
+        # The flood's answer, encoded once: a refusal costs no JSON encoding.
+        limited = encode(
+            {"ok": False, "error": f"{name}: rate limit {self.query_rate:g} queries/s: retry later"}
+        )
+
         def refuse(query: zenoh.Query, error: str) -> None:
             if len(error) > _ERROR_CHARS:
                 error = error[: _ERROR_CHARS - 1] + "…"
@@ -186,7 +191,7 @@ class ZenohApi:
             with query:  # finalises the query at once, whatever happens
                 if limit is not None and not limit.allow():  # cheap: nothing decoded
                     self.refused[name] = self.refused.get(name, 0) + 1
-                    refuse(query, f"rate limit {self.query_rate:g} queries/s: retry later")
+                    query.reply_err(limited)
                     return
                 payload = query.payload
                 size = len(payload) if payload is not None else 0

@@ -236,12 +236,19 @@ def _control(top: Table) -> ControlSettings:
         "park_timeout_s", d.park_timeout_s, "a time in s, 0 < t <= 60", lambda v: 0 < v <= 60
     )
     estop = t.choice("estop_policy", d.estop_policy, ["hold", "torque_off"])
+    rt = t.integer(
+        "realtime_priority",
+        d.realtime_priority,
+        "0 (the normal scheduler) or a SCHED_FIFO priority 1..99",
+        lambda v: 0 <= v <= 99,
+    )
     t.finish()
     return ControlSettings(
         rate_hz=d.rate_hz if rate is None else rate,
         stop_policy=d.stop_policy if policy is None else StopPolicy(policy),
         park_timeout_s=d.park_timeout_s if park is None else park,
         estop_policy=d.estop_policy if estop is None else estop,
+        realtime_priority=d.realtime_priority if rt is None else rt,
     )
 
 

@@ -139,6 +139,10 @@ class ControlSettings:
     #: On e-stop: "hold" keeps torque on at the measured positions (an arm holding something
     #: does not drop it); "torque_off" cuts the motors' power (nothing can move under power).
     estop_policy: str = "hold"
+    #: SCHED_FIFO priority (1..99) of the control loop's thread alone, or 0 for the normal
+    #: scheduler. The loop then runs before the API's, the planner's and other processes'
+    #: threads whenever it is ready (hubotd.service.daemon: Daemon.run).
+    realtime_priority: int = 0
 
     @property
     def period_s(self) -> float:
@@ -445,6 +449,7 @@ class HubotConfig:
                 "stop_policy": self.control.stop_policy.value,
                 "park_timeout_s": self.control.park_timeout_s,
                 "estop_policy": self.control.estop_policy,
+                "realtime_priority": self.control.realtime_priority,
             },
             "database": {"path": str(self.database_path)},
             "zenoh": _plain(self.zenoh),

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -142,6 +143,7 @@ class Daemon:
         rate_hz: float = 100.0,
         stop_policy: str = "park_then_torque_off",
         estop_policy: str = "hold",
+        realtime_priority: int = 0,
         park_timeout: float = 3.0,
         base: BaseGeometry | None = None,
         acceleration: float = 4.0,
@@ -159,6 +161,9 @@ class Daemon:
             raise ValueError(f"e-stop policy {estop_policy!r}: expected hold or torque_off")
         self.stop_policy = stop_policy
         self.estop_policy = estop_policy
+        if not 0 <= realtime_priority <= 99:
+            raise ValueError(f"real-time priority {realtime_priority}: expected 0 or 1..99")
+        self.realtime_priority = realtime_priority
         self.park_timeout = park_timeout
         self.base = base or BaseGeometry()
         #: Joint acceleration limit (rad/s²) for time-parameterising trajectories: the arms
@@ -297,6 +302,8 @@ class Daemon:
     def run(self) -> None:
         """The control loop, until a stop is requested; then park and shut down."""
         self.timer = FixedRateTimer(self.rate_hz)
+        if self.realtime_priority:
+            self._go_realtime()
         try:
             while not self._stop.is_set():
                 self.cycle()
@@ -305,6 +312,23 @@ class Daemon:
             self._park()
         finally:
             self.shutdown()
+
+    def _go_realtime(self) -> None:
+        """SCHED_FIFO for this thread only (Linux applies it to the calling thread): the loop
+        then runs whenever it is ready, ahead of every normal thread, the API's and the
+        planner's in this process included. Refused without CAP_SYS_NICE (or an RLIMIT_RTPRIO
+        that allows it): the loop runs on, under the normal scheduler, and says so."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+        except (OSError, AttributeError) as exc:
+            log.warning(
+                "real-time priority %d refused (%s): the control loop runs under the normal "
+                "scheduler (give the service CAP_SYS_NICE or LimitRTPRIO)",
+                self.realtime_priority,
+                exc,
+            )
+            return
+        log.info("control loop at SCHED_FIFO priority %d", self.realtime_priority)
 
     def cycle(self) -> None:
         """One control period: read, commands, goals, write, health."""

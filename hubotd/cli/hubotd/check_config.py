@@ -162,7 +162,8 @@ def describe(config: HubotConfig, out: TextIO) -> None:
     line(
         "control",
         f"{c.rate_hz:g} Hz (period {c.period_s * 1000:g} ms), stop policy "
-        f"{c.stop_policy.value}, park timeout {c.park_timeout_s:g} s",
+        f"{c.stop_policy.value}, park timeout {c.park_timeout_s:g} s, "
+        + (f"SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else "normal scheduler"),
     )
     line("database", str(config.database_path))
     z = config.zenoh

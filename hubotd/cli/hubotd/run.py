@@ -348,6 +348,7 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
             ),
             park_timeout=config.control.park_timeout_s,
             estop_policy=config.control.estop_policy,
+            realtime_priority=config.control.realtime_priority,
             accelerations={name: j.acceleration_max for name, j in config.joints.items()},
             # Once per watchdog period, from the control loop itself: a stalled loop stops
             # the pings and systemd restarts the service.
