@@ -472,6 +472,17 @@ def write_config(
     return path
 
 
+def twin_realtime(pid: int, priority: int) -> None:
+    """Every thread of the twin process at SCHED_FIFO ``priority``: hardware answers whatever the
+    host's load, and a twin that waits for the CPU behind the flood would measure itself, not
+    the daemon. Needs root (or RLIMIT_RTPRIO)."""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as exc:
+            raise SystemExit(f"--twin-realtime {priority}: {exc}") from None
+
+
 def stop_daemon(proc: subprocess.Popen[bytes]) -> None:
     if proc.poll() is not None:
         return
@@ -547,6 +558,8 @@ def run(args: argparse.Namespace, source: Path) -> Run:
                     stop_daemon(twin)
                     raise SystemExit((tmp / "twin.log").read_text())
                 time.sleep(0.05)
+            if args.twin_realtime:
+                twin_realtime(twin.pid, args.twin_realtime)
             where = []
         config = write_config(source, tmp, args.rate_hz, endpoints, args.realtime_priority)
         log_path = tmp / "daemon.log"
@@ -722,6 +735,7 @@ def report(args: argparse.Namespace, r: Run, source: Path, loadavg: Sequence[flo
         "source": str(source),
         "twin": args.twin,
         "realtime_priority": args.realtime_priority,
+        "twin_realtime": args.twin_realtime,
         "source_commit": r.commit,
         "source_dirty": r.dirty,
         "daemon_hubotd_file": r.imported,
@@ -799,6 +813,14 @@ def main() -> None:
         metavar="P",
         help="[control] realtime_priority of the daemon: its loop's thread at SCHED_FIFO P "
         "(needs CAP_SYS_NICE; default 0, the normal scheduler)",
+    )
+    parser.add_argument(
+        "--twin-realtime",
+        type=int,
+        default=0,
+        metavar="P",
+        help="with --twin process: every thread of the twin at SCHED_FIFO P (a twin as "
+        "responsive as hardware whatever the flood; needs root)",
     )
     parser.add_argument(
         "--twin",
