@@ -4,8 +4,8 @@ The driver reads and writes registers by name and converts with the register's o
 the emulator builds its memory from the same table, so one table serves both ends of the wire.
 
 To add another model of the X family, call :func:`x_series` with its name, model number and the
-registers whose facts differ (see ``XM430_W210`` below), then :func:`register_model`. Facts and
-sources are in ``shared/reference/dynamixel.md`` (ROBOTIS e-manual, xm430-w350 page).
+registers whose facts differ (see ``XM430_W210`` below), then :func:`register_model`. The facts
+come from the ROBOTIS e-manual's XM430-W350 page (https://emanual.robotis.com/docs/en/dxl/x/xm430-w350/).
 """
 
 from __future__ import annotations

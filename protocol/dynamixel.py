@@ -5,9 +5,9 @@ speak the protocol, with no I/O: build instruction packets, build status packets
 single-packet reply of Fast Sync/Bulk Read with its running CRCs), decode both directions, and
 cut a byte stream that arrives in arbitrary chunks into packets while skipping garbage.
 
-Facts checked against the ROBOTIS e-manual and the official SDK are in
-``shared/reference/dynamixel.md``; the test vectors in ``tests/test_dynamixel_protocol.py`` are the
-e-manual's own examples.
+Facts are checked against the ROBOTIS e-manual's Protocol 2.0 page
+(https://emanual.robotis.com/docs/en/dxl/protocol2/) and the official SDK; the test vectors in
+``tests/test_dynamixel_protocol.py`` are the e-manual's own examples.
 
 Packet layout (LEN counts every byte after itself, after stuffing)::
 

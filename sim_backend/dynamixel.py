@@ -16,8 +16,8 @@ Two layers:
   slots of Fast Sync/Bulk Read into one packet, checks the bus watchdogs, and can damage its
   output on purpose (corrupted, dropped and garbage bytes, seeded).
 
-Facts come from ``shared/reference/dynamixel.md`` and the ROBOTIS e-manual; where those are
-silent, the choice made is written next to the code ("Emulator choice").
+Facts come from the ROBOTIS e-manual (Protocol 2.0 and the XM430-W350 control table); where it
+is silent, the choice made is written next to the code ("Emulator choice").
 
 Time: every timing decision of a servo (watchdog, realtime tick, physics) reads the servo's
 :class:`~hubotd.sim_backend.physics.Clock`, so with a

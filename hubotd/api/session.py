@@ -2,7 +2,7 @@
 
 Every Zenoh session the project opens is built here (or from a user's JSON5 block passed
 through), so none of them has multicast or gossip scouting on, and the default endpoints are on
-127.0.0.1 only. Facts and pitfalls: ``shared/reference/zenoh.md``.
+127.0.0.1 only. The remote profile (usrpwd, mutual TLS, access control): ``docs/remote.md``.
 """
 
 from __future__ import annotations

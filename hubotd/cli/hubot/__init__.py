@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import re
 import sys
 from collections.abc import Sequence
@@ -30,6 +29,7 @@ from collections.abc import Sequence
 from hubotd import __version__
 from hubotd.api.payloads import MODES
 from hubotd.api.session import DEFAULT_ENDPOINT
+from hubotd.cli import broken_pipe
 from hubotd.cli.hubot import commands, evaluate, status
 from hubotd.cli.hubot.connection import (
     EXIT_ERROR,
@@ -230,18 +230,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: The exit status when stdout's reader went away: what a shell reports for death by SIGPIPE.
-EXIT_BROKEN_PIPE = 141
-
-
-def _broken_pipe() -> int:
-    """stdout's reader is gone (``| head``): exit quietly, with nothing left to flush."""
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail
-    os.close(devnull)
-    return EXIT_BROKEN_PIPE
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``hubot`` with ``argv``; the exit status (the epilog's table, 130 on Ctrl-C)."""
     parser = build_parser()
@@ -255,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
         return code
     except BrokenPipeError:
-        return _broken_pipe()
+        return broken_pipe()
     except UsageError as exc:
         print(f"hubot: {exc}", file=sys.stderr)
         return EXIT_USAGE

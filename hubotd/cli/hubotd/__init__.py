@@ -7,11 +7,11 @@ One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 
 from hubotd import __version__
+from hubotd.cli import broken_pipe
 from hubotd.cli.hubotd import check_config, experiment, knowledge, run, twin
 
 
@@ -48,7 +48,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
         return code
     except BrokenPipeError:  # ``hubotd check-config FILE | head``: exit as a shell would
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail
-        os.close(devnull)
-        return 141
+        return broken_pipe()
