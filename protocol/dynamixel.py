@@ -157,15 +157,32 @@ def _make_crc_table() -> tuple[int, ...]:
 _CRC_TABLE = _make_crc_table()
 
 
-def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
-    """CRC-16/BUYPASS (poly 0x8005, init 0, no reflection): check value 0xFEE8 for b"123456789".
-
-    ``crc`` continues a running CRC, which Fast Sync Read replies need.
-    """
+def crc16_table(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
+    """CRC-16/BUYPASS by a 256-entry table, in Python: the reference, and the fallback."""
     table = _CRC_TABLE
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ table[((crc >> 8) ^ b) & 0xFF]
     return crc
+
+
+try:  # A compiled CRC: ~0.1 µs for a 176-byte reply against ~20 µs for the table loop.
+    from fastcrc import crc16 as _fastcrc16
+
+    _umts = _fastcrc16.umts  # CRC-16/UMTS is BUYPASS: poly 0x8005, init 0, no reflection
+except ImportError:  # pragma: no cover - fastcrc ships wheels for every platform we run on
+    _umts = None
+
+
+def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
+    """CRC-16/BUYPASS (poly 0x8005, init 0, no reflection): check value 0xFEE8 for b"123456789".
+
+    ``crc`` continues a running CRC, which Fast Sync Read replies need. Computed by ``fastcrc``
+    where it is installed (a dependency), else by :func:`crc16_table`; tests check they agree.
+    """
+    if _umts is None:
+        return crc16_table(data, crc)
+    value: int = _umts(data, crc)
+    return value
 
 
 def stuff(body: bytes) -> bytes:

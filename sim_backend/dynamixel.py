@@ -28,6 +28,7 @@ passes. Only the return delay is real time: it is bus timing, not physics.
 from __future__ import annotations
 
 import random
+import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -124,6 +125,59 @@ _IN_POSITION_PULSES = 20
 _WATCHDOG_TRIPPED = -1
 
 
+_STRUCT_CODES = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h",
+                 (4, False): "I", (4, True): "i"}  # fmt: skip
+
+
+def _struct_for(reg: Register) -> struct.Struct:
+    return struct.Struct("<" + _STRUCT_CODES[reg.size, reg.signed])
+
+
+#: The registers a refresh writes, in the order _refresh computes them.
+_PRESENT_NAMES = (
+    "Realtime_Tick", "Moving", "Moving_Status", "Present_Current", "Present_Velocity",
+    "Present_Position", "Velocity_Trajectory", "Position_Trajectory", "Present_Input_Voltage",
+    "Present_Temperature",
+)  # fmt: skip
+
+
+class _PresentLayout:
+    """How a refresh stores the present values: contiguous registers packed by one struct each.
+
+    A refresh wrote ten registers one by one; on the X series they sit in two runs (120-123 and
+    126-146, Present_PWM between them is not the emulator's to write), so two ``pack_into``
+    calls do it. Each value is saturated to its register's range first, as ``_put`` does.
+    """
+
+    def __init__(self, table: ControlTable) -> None:
+        regs = [table[n] for n in _PRESENT_NAMES]
+        self.bounds = [(r.raw_min, r.raw_max) for r in regs]
+        order = sorted(range(len(regs)), key=lambda k: regs[k].address)
+        self.runs: list[tuple[int, struct.Struct, list[int]]] = []
+        codes: list[str] = []
+        members: list[int] = []
+        start = end = -1
+        for k in order:
+            r = regs[k]
+            if members and r.address != end:
+                self.runs.append((start, struct.Struct("<" + "".join(codes)), members))
+                codes, members = [], []
+            if not members:
+                start = r.address
+            codes.append(_STRUCT_CODES[r.size, r.signed])
+            members.append(k)
+            end = r.address + r.size
+        self.runs.append((start, struct.Struct("<" + "".join(codes)), members))
+
+    def store(self, mem: bytearray, values: Sequence[int]) -> None:
+        clipped = [
+            lo if v < lo else hi if v > hi else v
+            for v, (lo, hi) in zip(values, self.bounds, strict=True)
+        ]
+        for address, st, members in self.runs:
+            st.pack_into(mem, address, *[clipped[k] for k in members])
+
+
 class _Refused(Exception):
     """A write the firmware refuses, with the error number it reports."""
 
@@ -167,6 +221,9 @@ class EmulatedServo:
         self.actuator: Actuator = actuator if actuator is not None else FirstOrderActuator(clock)
         self.silent = False
         self.input_voltage = input_voltage
+        #: Take the short paths for the cyclic requests (same bytes and effects as the general
+        #: ones; tests switch them off to compare).
+        self.fast_paths = True
         self._lock = threading.RLock()
         self._factory = table.initial_memory()
         self._factory[table["ID"].address] = dxl_id
@@ -179,11 +236,26 @@ class EmulatedServo:
                 pointer = "Indirect_Address_" + reg.name.removeprefix("Indirect_Data_")
                 if pointer in table:
                     self._indirect[reg.address] = table[pointer].address
-        # name -> (address, end, signed, raw min, raw max): the hot path of _get/_put.
+        # name -> (address, struct, raw min, raw max): the hot path of _get/_put.
         self._layout = {
-            r.name: (r.address, r.address + r.size, r.signed, r.raw_min, r.raw_max)
-            for r in table.registers
+            r.name: (r.address, _struct_for(r), r.raw_min, r.raw_max) for r in table.registers
         }
+        self._id_address = table["ID"].address
+        # Where the Indirect Data registers lie: a read outside needs no per-byte lookup.
+        self._indirect_span = (
+            (min(self._indirect), max(self._indirect)) if self._indirect else (1, 0)
+        )
+        # (address, length) of each goal register a write may change without the general
+        # checks (see _write_goal); indirect ones always take the general path.
+        self._goal_writes = {
+            (table[n].address, table[n].size): table[n]
+            for n in _GOAL_REGISTERS
+            if n in table and table[n].address not in self._indirect
+        }
+        self._present = _PresentLayout(table)
+        self._reg_position = table["Present_Position"]
+        self._reg_velocity = table["Present_Velocity"]
+        self._reg_current = table["Present_Current"]
         # Present values are refreshed at most this often unless a write changed something:
         # the real servo's own internal loop runs at about 1 kHz.
         self.refresh_interval = 0.0005
@@ -210,19 +282,18 @@ class EmulatedServo:
         return self.table[name]
 
     def _get(self, name: str, mem: bytearray | None = None) -> int:
-        address, end, signed, _, _ = self._layout[name]
-        m = self._mem if mem is None else mem
-        return int.from_bytes(m[address:end], "little", signed=signed)
+        address, st, _, _ = self._layout[name]
+        value: int = st.unpack_from(self._mem if mem is None else mem, address)[0]
+        return value
 
     def _put(self, name: str, value: int) -> None:
         """Store a raw value, saturated to the register's range (for values the servo makes)."""
-        address, end, signed, lo, hi = self._layout[name]
-        value = lo if value < lo else hi if value > hi else value
-        self._mem[address:end] = value.to_bytes(end - address, "little", signed=signed)
+        address, st, lo, hi = self._layout[name]
+        st.pack_into(self._mem, address, lo if value < lo else hi if value > hi else value)
 
     @property
     def id(self) -> int:
-        return self._mem[self.table["ID"].address]
+        return self._mem[self._id_address]
 
     @property
     def memory(self) -> bytes:
@@ -297,37 +368,35 @@ class EmulatedServo:
             return
         self._refreshed_at = now
         st = self.actuator.state()
-        d = self._direction()
-        pos = self._actual_raw(st.position) + self._get("Homing_Offset")
-        self._put("Present_Position", pos)
-        vel_reg = self._reg("Present_Velocity")
-        vel = round(d * st.velocity / vel_reg.scale)
-        self._put("Present_Velocity", vel)
-        self._put("Present_Current", round(d * st.current / self._reg("Present_Current").scale))
-        self._put("Present_Temperature", round(st.temperature))
-        self._put("Present_Input_Voltage", round(self.input_voltage * 10))
-        self._put("Velocity_Trajectory", vel)
-        moving = abs(vel) > self._get("Moving_Threshold")
-        self._put("Moving", int(moving))
-        mode = self._get("Operating_Mode")
+        get = self._get
+        d = -1 if get("Drive_Mode") & DRIVE_REVERSE else 1
+        r_pos = self._reg_position
+        actual = round(d * st.position / r_pos.scale) + r_pos.zero + self._turn_offset
+        pos = actual + get("Homing_Offset")
+        vel = round(d * st.velocity / self._reg_velocity.scale)
+        current = round(d * st.current / self._reg_current.scale)
+        temperature = round(st.temperature)
+        volts = round(self.input_voltage * 10)
+        moving = abs(vel) > get("Moving_Threshold")
         in_position = True
-        if mode in _POSITION_MODES:
-            goal = self._get("Goal_Position")
-            self._put("Position_Trajectory", goal)
-            in_position = abs(goal - pos) <= _IN_POSITION_PULSES
+        if get("Operating_Mode") in _POSITION_MODES:
+            trajectory = get("Goal_Position")
+            in_position = abs(trajectory - pos) <= _IN_POSITION_PULSES
         else:
-            self._put("Position_Trajectory", pos)
-        self._put("Moving_Status", int(in_position) | (0x02 if moving else 0))
-        tick = int((self.clock.now() - self._t0) * 1000.0) % 32768
-        self._put("Realtime_Tick", tick)
+            trajectory = pos
+        tick = int((now - self._t0) * 1000.0) % 32768
+        self._present.store(
+            self._mem,
+            (tick, int(moving), int(in_position) | (0x02 if moving else 0), current, vel, pos,
+             vel, trajectory, volts, temperature),
+        )  # fmt: skip
         # Hardware errors that the servo raises by itself.
         bits = 0
-        if round(st.temperature) > self._get("Temperature_Limit"):
+        if temperature > get("Temperature_Limit"):
             bits |= dx.HardwareError.OVERHEATING
-        volts = round(self.input_voltage * 10)
-        if not self._get("Min_Voltage_Limit") <= volts <= self._get("Max_Voltage_Limit"):
+        if not get("Min_Voltage_Limit") <= volts <= get("Max_Voltage_Limit"):
             bits |= dx.HardwareError.INPUT_VOLTAGE
-        if bits & ~self._get("Hardware_Error_Status"):
+        if bits & ~get("Hardware_Error_Status"):
             self._raise_hardware_error(bits)
 
     def _profile(self, goal_theta: float | None) -> tuple[float, float]:
@@ -464,6 +533,9 @@ class EmulatedServo:
         if address + length > self._size:
             return E.ACCESS, b""
         self._refresh()
+        lo, hi = self._indirect_span
+        if address > hi or address + length <= lo:
+            return E.NONE, bytes(self._mem[address : address + length])  # no Indirect Data
         out = bytearray(self._mem[address : address + length])
         for i in range(length):
             pointer = self._indirect.get(address + i)
@@ -653,12 +725,40 @@ class EmulatedServo:
             self._push_command()
 
     def _write(self, address: int, data: bytes, *, secondary: bool = False) -> int:
+        goal = self._goal_writes.get((address, len(data)))
+        if goal is not None and not secondary and self.fast_paths:
+            number = self._write_goal(goal, data)
+            if number is not None:
+                return number
         try:
             staged, written = self._plan_write(address, data, secondary=secondary)
         except _Refused as refused:
             return refused.number
         self._commit(staged, written)
         return E.NONE
+
+    def _write_goal(self, reg: Register, data: bytes) -> int | None:
+        """A write of exactly one goal register, as ``_plan_write`` + ``_commit`` decide it.
+
+        The cyclic write of a control loop; the general path copies and checks the whole table
+        for it. Returns the error number, or None where this case is not plain (torque switched
+        on by the goal update) and the general path must decide.
+        """
+        get = self._get
+        if get("Bus_Watchdog") == _WATCHDOG_TRIPPED:
+            return int(self.WATCHDOG_GOAL_ERROR)
+        torque_on = get("Torque_Enable") == 1
+        if not torque_on and get("Drive_Mode") & DRIVE_TORQUE_ON_BY_GOAL_UPDATE:
+            return None
+        address, st, _, _ = self._layout[reg.name]
+        value: int = st.unpack_from(data)[0]
+        if not self._in_range(reg, value, self._mem):
+            return int(E.DATA_LIMIT)
+        self._mem[address : address + reg.size] = data
+        self._refreshed_at = None
+        self._halted = False
+        self._push_command()
+        return int(E.NONE)
 
     # ------------------------------------------------------------------ resets
 
@@ -889,7 +989,12 @@ class DynamixelBusEmulator:
     0xFF so they cannot fake a header, sent before it). Input fault: ``rx_drop_rate`` (per
     instruction packet, lost as if never received). The rates can be changed while running.
 
-    :meth:`process` does the same work synchronously without a thread or port, for lockstep use.
+    :meth:`process` does the same work synchronously without a thread or port;
+    :meth:`start_inline` serves an in-memory port without a thread: each packet the master
+    writes is handled in the master's own thread before its write returns (lockstep: the reply
+    is read at once, no thread hand-over, no wait). Inline, return delays are not slept (they
+    are bus timing, and lockstep time only moves with the control cycles) and the servos are
+    polled at every packet rather than every ``poll_interval``.
     """
 
     def __init__(
@@ -925,6 +1030,7 @@ class DynamixelBusEmulator:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._inline = False
         #: The exception that ended the thread (the port closed under it), if any.
         self.error: BaseException | None = None
         #: Called with every valid request before the servos handle it (e.g. to advance a
@@ -939,7 +1045,7 @@ class DynamixelBusEmulator:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._inline or (self._thread is not None and self._thread.is_alive())
 
     @property
     def stats(self) -> BusStats:
@@ -971,8 +1077,40 @@ class DynamixelBusEmulator:
         self._thread.start()
         return self
 
+    def start_inline(self) -> DynamixelBusEmulator:
+        """Serve the port without a thread (see the class docstring); ``stop()`` ends it."""
+        if self.running:
+            raise RuntimeError(f"{self.name} is already running")
+        serve = getattr(self.port, "serve_inline", None)
+        if serve is None:
+            raise TypeError(f"{self.name}: port {self.port!r} cannot be served inline")
+        self.error = None
+        self.port.timeout = 0  # read what is there: the whole packet is, when the hook runs
+        serve(self._serve_pending)
+        self._inline = True
+        return self
+
+    def _serve_pending(self) -> None:
+        port = self.port
+        try:
+            waiting = port.in_waiting
+            if not waiting:
+                return
+            data = port.read(waiting)
+        except OSError as exc:  # the port closed under us
+            self.error = exc
+            return
+        for _delay, chunk in self._process(data):
+            if not self._send(chunk):
+                return
+
     def stop(self, timeout: float = 1.0) -> bool:
         """Stop the thread; True once it has ended. Idempotent; bounded by ``timeout``."""
+        if self._inline:
+            serve = getattr(self.port, "serve_inline", None)
+            if serve is not None:
+                serve(None)
+            self._inline = False
         self._stop.set()
         thread = self._thread
         if thread is None:

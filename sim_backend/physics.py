@@ -117,6 +117,15 @@ class MotorModelParams:
     cooling_time: float = 300.0  # s
 
 
+#: A position-controlled shaft this close to its goal and this slow is at rest on it (snapped
+#: exactly onto the goal): 1e-9 rad is a millionth of an encoder pulse (1.5e-3 rad), so nothing
+#: readable changes, and a resting shaft needs no more integration (the P-loop alone would only
+#: approach the goal geometrically, for ever). Shared with :class:`~hubotd.sim_backend.
+#: motor_bank.MotorBank`.
+_REST_POSITION = 1e-9
+_REST_SPEED = 1e-9
+
+
 class FirstOrderActuator:
     """Velocity- and acceleration-limited follower: the motor model when there is no physics.
 
@@ -204,6 +213,13 @@ class FirstOrderActuator:
         self._acc = dv / dt if dt > 0 else 0.0
         self._vel += dv
         self._pos += self._vel * dt
+        if (
+            cmd.enabled
+            and cmd.mode is DriveMode.POSITION
+            and abs(cmd.position - self._pos) <= _REST_POSITION
+            and abs(self._vel) <= _REST_SPEED
+        ):
+            self._pos, self._vel, self._acc = cmd.position, 0.0, 0.0
         current = p.idle_current + abs(p.current_per_acceleration * self._acc) if cmd.enabled else 0
         if self.stalled and cmd.enabled:
             current = 2.3

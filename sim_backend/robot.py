@@ -32,6 +32,7 @@ from hubotd.protocol.control_table import XM430_W350
 from hubotd.protocol.dynamixel import HardwareError
 from hubotd.sim_backend.can_links import SlcanPtyLink, vcan_available, vcan_link, virtual_link
 from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
+from hubotd.sim_backend.motor_bank import MotorBank
 from hubotd.sim_backend.odrive import EmulatedODriveAxis
 from hubotd.sim_backend.physics import (
     Actuator,
@@ -272,8 +273,18 @@ class EmulatedRobot:
             raise RuntimeError("link 'vcan' needs a SocketCAN vcan0 interface, which is absent")
         self.link = link
         self.clock: Clock = clock or MonotonicClock()
+        #: The simple model's shafts of every servo, as one bank (``--physics none``).
+        self.motor_bank: MotorBank | None = None
+        servo_actuators: dict[str, Actuator]
+        if actuator_factory is simple_actuators:
+            self.motor_bank = MotorBank(self.clock, n=len(HUBOT_SERVOS))
+            servo_actuators = {
+                name: self.motor_bank.joint(k) for k, name in enumerate(HUBOT_SERVOS)
+            }
+        else:
+            servo_actuators = {name: actuator_factory(name, self.clock) for name in HUBOT_SERVOS}
         self.servos: dict[str, EmulatedServo] = {
-            name: EmulatedServo(i, XM430_W350, actuator_factory(name, self.clock), self.clock)
+            name: EmulatedServo(i, XM430_W350, servo_actuators[name], self.clock)
             for name, i in HUBOT_SERVOS.items()
         }
         self._fault_seed = fault_seed
@@ -321,7 +332,11 @@ class EmulatedRobot:
 
             # Lockstep: every cyclic read of the daemon is one control period of sim time.
             self.dxl_bus.on_request = lockstep_hook(self.clock, self.lockstep_period)
-        self.dxl_bus.start()
+        if self.link == "memory" and self.lockstep_period is not None:
+            # Lockstep in one process: the bus answers in the daemon's thread, at once.
+            self.dxl_bus.start_inline()
+        else:
+            self.dxl_bus.start()
         for name, node in HUBOT_WHEELS.items():
             axis = EmulatedODriveAxis(
                 node, self._emulator_can, self._wheel_actuators[name], self.clock

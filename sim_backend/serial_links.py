@@ -23,6 +23,7 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol
 
@@ -59,6 +60,9 @@ class _Pipe:
     def __init__(self) -> None:
         self.buf = bytearray()
         self.cond = threading.Condition()
+        #: Called in the writer's thread after each write (an inline device, see
+        #: :meth:`MemorySerial.serve_inline`).
+        self.on_write: Callable[[], None] | None = None
 
 
 class MemorySerial:
@@ -133,7 +137,18 @@ class MemorySerial:
             if peer_open:
                 self._tx.buf += data
                 self._tx.cond.notify_all()
+        hook = self._tx.on_write
+        if hook is not None and peer_open:
+            hook()  # an inline device answers now, in this thread: the reply is there at once
         return len(data)
+
+    def serve_inline(self, handler: Callable[[], None] | None) -> None:
+        """Call ``handler`` in the peer's thread right after each of the peer's writes.
+
+        For a device emulated without a thread (lockstep): the master's write runs the device,
+        whose reply is in the master's input before ``write`` returns. ``None`` undoes it.
+        """
+        self._rx.on_write = handler
 
     def reset_input_buffer(self) -> None:
         self._check_open()

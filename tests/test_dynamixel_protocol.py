@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import struct
 
 import pytest
@@ -42,6 +43,17 @@ def test_crc_table_matches_bitwise_definition() -> None:
 
     for data in (b"", b"\x00", b"\xff\xff\xfd\x00\x01\x03\x00\x01", bytes(range(256))):
         assert dx.crc16(data) == bitwise(data)
+        assert dx.crc16_table(data) == bitwise(data)
+
+
+def test_compiled_crc_agrees_with_the_table_on_random_data_and_running_values() -> None:
+    # dx.crc16 is fastcrc's compiled CRC-16/UMTS; the table loop is the fallback without it.
+    rng = random.Random(5)
+    for n in range(0, 300, 7):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        start = rng.randrange(0x10000)
+        assert dx.crc16(data, start) == dx.crc16_table(data, start)
+        assert dx.crc16(memoryview(bytearray(data))) == dx.crc16_table(data)
 
 
 def test_running_crc_equals_crc_of_concatenation() -> None:
