@@ -104,10 +104,12 @@ def _random_request(rng: random.Random) -> bytes:
         return dx.SyncRead(126, 10, ids, fast=rng.random() < 0.8).encode()
     if kind < 0.55:
         values = [rng.choice([rng.randint(0, 4095), rng.randint(-5000, 9000)]) for _ in ids]
-        return dx.SyncWrite(GOAL.address, 4, tuple(zip(ids, map(_u32, values), strict=True))).encode()
+        data = tuple(zip(ids, map(_u32, values), strict=True))
+        return dx.SyncWrite(GOAL.address, 4, data).encode()
     if kind < 0.62:
         values = [rng.randint(-400, 400) for _ in ids]
-        return dx.SyncWrite(GOAL_VEL.address, 4, tuple(zip(ids, map(_u32, values), strict=True))).encode()
+        data = tuple(zip(ids, map(_u32, values), strict=True))
+        return dx.SyncWrite(GOAL_VEL.address, 4, data).encode()
     target = rng.choice(IDS)
     choices = [
         dx.Write(target, T["Torque_Enable"].address, bytes([rng.randint(0, 1)])),
