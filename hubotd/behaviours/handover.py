@@ -195,6 +195,7 @@ class HandoverLoop:
         self.waiter: Waiter = waiter or WallClockWaiter(self._stop)
         # The paper's comparison (§3, Figs 14-15): one FSVF (unit 0) for every target, no SOM.
         self.single_fsvf = single_fsvf
+        self._displayed: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ any thread
 
@@ -413,20 +414,38 @@ class HandoverLoop:
             with self._lock:
                 self._awaiting = None
 
+    @property
+    def last_display(self) -> np.ndarray:
+        """The arm as measured while the last candidate was displayed: ``(k, 4)`` joint angles.
+
+        One row per look of the waiter (each control cycle in lockstep), from the submission
+        (the start pose) to the arrival. What the robot showed, as its encoders saw it: an
+        experiment's synthetic person judges this, not the plan.
+        """
+        if not self._displayed:
+            return np.empty((0, len(ARM_JOINTS)))
+        return np.array(self._displayed)
+
     def _display(self, trajectory: np.ndarray) -> None:
         waypoints = tuple(dict(zip(ARM_JOINTS, map(float, q), strict=True)) for q in trajectory)
+        self._displayed = []
         self.daemon.submit(MoveJoints(waypoints))
-        self._wait_arrival(trajectory[-1])
+        self._wait_arrival(trajectory[-1], record=self._displayed)
 
     def _move_to(self, q: np.ndarray) -> None:
         self.daemon.submit(MoveJoints((dict(zip(ARM_JOINTS, map(float, q), strict=True)),)))
         self._wait_arrival(q)
 
-    def _wait_arrival(self, q: np.ndarray, tolerance: float = 0.03) -> None:
+    def _wait_arrival(
+        self, q: np.ndarray, tolerance: float = 0.03, record: list[np.ndarray] | None = None
+    ) -> None:
         def arrived() -> bool:
             if self.daemon.state is not DaemonState.RUNNING:
                 return True  # nothing more will move: the caller looks at the state
-            return bool(np.all(np.abs(self._arm_now() - q) < tolerance))
+            now = self._arm_now()
+            if record is not None:
+                record.append(now)
+            return bool(np.all(np.abs(now - q) < tolerance))
 
         if not self.waiter.wait_until(arrived, self.display_timeout):
             log.warning("the arm did not reach %s within %.1f s", np.round(q, 3).tolist(),

@@ -11,6 +11,10 @@ Outputs in ``--out DIR``:
 
 - ``trials.csv``: one row per human evaluation (trial, h, unit, posture, target, score, the
   trial's best so far, and how far the twin's hand ended from the planned one);
+
+The person scores the hand path the twin displayed, as the encoders measured it once per
+control cycle (``HandoverLoop.last_display``), never the planned one: a candidate the arm cannot
+follow is judged by what it did.
 - ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
   the paper's Figs 14-15 quantities (``blocks``);
 - PNGs of the paper's figures (see :mod:`hubotd.experiments.handover_plots`).
@@ -249,13 +253,15 @@ def _run(
                     target: np.ndarray = target,
                     best: list[float] = best,
                 ) -> int:
-                    # The person judges the motion the twin displayed: the arm is now at the
-                    # candidate's last configuration (the trial loop waited for it).
-                    assert daemon is not None
-                    q = np.array([[daemon.positions[n] for n in ARM_JOINTS]])
-                    error_mm = 1000.0 * float(np.linalg.norm(chain.positions(q)[0] - hand_path[-1]))
+                    # The person judges the motion the twin displayed, as its encoders measured
+                    # it once per control cycle (not the plan): the hand's path from the first
+                    # cycle after the candidate was sent to its arrival.
+                    assert loop is not None
+                    shown = chain.positions(loop.last_display)
+                    seen = shown[1:] if len(shown) > 2 else shown
+                    error_mm = 1000.0 * float(np.linalg.norm(seen[-1] - hand_path[-1]))
                     display_errors.append(error_mm)
-                    score = person.score(posture, hand_path, target)
+                    score = person.score(posture, seen, target)
                     best[0] = min(best[0], score)
                     writer.writerow(
                         [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),

@@ -1,0 +1,94 @@
+"""What a handover candidate looked like on the twin: ``HandoverLoop.last_display`` is the arm
+as its encoders measured it, cycle by cycle, not the plan (the experiment's person judges it)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter
+from hubotd.config import load_config, sim_config_path
+from hubotd.config.buses import build_buses
+from hubotd.knowledge.store import KnowledgeStore
+from hubotd.planning.iga import IGAParams
+from hubotd.service.daemon import Daemon
+from hubotd.sim_backend.robot import EmulatedRobot, build_robot
+
+RATE_HZ = 50.0
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[EmulatedRobot, HandoverLoop]]:
+    config = load_config(sim_config_path())
+    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
+    robot.start()
+    daemon = Daemon(
+        build_buses(config, robot),
+        rate_hz=RATE_HZ,
+        paced=False,
+        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
+    )
+    store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
+    try:
+        daemon.startup()
+        loop = HandoverLoop(
+            daemon,
+            store,
+            iga=IGAParams(max_human_evaluations=2),
+            trials=config.trial_params(),
+            seed=3,
+            waiter=LockstepWaiter(daemon),
+        )
+        yield robot, loop
+    finally:
+        daemon.shutdown()
+        store.close()
+        robot.stop()
+
+
+def test_last_display_is_the_measured_motion_from_the_start_pose_to_the_candidate(
+    rig: tuple[EmulatedRobot, HandoverLoop],
+) -> None:
+    _robot, loop = rig
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def scorer(trial: int, h: int, candidate: np.ndarray, hand_path: np.ndarray) -> int:
+        seen.append((candidate, loop.last_display))
+        return 5
+
+    loop.run_trial(np.array([0.36, -0.25, 1.0]), scorer=scorer)
+    assert len(seen) == 2
+    for candidate, shown in seen:
+        assert shown.shape[1] == len(ARM_JOINTS)
+        # Cycle by cycle: many more samples than the plan has waypoints.
+        assert len(shown) > 3 * len(candidate)
+        np.testing.assert_allclose(shown[0], loop.rest, atol=0.03)  # from the rest pose
+        np.testing.assert_allclose(shown[-1], candidate[-1], atol=0.03)  # to its arrival
+        steps = np.abs(np.diff(shown, axis=0)).max(axis=1)
+        # A motion, not a jump: the goals move at most at the joints' speed limit (1.5 rad/s in
+        # config/sim.toml) and the servo follows them with a lag it makes up a little faster.
+        assert 0 < steps.max() <= 1.5 * 1.5 / RATE_HZ
+
+
+def test_a_stalled_joint_shows_in_the_display_and_not_in_the_plan(
+    rig: tuple[EmulatedRobot, HandoverLoop],
+) -> None:
+    robot, loop = rig
+    assert robot.motor_bank is not None
+    elbow = list(robot.servos).index("r_elbow")
+    robot.motor_bank.joint(elbow).stalled = True  # the elbow cannot move (an overload)
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def scorer(trial: int, h: int, candidate: np.ndarray, hand_path: np.ndarray) -> int:
+        seen.append((candidate, loop.last_display))
+        return 5
+
+    loop.run_trial(np.array([0.36, -0.25, 1.0]), scorer=scorer)
+    k = ARM_JOINTS.index("r_elbow")
+    for candidate, shown in seen:
+        planned_travel = np.ptp(np.concatenate([[loop.rest[k]], candidate[:, k]]))
+        assert planned_travel > 0.2  # the plan bends the elbow...
+        assert np.ptp(shown[:, k]) < 0.01  # ...the display did not
