@@ -11,9 +11,28 @@ emulator in the same run:
   with ``fastSyncRead()`` (the same instruction hubotd uses) and, as a second figure, the plain
   ``txRxPacket()`` Sync Read; ``getData`` for every servo's three values.
 
+The pty floor, in the same run: the kernel's round trip for the same bytes on the same kind of
+pty, with nothing to emulate. A child process (started like the emulator's) holds the device end
+of a :class:`~hubotd.sim_backend.serial_links.PtyLink` and answers like the bus, without parsing:
+it reads the cycle's Fast Sync Read request (26 bytes), writes a Fast Sync Read reply of the
+same size the emulated bus sends (8 + 12 × (10 + 4) = 176 bytes), then reads the Sync Write
+(74 bytes, no reply). This process opens ``PtyLink.path`` with pyserial as the driver does
+(``serial.Serial``, same timeout) and, in the driver's blocking style (``read`` of the whole
+expected reply, which waits in ``select``; no busy-wait), writes the request, reads the reply,
+writes the Sync Write. The same cycle with plain ``os.write``/``select``/``os.read`` on the fd
+gives ``pty_floor_raw_os_us_per_cycle`` (what pyserial itself costs is the difference). The
+floor has no temperature/watchdog read: hubotd's cycle adds one every 10th cycle (its
+``slow_every``), 1.1 round trips a cycle on average, so ~1.1 is the least ``pty_floor_ratio``
+its cycle could reach.
+
 Rounds alternate between the masters and the median round is reported. The last line is a JSON
 object with at least ``hubotd_cycles_per_s``, ``sdk_cycles_per_s``, ``speedup``,
-``hubotd_cpu_us_per_cycle`` and ``sdk_cpu_us_per_cycle`` (the SDK figures are its fast mode).
+``hubotd_cpu_us_per_cycle`` and ``sdk_cpu_us_per_cycle`` (the SDK figures are its fast mode),
+``cpu_ratio`` (hubotd's CPU per cycle ÷ the SDK's, fast mode; also under its older name
+``cpu_ratio_hubotd_over_sdk``), ``pty_floor_us_per_cycle`` (the floor's wall time per cycle)
+and ``pty_floor_ratio`` (hubotd's wall time per cycle ÷ the floor's: how many kernel round trips
+one hubotd cycle costs, emulator included). ``in_process_*`` keys repeat the masters' figures
+with the emulator on a thread of this process; the floor is measured once, against a child.
 """
 
 # ruff: noqa: E402 - the sys.path fix below has to run before the project imports
@@ -28,16 +47,21 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 import argparse
 import json
 import multiprocessing as mp
+import os
+import select
 import statistics
+import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
 import dynamixel_sdk as sdk
+import serial
 
 from hubotd.drivers.base import JointConfig, JointLimits
 from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import XM430_W350
 
 IDS = list(range(1, 13))
@@ -172,6 +196,105 @@ def _in_thread(rounds: int, cycles: int) -> tuple[Results, dict[str, int]]:
         emulated.close()
 
 
+# --------------------------------------------------------------------------- the pty floor
+
+
+def _floor_packets() -> tuple[bytes, bytes, bytes]:
+    """The cycle's bytes on the wire: Fast Sync Read request, its reply, Sync Write of goals."""
+    request = dx.SyncRead(READ_ADDR, READ_LEN, tuple(IDS), fast=True).encode()
+    entries = [dx.FastStatusEntry(i, 0, bytes(READ_LEN)) for i in IDS]
+    reply = dx.encode_fast_status(entries)
+    goal = T["Goal_Position"]
+    goals = dx.SyncWrite.of(goal.address, goal.size, {i: bytes(goal.size) for i in IDS}).encode()
+    assert len(reply) == 8 + len(IDS) * (READ_LEN + 4)
+    return request, reply, goals
+
+
+def _echo_peer(conn: Connection) -> None:
+    """Child process: on a pty's device end, answer each cycle's request with a reply of the
+    emulated bus's size and swallow the Sync Write, until told to stop. No parsing: only counts
+    of bytes, so what is left is the kernel's pty round trip."""
+    from hubotd.sim_backend.serial_links import PtyLink
+
+    request, reply, goals = _floor_packets()
+    link = PtyLink()  # device reads block in select, no timeout: woken by data or close()
+
+    def serve() -> None:
+        device = link.device
+        try:
+            while True:
+                device.read(len(request))
+                device.write(reply)
+                device.read(len(goals))
+        except serial.SerialException:
+            return  # closed: stop
+
+    server = threading.Thread(target=serve, name="pty-echo", daemon=True)
+    server.start()
+    conn.send(link.path)
+    conn.recv()  # any message: stop
+    link.close()
+    server.join(5)
+
+
+def _floor_pyserial(path: str) -> tuple[Callable[[int], None], serial.Serial]:
+    """The floor cycle through pyserial, the port opened as the driver opens it."""
+    request, reply, goals = _floor_packets()
+    config = DynamixelBusConfig(port=path)
+    port = serial.serial_for_url(path, baudrate=config.baudrate, timeout=config.timeout)
+
+    def cycle(k: int) -> None:
+        port.write(request)
+        got = 0
+        deadline = time.monotonic() + 0.5
+        while got < len(reply):  # as the driver: ask for the whole rest, one blocking read
+            got += len(port.read(len(reply) - got))
+            if time.monotonic() > deadline:
+                raise SystemExit(f"pty floor cycle {k}: {got} of {len(reply)} bytes")
+        port.write(goals)
+
+    return cycle, port
+
+
+def _floor_raw(path: str) -> tuple[Callable[[int], None], int]:
+    """The floor cycle with plain os.write / select / os.read on the fd (no pyserial)."""
+    request, reply, goals = _floor_packets()
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)  # raw already: PtyLink set it, and keeps it
+
+    def cycle(k: int) -> None:
+        os.write(fd, request)
+        got = 0
+        while got < len(reply):
+            ready, _, _ = select.select([fd], [], [], 0.5)
+            if not ready:
+                raise SystemExit(f"pty floor (raw) cycle {k}: {got} of {len(reply)} bytes")
+            got += len(os.read(fd, len(reply) - got))
+        os.write(fd, goals)
+
+    return cycle, fd
+
+
+def _floor_in_child(rounds: int, cycles: int) -> Results:
+    ctx = mp.get_context("spawn")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_echo_peer, args=(there,), name="pty-echo", daemon=True)
+    child.start()
+    results: Results = {"pyserial": [], "raw": []}
+    try:
+        path = here.recv()
+        for _ in range(rounds):
+            ours, port = _floor_pyserial(path)
+            results["pyserial"].append(_measure(ours, cycles))
+            port.close()
+            raw, fd = _floor_raw(path)
+            results["raw"].append(_measure(raw, cycles))
+            os.close(fd)
+        return results
+    finally:
+        here.send("stop")
+        child.join(5)
+
+
 def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[str, float]:
     def med(key: str, idx: int) -> float:
         return statistics.median(r[idx] for r in results[key])
@@ -181,6 +304,7 @@ def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[st
     p_wall, p_cpu = med("plain", 0), med("plain", 1)
     return {
         f"{prefix}hubotd_cycles_per_s": round(1 / h_wall, 1),
+        f"{prefix}hubotd_us_per_cycle": round(h_wall * 1e6, 1),
         f"{prefix}sdk_cycles_per_s": round(1 / f_wall, 1),
         f"{prefix}sdk_plain_sync_read_cycles_per_s": round(1 / p_wall, 1),
         f"{prefix}speedup": round(f_wall / h_wall, 2),
@@ -188,9 +312,28 @@ def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[st
         f"{prefix}hubotd_cpu_us_per_cycle": round(h_cpu * 1e6, 1),
         f"{prefix}sdk_cpu_us_per_cycle": round(f_cpu * 1e6, 1),
         f"{prefix}sdk_plain_cpu_us_per_cycle": round(p_cpu * 1e6, 1),
-        f"{prefix}cpu_ratio_hubotd_over_sdk": round(h_cpu / f_cpu, 3),
+        f"{prefix}cpu_ratio": round(h_cpu / f_cpu, 3),
+        f"{prefix}cpu_ratio_hubotd_over_sdk": round(h_cpu / f_cpu, 3),  # the older name
         f"{prefix}hubotd_timeouts": counters["timeouts"],
         f"{prefix}hubotd_fast_read_fallbacks": counters["fast_read_fallbacks"],
+    }
+
+
+def _floor_summary(floor: Results, masters: Results) -> dict[str, float]:
+    """The pty floor's figures, and the masters' cycle time (emulator in a child) over it."""
+
+    def med(results: Results, key: str, idx: int) -> float:
+        return statistics.median(r[idx] for r in results[key])
+
+    wall, cpu = med(floor, "pyserial", 0), med(floor, "pyserial", 1)
+    raw_wall, raw_cpu = med(floor, "raw", 0), med(floor, "raw", 1)
+    return {
+        "pty_floor_us_per_cycle": round(wall * 1e6, 1),
+        "pty_floor_cpu_us_per_cycle": round(cpu * 1e6, 1),
+        "pty_floor_raw_os_us_per_cycle": round(raw_wall * 1e6, 1),
+        "pty_floor_raw_os_cpu_us_per_cycle": round(raw_cpu * 1e6, 1),
+        "pty_floor_ratio": round(med(masters, "hubotd", 0) / wall, 2),
+        "sdk_pty_floor_ratio": round(med(masters, "fast", 0) / wall, 2),
     }
 
 
@@ -206,11 +349,15 @@ def main() -> None:
         "rounds": args.rounds,
     }
     # The unprefixed keys: the emulator in its own process, as hardware is to the master.
-    out.update(_summary("", *_in_child(args.rounds, args.cycles)))
+    masters, counters = _in_child(args.rounds, args.cycles)
+    out.update(_summary("", masters, counters))
     # in_process_*: the emulator on a thread of this process, as with `hubotd run --sim`.
     out.update(_summary("in_process_", *_in_thread(args.rounds, args.cycles)))
+    # pty_floor_*: the same bytes echoed by a peer in a child process, nothing emulated.
+    floor = _floor_summary(_floor_in_child(args.rounds, args.cycles), masters)
+    out.update(floor)
 
-    print(f"{'':<42}{'cycles/s':>10}{'CPU µs/cycle':>14}")
+    print(f"{'':<48}{'cycles/s':>10}{'CPU µs/cycle':>14}")
     for where, prefix in (
         ("emulator in a child process", ""),
         ("emulator in-process", "in_process_"),
@@ -221,7 +368,18 @@ def main() -> None:
             ("SDK txRxPacket", "sdk_plain_sync_read_cycles_per_s", "sdk_plain_cpu_us_per_cycle"),
         ):
             row = f"{where}: {label}"
-            print(f"{row:<42}{out[prefix + rate]:>10}{out[prefix + cpu]:>14}")
+            print(f"{row:<48}{out[prefix + rate]:>10}{out[prefix + cpu]:>14}")
+    for label, wall, cpu in (
+        ("pty floor (echo peer), pyserial", "pty_floor_us_per_cycle", "pty_floor_cpu_us_per_cycle"),
+        ("pty floor (echo peer), os.read/write", "pty_floor_raw_os_us_per_cycle",
+         "pty_floor_raw_os_cpu_us_per_cycle"),
+    ):  # fmt: skip
+        print(f"{label:<48}{round(1e6 / floor[wall], 1):>10}{floor[cpu]:>14}")
+    print(
+        f"hubotd: CPU per cycle {out['cpu_ratio']}× the SDK's (fastSyncRead); a cycle costs "
+        f"{out['pty_floor_ratio']} pty round trips (SDK: {out['sdk_pty_floor_ratio']}; the "
+        "floor has no temperature/watchdog read, hubotd 1.1 round trips a cycle)"
+    )
     print(json.dumps(out))
 
 

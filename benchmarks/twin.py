@@ -1,17 +1,22 @@
 """How fast the twin runs: lockstep simulated seconds per wall second, and head-camera frames/s.
 
 Lockstep: the whole robot on in-process links (in-memory serial pair, python-can ``virtual``),
-PyBullet physics, a 100 Hz control cycle exactly as the daemon runs it — read and write the 12
-servos through the real Dynamixel driver, read and write the two wheels through the real ODrive
-driver — and simulated time advancing one period per cycle. The baseline, in the same run, is
-PyBullet stepping the same world with no protocol at all: their ratio is what the wire
-protocols, emulators and drivers cost.
+a 100 Hz control cycle exactly as the daemon runs it — read and write the 12 servos through the
+real Dynamixel driver, read and write the two wheels through the real ODrive driver — and
+simulated time advancing one period per cycle. It runs twice, with each of the twin's physics:
+``physics="none"`` (the emulated motors' own first-order model, what ``hubotd experiment``
+uses by default) and ``physics="pybullet"`` (the full twin). The baseline, in the same run, is
+PyBullet stepping the same world with no protocol at all: its ratio to the PyBullet lockstep is
+what the wire protocols, emulators and drivers cost.
 
 Camera: TinyRenderer frames of the head camera at 160×120 and 320×240, with a simulated person
 in view.
 
-The last line is a JSON object with at least ``lockstep_sim_s_per_wall_s``,
-``camera_fps_160x120`` and ``camera_fps_320x240``.
+The last line is a JSON object with at least ``lockstep_speed`` (simulated seconds per wall
+second with ``physics="none"``, the same as ``lockstep_speed_physics_none``; issue 14's goal is
+>= 20, printed beside it, not asserted), ``lockstep_speed_pybullet`` (the same with PyBullet;
+also under its older name ``lockstep_sim_s_per_wall_s``), ``camera_fps_160x120`` and
+``camera_fps_320x240``.
 """
 
 # ruff: noqa: E402 - the sys.path fix below has to run before the project imports
@@ -41,11 +46,14 @@ from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
 from hubotd.sim_backend.world import HubotWorld
 
 PERIOD = 0.01
+#: Issue 14's goal for ``lockstep_speed`` (``physics="none"``), printed beside the figure.
+GOAL_LOCKSTEP_SPEED = 20.0
 
 
-def lockstep(sim_seconds: float) -> tuple[float, float]:
-    """(simulated seconds per wall second, wall seconds per control cycle)."""
-    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=PERIOD)
+def lockstep(sim_seconds: float, physics: str = "pybullet") -> tuple[float, float]:
+    """(simulated seconds per wall second, wall seconds per control cycle) with ``physics``
+    (``"pybullet"`` or ``"none"``, as :func:`hubotd.sim_backend.robot.build_robot` takes it)."""
+    robot = build_robot(link="memory", physics=physics, clock="lockstep", period=PERIOD)
     robot.start()
     limits = JointLimits(-0.8, 2.4, velocity_max=3.0)
     dxl = DynamixelBus(
@@ -125,22 +133,34 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40, help="camera frames per size")
     args = parser.parse_args()
 
-    rate, cycle_s = lockstep(args.sim_seconds)
+    none_rate, none_cycle_s = lockstep(args.sim_seconds, physics="none")
+    rate, cycle_s = lockstep(args.sim_seconds, physics="pybullet")
     baseline = raw_physics(args.sim_seconds)
     out = {
         "control_period_s": PERIOD,
-        "lockstep_sim_s_per_wall_s": round(rate, 2),
+        "lockstep_speed": round(none_rate, 2),
+        "lockstep_speed_physics_none": round(none_rate, 2),
+        "lockstep_cycle_ms_physics_none": round(none_cycle_s * 1e3, 3),
+        "lockstep_speed_pybullet": round(rate, 2),
+        "lockstep_sim_s_per_wall_s": round(rate, 2),  # the older name of the PyBullet figure
         "lockstep_cycle_ms": round(cycle_s * 1e3, 3),
+        "goal_lockstep_speed": GOAL_LOCKSTEP_SPEED,
         "baseline_physics_only_sim_s_per_wall_s": round(baseline, 2),
         "protocol_stack_cost_ratio": round(baseline / rate, 2),
         "camera_fps_160x120": round(camera_fps(160, 120, args.frames), 1),
         "camera_fps_320x240": round(camera_fps(320, 240, args.frames), 1),
         "pybullet_api_version": p.getAPIVersion(),
     }
-    print(f"lockstep, full stack:        {out['lockstep_sim_s_per_wall_s']:>8} sim s / wall s")
-    print(f"baseline, physics only:      {out['baseline_physics_only_sim_s_per_wall_s']:>8}")
-    print(f"camera 160×120:              {out['camera_fps_160x120']:>8} fps")
-    print(f"camera 320×240:              {out['camera_fps_320x240']:>8} fps")
+    goal = f"(goal >= {GOAL_LOCKSTEP_SPEED:g})"
+    rows = (
+        ("lockstep, physics none:", out["lockstep_speed"], f"sim s / wall s {goal}"),
+        ("lockstep, physics pybullet:", out["lockstep_speed_pybullet"], "sim s / wall s"),
+        ("baseline, pybullet only:", out["baseline_physics_only_sim_s_per_wall_s"], "sim s / wall s"),
+        ("camera 160×120:", out["camera_fps_160x120"], "fps"),
+        ("camera 320×240:", out["camera_fps_320x240"], "fps"),
+    )
+    for label, value, unit in rows:
+        print(f"{label:<29}{value:>8} {unit}".rstrip())
     print(json.dumps(out))
 
 

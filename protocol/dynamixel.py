@@ -18,7 +18,7 @@ Packet layout (LEN counts every byte after itself, after stuffing)::
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 from typing import ClassVar, Union
@@ -165,6 +165,7 @@ def crc16_table(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     return crc
 
 
+_umts: Callable[[bytes | bytearray | memoryview, int], int] | None
 try:  # A compiled CRC: ~0.1 µs for a 176-byte reply against ~20 µs for the table loop.
     from fastcrc import crc16 as _fastcrc16
 
