@@ -339,9 +339,10 @@ class Daemon:
         states = self._read_all()
         self._apply_safety()  # and one that came in while they ran is not a cycle late
         self._apply_commands()
-        goals = self._goals(self.now())
+        stopped = self._stopped_parts(states)
+        goals = self._goals(self.now(), stopped)
         self._write(goals)
-        self._report(states)
+        self._report(states, stopped)
         if self.watchdog_ping is not None:
             self.watchdog_ping()  # from the loop itself: a stalled loop stops the pings
         if self.on_cycle is not None:
@@ -511,18 +512,22 @@ class Daemon:
             self._executor.start(trajectory, self.now())
         return True
 
-    def _stopped_parts(self) -> set[str]:
+    def _stopped_parts(self, states: Mapping[str, Any]) -> set[str]:
+        """The parts with a joint that is faulted or stale in this cycle's ``states``."""
         bad = set()
         for part, names in PARTS.items():
             for n in names:
-                bus = self._joint_bus.get(n)
-                if bus is not None and not bus.states()[n].ok:
+                if n not in self._joint_bus:
+                    continue
+                st = states.get(n)
+                if st is None:  # not read this cycle: what its bus last had
+                    st = self._joint_bus[n].states()[n]
+                if not st.ok:
                     bad.add(part)
                     break
         return bad
 
-    def _goals(self, now: float) -> dict[str, float]:
-        stopped = self._stopped_parts()
+    def _goals(self, now: float, stopped: set[str]) -> dict[str, float]:
         if self.state in (DaemonState.RUNNING, DaemonState.STOPPING):  # STOPPING: the park
             for name, value in (self._executor.step(now) or {}).items():
                 if _part_of(name) not in stopped:
@@ -580,7 +585,7 @@ class Daemon:
         o.y += o.v * math.sin(o.yaw) * self.period
         o.yaw = math.atan2(math.sin(o.yaw + o.w * self.period), math.cos(o.yaw + o.w * self.period))
 
-    def _report(self, states: Mapping[str, Any]) -> None:
+    def _report(self, states: Mapping[str, Any], stopped: set[str]) -> None:
         self._integrate_odometry(states)
         h = self.health
         h.state = self.state.value
@@ -591,7 +596,7 @@ class Daemon:
             h.overruns = s.overruns
             h.max_cycle_ms = s.max_cycle_s * 1e3
         h.faults = {n: st.fault for n, st in states.items() if st.fault}
-        h.stopped_parts = sorted(self._stopped_parts())
+        h.stopped_parts = sorted(stopped)
         h.buses = {b.name: {"state": b.state.value, **b.counters()} for b in self.buses}
 
     def _park(self) -> None:
