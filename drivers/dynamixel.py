@@ -168,6 +168,7 @@ class DynamixelBus(MotorBus):
         self._port: SerialPort | None = None
         self._opened = False  # the port has opened at least once (torque-off has a bus to try)
         self._parser = dx.PacketParser()
+        self._fast_requests: dict[tuple[tuple[int, ...], int, int], bytes] = {}
         self._cfg = self.joints  # name -> JointConfig, fixed for the bus's life
         self._by_id = {j.device_id: j.name for j in self._cfg.values()}
         self._ids = tuple(sorted(self._by_id))
@@ -242,6 +243,9 @@ class DynamixelBus(MotorBus):
         return self._port
 
     def _send(self, request: dx.Request) -> None:
+        self._send_bytes(request.encode())
+
+    def _send_bytes(self, data: bytes) -> None:
         port = self._port
         if port is None:
             raise BusUnavailableError(f"bus {self.name!r}: port is not open")
@@ -250,7 +254,7 @@ class DynamixelBus(MotorBus):
             if port.in_waiting:
                 port.reset_input_buffer()
             self._parser.clear()
-            port.write(request.encode())
+            port.write(data)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
 
@@ -565,22 +569,80 @@ class DynamixelBus(MotorBus):
         self, ids: Sequence[int], address: int, length: int
     ) -> dict[int, bytes] | None:
         size = 8 + len(ids) * (length + 4)  # header, id, LEN, 0x55, then ERR ID DATA CRC each
-        replies = self._transact(dx.SyncRead(address, length, tuple(ids), fast=True), 1, size)
-        if not replies or not replies[0].is_fast_reply:
-            return None
-        try:
-            entries = dx.decode_fast_status(replies[0], [length] * len(ids))
-        except ProtocolError as exc:
-            log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
-            return None
-        out = {}
-        for entry, want in zip(entries, ids, strict=True):
-            if entry.id != want:
+        key = (tuple(ids), address, length)
+        request = self._fast_requests.get(key)
+        if request is None:  # the cyclic request's bytes, built once per set of servos
+            if len(self._fast_requests) >= 16:
+                self._fast_requests.clear()
+            request = dx.SyncRead(address, length, key[0], fast=True).encode()
+            self._fast_requests[key] = request
+        lean, early, missing = self._lean_fast_reply(request, size, len(ids), length)
+        if lean is not None:
+            entries = lean
+        else:
+            replies = early or self._receive(1, missing)
+            if not replies or not replies[0].is_fast_reply:
                 return None
-            self._note_alert(entry.id, entry.error)
-            if not entry.error & 0x7F:  # no error number (the alert bit is tracked above)
-                out[entry.id] = entry.data
+            try:
+                entries = [
+                    (e.id, e.error, e.data)
+                    for e in dx.decode_fast_status(replies[0], [length] * len(ids))
+                ]
+            except ProtocolError as exc:
+                log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
+                return None
+        out = {}
+        for (dxl_id, error, data), want in zip(entries, ids, strict=True):
+            if dxl_id != want:
+                return None
+            self._note_alert(dxl_id, error)
+            if not error & 0x7F:  # no error number (the alert bit is tracked above)
+                out[dxl_id] = data
         return out
+
+    def _lean_fast_reply(
+        self, request: bytes, size: int, count: int, length: int
+    ) -> tuple[list[tuple[int, int, bytes]] | None, list[dx.StatusPacket], int]:
+        """Send the cyclic Fast Sync Read; its slots when the reply came whole and intact.
+
+        The cycle's hot path: the request's bytes made once, one read of exactly the expected
+        reply, every slot's running CRC checked in one pass (the packet CRC is the last of
+        them). Anything else (short, late, damaged, not a fast reply) goes to the general
+        stream parser with the bytes read, which counts and skips what is wrong exactly as for
+        any other reply. Returns (slots as (id, error, data), or None; the status packets the
+        parser found in those bytes; how many bytes are still missing).
+        """
+        self._counters["transactions"] += 1
+        self._send_bytes(request)
+        port = self._port
+        assert port is not None
+        try:
+            raw = port.read(size)
+        except (serial.SerialException, OSError) as exc:
+            raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
+        if (
+            len(raw) == size
+            and raw[:4] == dx.HEADER
+            and raw[4] == dx.BROADCAST_ID
+            and raw[5] | raw[6] << 8 == size - 7
+            and raw[7] == dx.Instruction.STATUS
+        ):
+            entries = []
+            crc = done = 0
+            pos = 8
+            crc16 = dx.crc16
+            for _ in range(count):
+                end = pos + 2 + length
+                crc = crc16(raw[done:end], crc)
+                if crc != raw[end] | raw[end + 1] << 8:
+                    break
+                entries.append((raw[pos + 1], raw[pos], raw[pos + 2 : end]))
+                done, pos = end, end + 2
+            else:
+                return entries, [], 0
+        # Not the plain case: the parser decides, and counts what was wrong.
+        found = [p for p in self._parser.feed(raw) if isinstance(p, dx.StatusPacket)]
+        return None, found, max(1, size - len(raw))
 
     def _sync_read(self, ids: Sequence[int], address: int, length: int) -> dict[int, bytes]:
         size = len(ids) * (11 + length)

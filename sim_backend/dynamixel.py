@@ -129,6 +129,9 @@ _STRUCT_CODES = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h
                  (4, False): "I", (4, True): "i"}  # fmt: skip
 
 
+_I32 = struct.Struct("<i")
+
+
 def _struct_for(reg: Register) -> struct.Struct:
     return struct.Struct("<" + _STRUCT_CODES[reg.size, reg.signed])
 
@@ -146,36 +149,83 @@ class _PresentLayout:
 
     A refresh wrote ten registers one by one; on the X series they sit in two runs (120-123 and
     126-146, Present_PWM between them is not the emulator's to write), so two ``pack_into``
-    calls do it. Each value is saturated to its register's range first, as ``_put`` does.
+    calls do it. A value outside its register's range is saturated, as ``_put`` does (struct
+    refuses it, and only then are the values clipped).
     """
 
     def __init__(self, table: ControlTable) -> None:
         regs = [table[n] for n in _PRESENT_NAMES]
+        if any(b.address < a.address for a, b in zip(regs, regs[1:], strict=False)):
+            raise ValueError(f"{table.model}: the present registers are not in address order")
         self.bounds = [(r.raw_min, r.raw_max) for r in regs]
-        order = sorted(range(len(regs)), key=lambda k: regs[k].address)
-        self.runs: list[tuple[int, struct.Struct, list[int]]] = []
-        codes: list[str] = []
-        members: list[int] = []
-        start = end = -1
-        for k in order:
-            r = regs[k]
-            if members and r.address != end:
-                self.runs.append((start, struct.Struct("<" + "".join(codes)), members))
-                codes, members = [], []
-            if not members:
-                start = r.address
-            codes.append(_STRUCT_CODES[r.size, r.signed])
-            members.append(k)
-            end = r.address + r.size
-        self.runs.append((start, struct.Struct("<" + "".join(codes)), members))
+        self.runs: list[tuple[int, struct.Struct, int, int]] = []
+        first = 0
+        for k in range(1, len(regs) + 1):
+            if k == len(regs) or regs[k].address != regs[k - 1].address + regs[k - 1].size:
+                codes = "".join(_STRUCT_CODES[r.size, r.signed] for r in regs[first:k])
+                self.runs.append((regs[first].address, struct.Struct("<" + codes), first, k))
+                first = k
 
     def store(self, mem: bytearray, values: Sequence[int]) -> None:
-        clipped = [
-            lo if v < lo else hi if v > hi else v
-            for v, (lo, hi) in zip(values, self.bounds, strict=True)
-        ]
-        for address, st, members in self.runs:
-            st.pack_into(mem, address, *[clipped[k] for k in members])
+        try:
+            for address, st, a, b in self.runs:
+                st.pack_into(mem, address, *values[a:b])
+        except struct.error:  # a value out of its register's range: saturate them all
+            clipped = [
+                lo if v < lo else hi if v > hi else v
+                for v, (lo, hi) in zip(values, self.bounds, strict=True)
+            ]
+            for address, st, a, b in self.runs:
+                st.pack_into(mem, address, *clipped[a:b])
+
+
+#: One-byte unsigned registers the cyclic path reads by direct indexing (checked at start).
+_HOT_BYTES = (
+    "Drive_Mode", "Operating_Mode", "Torque_Enable", "Status_Return_Level",
+    "Hardware_Error_Status", "Firmware_Version",
+)  # fmt: skip
+
+
+class _Config:
+    """What a servo's cyclic work needs of its control table, decoded once per table content.
+
+    Keyed by the bytes below Goal_Position (every EEPROM item and the RAM settings: modes,
+    limits, profiles, torque, watchdog, error status): any write there, by any path, changes
+    the key, so the cache cannot go stale. Goal Position, which the control loop writes every
+    cycle, is read directly.
+    """
+
+    __slots__ = (
+        "key", "direction", "homing", "moving_threshold", "mode", "position_mode",
+        "temperature_limit", "min_voltage", "max_voltage", "hardware_error", "torque_on",
+        "watchdog", "watchdog_period", "level", "fast_capable", "time_based", "on_by_goal",
+        "profile", "min_position", "max_position",
+    )  # fmt: skip
+
+    def __init__(self, servo: EmulatedServo, key: bytes) -> None:
+        get = servo._get
+        self.key = key
+        drive = get("Drive_Mode")
+        self.direction = -1 if drive & DRIVE_REVERSE else 1
+        self.time_based = bool(drive & DRIVE_TIME_BASED_PROFILE)
+        self.on_by_goal = bool(drive & DRIVE_TORQUE_ON_BY_GOAL_UPDATE)
+        self.homing = get("Homing_Offset")
+        self.moving_threshold = get("Moving_Threshold")
+        self.mode = get("Operating_Mode")
+        self.position_mode = self.mode in _POSITION_MODES
+        self.temperature_limit = get("Temperature_Limit")
+        self.min_voltage, self.max_voltage = get("Min_Voltage_Limit"), get("Max_Voltage_Limit")
+        self.hardware_error = get("Hardware_Error_Status")
+        self.torque_on = get("Torque_Enable") == 1
+        self.watchdog = get("Bus_Watchdog")
+        self.watchdog_period = servo._reg("Bus_Watchdog").to_si(self.watchdog)
+        self.level = get("Status_Return_Level")
+        minimum = servo.table.fast_read_min_firmware
+        self.fast_capable = minimum is not None and get("Firmware_Version") >= minimum
+        # The profile of a velocity-based move (a time-based one depends on the distance).
+        self.profile = None if self.time_based else servo._profile(None)
+        self.min_position = get("Min_Position_Limit")
+        self.max_position = get("Max_Position_Limit")
 
 
 class _Refused(Exception):
@@ -256,6 +306,22 @@ class EmulatedServo:
         self._reg_position = table["Present_Position"]
         self._reg_velocity = table["Present_Velocity"]
         self._reg_current = table["Present_Current"]
+        # Addresses of the one-byte registers the cyclic path reads (direct indexing).
+        for name in _HOT_BYTES:
+            reg = table[name]
+            if reg.size != 1 or reg.signed:
+                raise ValueError(f"{table.model}: {name} is not a one-byte unsigned register")
+        self._a_drive = table["Drive_Mode"].address
+        self._a_mode = table["Operating_Mode"].address
+        self._a_torque = table["Torque_Enable"].address
+        self._a_level = table["Status_Return_Level"].address
+        self._a_hw = table["Hardware_Error_Status"].address
+        self._a_firmware = table["Firmware_Version"].address
+        self._a_watchdog = table["Bus_Watchdog"].address
+        self._fast_min_firmware = table.fast_read_min_firmware
+        self._config_end = table["Goal_Position"].address
+        self._goal_address = table["Goal_Position"].address
+        self._cfg: _Config | None = None
         # Present values are refreshed at most this often unless a write changed something:
         # the real servo's own internal loop runs at about 1 kHz.
         self.refresh_interval = 0.0005
@@ -290,6 +356,18 @@ class EmulatedServo:
         """Store a raw value, saturated to the register's range (for values the servo makes)."""
         address, st, lo, hi = self._layout[name]
         st.pack_into(self._mem, address, lo if value < lo else hi if value > hi else value)
+
+    def _config(self) -> _Config:
+        cfg = self._cfg
+        # The key is exactly the bytes below Goal_Position, so startswith compares in place.
+        if cfg is not None and self.fast_paths and self._mem.startswith(cfg.key):
+            return cfg
+        cfg = self._cfg = _Config(self, bytes(self._mem[: self._config_end]))
+        return cfg
+
+    def _goal_raw(self) -> int:
+        value: int = _I32.unpack_from(self._mem, self._goal_address)[0]
+        return value
 
     @property
     def id(self) -> int:
@@ -368,19 +446,19 @@ class EmulatedServo:
             return
         self._refreshed_at = now
         st = self.actuator.state()
-        get = self._get
-        d = -1 if get("Drive_Mode") & DRIVE_REVERSE else 1
+        cfg = self._config()
+        d = cfg.direction
         r_pos = self._reg_position
         actual = round(d * st.position / r_pos.scale) + r_pos.zero + self._turn_offset
-        pos = actual + get("Homing_Offset")
+        pos = actual + cfg.homing
         vel = round(d * st.velocity / self._reg_velocity.scale)
         current = round(d * st.current / self._reg_current.scale)
         temperature = round(st.temperature)
         volts = round(self.input_voltage * 10)
-        moving = abs(vel) > get("Moving_Threshold")
+        moving = abs(vel) > cfg.moving_threshold
         in_position = True
-        if get("Operating_Mode") in _POSITION_MODES:
-            trajectory = get("Goal_Position")
+        if cfg.position_mode:
+            trajectory = self._goal_raw()
             in_position = abs(trajectory - pos) <= _IN_POSITION_PULSES
         else:
             trajectory = pos
@@ -392,11 +470,11 @@ class EmulatedServo:
         )  # fmt: skip
         # Hardware errors that the servo raises by itself.
         bits = 0
-        if temperature > get("Temperature_Limit"):
+        if temperature > cfg.temperature_limit:
             bits |= dx.HardwareError.OVERHEATING
-        if not get("Min_Voltage_Limit") <= volts <= get("Max_Voltage_Limit"):
+        if not cfg.min_voltage <= volts <= cfg.max_voltage:
             bits |= dx.HardwareError.INPUT_VOLTAGE
-        if bits & ~get("Hardware_Error_Status"):
+        if bits & ~cfg.hardware_error:
             self._raise_hardware_error(bits)
 
     def _profile(self, goal_theta: float | None) -> tuple[float, float]:
@@ -418,6 +496,21 @@ class EmulatedServo:
         return v, self._reg("Profile_Acceleration").to_si(pa)
 
     def _command(self) -> ActuatorCommand:
+        cfg = self._config()
+        if cfg.torque_on and not self._halted and cfg.position_mode and cfg.profile is not None:
+            # The cyclic case (a new goal in a position mode): _command_general's last branch.
+            goal = self._goal_raw()
+            if cfg.mode == OperatingMode.POSITION:
+                goal = max(cfg.min_position, min(cfg.max_position, goal))
+            r = self._reg_position
+            theta = cfg.direction * (goal - cfg.homing - self._turn_offset - r.zero) * r.scale
+            vmax, amax = cfg.profile
+            return ActuatorCommand(
+                True, DriveMode.POSITION, position=theta, max_velocity=vmax, max_acceleration=amax
+            )
+        return self._command_general()
+
+    def _command_general(self) -> ActuatorCommand:
         enabled = self._get("Torque_Enable") == 1
         mode = self._get("Operating_Mode")
         if not enabled:
@@ -487,11 +580,10 @@ class EmulatedServo:
             self._check_watchdog()
 
     def _check_watchdog(self) -> None:
-        wd = self._get("Bus_Watchdog")
-        if wd <= 0 or self._get("Torque_Enable") != 1:
-            return
-        period = self._reg("Bus_Watchdog").to_si(wd)
-        if self.clock.now() - self._last_rx > period:
+        cfg = self._config()
+        if cfg.watchdog <= 0 or not cfg.torque_on:
+            return  # disarmed, tripped (-1) or torque off
+        if self.clock.now() - self._last_rx > cfg.watchdog_period:
             self._put("Bus_Watchdog", _WATCHDOG_TRIPPED)
             self._halted = True
             self._hold = self.actuator.state().position
@@ -551,18 +643,17 @@ class EmulatedServo:
         return self._status(error, data) if self._may_reply(inst, level) else b""
 
     def _fast_entry(self, address: int, length: int) -> dx.FastStatusEntry | None:
-        level = self._get("Status_Return_Level")
-        minimum = self.table.fast_read_min_firmware
-        if minimum is None or self._get("Firmware_Version") < minimum:
+        cfg = self._config()
+        if not cfg.fast_capable:
             return None  # firmware without Fast Sync/Bulk Read
-        if not self._may_reply(dx.Instruction.FAST_SYNC_READ, level):
+        if cfg.level < 1:  # Status Return Level 0: ping only
             return None
         error, data = self._read(address, length)
         if error:
             data = bytes(max(0, length))  # a slot has a fixed size; an erroneous one is zeros
-        if self._get("Hardware_Error_Status"):
+        if self._mem[self._a_hw]:  # read after the refresh, which may have raised an error
             error |= dx.ALERT_BIT
-        return dx.FastStatusEntry(self.id, error, data)
+        return dx.FastStatusEntry(self._mem[self._id_address], error, data)
 
     def fast_read_entry(self, address: int, length: int) -> dx.FastStatusEntry | None:
         """This servo's slot of a Fast Sync/Bulk Read reply, or None if it sends nothing.
@@ -574,6 +665,13 @@ class EmulatedServo:
             self._touch()
             entry = self._fast_entry(address, length)
             return None if self.silent else entry
+
+    def sync_write(self, address: int, chunks: Sequence[bytes]) -> None:
+        """This servo's part of a Sync Write (its chunks in the order sent; no reply)."""
+        with self._lock:
+            self._touch()
+            for chunk in chunks:
+                self._write(address, chunk)
 
     # ------------------------------------------------------------------ writes
 
@@ -744,15 +842,21 @@ class EmulatedServo:
         for it. Returns the error number, or None where this case is not plain (torque switched
         on by the goal update) and the general path must decide.
         """
-        get = self._get
-        if get("Bus_Watchdog") == _WATCHDOG_TRIPPED:
+        cfg = self._config()
+        if cfg.watchdog == _WATCHDOG_TRIPPED:
             return int(self.WATCHDOG_GOAL_ERROR)
-        torque_on = get("Torque_Enable") == 1
-        if not torque_on and get("Drive_Mode") & DRIVE_TORQUE_ON_BY_GOAL_UPDATE:
+        if not cfg.torque_on and cfg.on_by_goal:
             return None
         address, st, _, _ = self._layout[reg.name]
         value: int = st.unpack_from(data)[0]
-        if not self._in_range(reg, value, self._mem):
+        if address == self._goal_address:
+            if cfg.mode == OperatingMode.POSITION:
+                in_range = cfg.min_position <= value <= cfg.max_position
+            else:
+                in_range = abs(value) <= _EXTENDED_GOAL_RANGE
+        else:
+            in_range = self._in_range(reg, value, self._mem)
+        if not in_range:
             return int(E.DATA_LIMIT)
         self._mem[address : address + reg.size] = data
         self._refreshed_at = None
@@ -1227,8 +1331,31 @@ class DynamixelBusEmulator:
     def _with_id(self, dxl_id: int) -> list[EmulatedServo]:
         return [s for s in self.servos if s.id == dxl_id]
 
+    def _by_id(self) -> dict[int, list[EmulatedServo]]:
+        by_id: dict[int, list[EmulatedServo]] = {}
+        for s in self.servos:
+            by_id.setdefault(s.id, []).append(s)
+        return by_id
+
+    def _sync_write(self, req: dx.SyncWrite) -> None:
+        """Sync Write, the cyclic goal write: each addressed servo's chunks, in the order sent.
+
+        The same effects as handing the request to every servo (``EmulatedServo.handle``), which
+        scans the whole packet once per servo; here it is read once.
+        """
+        chunks: dict[int, list[bytes]] = {}
+        for dxl_id, chunk in req.data:
+            chunks.setdefault(dxl_id, []).append(chunk)
+        for s in self.servos:
+            mine = chunks.get(s.id)
+            if mine:
+                s.sync_write(req.address, mine)
+
     def _route(self, req: dx.AnyRequest) -> list[tuple[float, bytes]]:
         out: list[tuple[float, bytes]] = []
+        if isinstance(req, dx.SyncWrite) and all(s.fast_paths for s in self.servos):
+            self._sync_write(req)
+            return out
 
         def run(servo: EmulatedServo, request: dx.AnyRequest) -> None:
             out.extend((servo.return_delay, r) for r in servo.handle(request))
@@ -1263,8 +1390,9 @@ class DynamixelBusEmulator:
         entries: list[dx.FastStatusEntry] = []
         missing_at: int | None = None
         delay = 0.0
+        by_id = self._by_id()
         for index, (dxl_id, address, length) in enumerate(slots):
-            servos = self._with_id(dxl_id)
+            servos = by_id.get(dxl_id, [])
             entry = servos[0].fast_read_entry(address, length) if servos else None
             for extra in servos[1:]:
                 extra.fast_read_entry(address, length)  # duplicates hear it too

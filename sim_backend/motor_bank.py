@@ -47,9 +47,10 @@ class MotorBank:
     """``n`` first-order shafts (velocity- and acceleration-limited followers), stepped together.
 
     The state and the commands are per-shaft columns (position, velocity, acceleration,
-    temperature; enabled, mode, goal, profile limits). A shaft at rest on its position goal
-    (torque on, position mode, exactly on the goal, not moving) is not stepped: its position
-    and velocity cannot change, only its temperature, which follows the same Euler steps.
+    temperature; enabled, mode, goal, profile limits). A shaft at rest
+    (exactly on its position goal, or torque off, or a zero velocity goal, and not moving) is
+    not stepped: its position and velocity cannot change, only its temperature, which follows
+    the same Euler steps.
     """
 
     #: Integration sub-step bound, as FirstOrderActuator's (keeps the model stable).
@@ -167,14 +168,26 @@ class MotorBank:
         enabled = self._commands[i].enabled
         idle, cpa, heating = p.idle_current, p.current_per_acceleration, p.heating
         ambient, cooling, gain = p.ambient_temperature, p.cooling_time, p.position_gain
-        if kind == _POSITION and pos == goal and vel == 0.0 and acc == 0.0 and not stalled:
-            # At rest on the goal: the step leaves position, velocity and acceleration as they
-            # are (error 0 -> demand 0 -> no change); only the temperature moves.
-            heat = heating * idle * idle + extra
+        if (
+            vel == 0.0
+            and acc == 0.0
+            and (
+                (kind == _POSITION and pos == goal)
+                or (kind == _OFF)
+                or (kind == _VELOCITY and goal == 0.0)
+                or (stalled and kind != _POSITION)
+            )
+        ):
+            # At rest: the step leaves position, velocity and acceleration as they are (no
+            # demand, or none it can follow -> dv = 0); only the temperature moves.
+            current = (_STALL_CURRENT if stalled else idle) if enabled else 0.0
+            heat = heating * current * current + extra
             for dt in steps:
                 temp += (heat - (temp - ambient) / cooling) * dt
             self.temp[i] = temp
             return
+        sqrt, copysign = math.sqrt, math.copysign
+        # min()/max() written out as comparisons (the same value, ties included; cheaper).
         for dt in steps:
             if stalled:
                 target = 0.0
@@ -182,14 +195,24 @@ class MotorBank:
             elif kind == _POSITION:
                 error = goal - pos
                 magnitude = abs(error)
-                stop_speed = math.sqrt(2.0 * amax * magnitude)
-                target = math.copysign(min(vmax, gain * magnitude, stop_speed), error)
+                stop_speed = sqrt(2.0 * amax * magnitude)
+                speed = vmax
+                toward = gain * magnitude
+                if toward < speed:
+                    speed = toward
+                if stop_speed < speed:
+                    speed = stop_speed
+                target = copysign(speed, error)
             elif kind == _VELOCITY:
                 target = goal
             else:
                 target = 0.0
             limit = amax * dt
-            dv = max(-limit, min(limit, target - vel))
+            dv = target - vel
+            if dv > limit:
+                dv = limit
+            elif dv < -limit:
+                dv = -limit
             acc = dv / dt
             vel += dv
             pos += vel * dt

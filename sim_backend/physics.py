@@ -45,8 +45,9 @@ class ManualClock:
         self._lock = threading.Lock()
 
     def now(self) -> float:
-        with self._lock:
-            return self._t
+        # Reading one float attribute is atomic in CPython; only advance() needs the lock (read
+        # many times a cycle by every emulated motor, the lock cost more than the rest of now()).
+        return self._t
 
     def advance(self, dt: float) -> float:
         if dt < 0 or not math.isfinite(dt):
@@ -62,7 +63,10 @@ class DriveMode(Enum):
     CURRENT = "current"  # torque control; the simple model treats it as "no position control"
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: these are made several times per control cycle for every emulated motor, and a
+# frozen dataclass takes 4-8 times longer to build (0.7-1.4 µs against 0.18 µs). Treat them as
+# values all the same: nobody changes one after making it.
+@dataclass(slots=True)
 class ActuatorCommand:
     """What the controller asks the shaft to do (SI, motor side)."""
 
@@ -74,7 +78,7 @@ class ActuatorCommand:
     max_acceleration: float = 0.0  # rad/s², 0 = the actuator's own maximum
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ActuatorState:
     position: float  # rad
     velocity: float  # rad/s
