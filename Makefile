@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/protocol.py
 	$(BIN)/python benchmarks/bus_cycle.py
 	$(BIN)/python benchmarks/twin.py
+	$(BIN)/python benchmarks/experiment.py
 	$(BIN)/python benchmarks/control_loop.py
 	$(BIN)/python benchmarks/zenoh_state.py
 	$(BIN)/python benchmarks/planning.py

@@ -151,11 +151,12 @@ def main() -> None:
         "camera_fps_320x240": round(camera_fps(320, 240, args.frames), 1),
         "pybullet_api_version": p.getAPIVersion(),
     }
-    goal = f"(goal >= {GOAL_LOCKSTEP_SPEED:g})"
+    speed = "sim s / wall s"
+    goal = f"{speed} (goal >= {GOAL_LOCKSTEP_SPEED:g})"
     rows = (
-        ("lockstep, physics none:", out["lockstep_speed"], f"sim s / wall s {goal}"),
-        ("lockstep, physics pybullet:", out["lockstep_speed_pybullet"], "sim s / wall s"),
-        ("baseline, pybullet only:", out["baseline_physics_only_sim_s_per_wall_s"], "sim s / wall s"),
+        ("lockstep, physics none:", out["lockstep_speed"], goal),
+        ("lockstep, physics pybullet:", out["lockstep_speed_pybullet"], speed),
+        ("baseline, pybullet only:", out["baseline_physics_only_sim_s_per_wall_s"], speed),
         ("camera 160×120:", out["camera_fps_160x120"], "fps"),
         ("camera 320×240:", out["camera_fps_320x240"], "fps"),
     )
