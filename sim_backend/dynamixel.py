@@ -27,6 +27,7 @@ passes. Only the return delay is real time: it is bus timing, not physics.
 
 from __future__ import annotations
 
+import itertools
 import random
 import struct
 import threading
@@ -155,7 +156,7 @@ class _PresentLayout:
 
     def __init__(self, table: ControlTable) -> None:
         regs = [table[n] for n in _PRESENT_NAMES]
-        if any(b.address < a.address for a, b in zip(regs, regs[1:], strict=False)):
+        if any(b.address < a.address for a, b in itertools.pairwise(regs)):
             raise ValueError(f"{table.model}: the present registers are not in address order")
         self.bounds = [(r.raw_min, r.raw_max) for r in regs]
         self.runs: list[tuple[int, struct.Struct, int, int]] = []
@@ -165,6 +166,13 @@ class _PresentLayout:
                 codes = "".join(_STRUCT_CODES[r.size, r.signed] for r in regs[first:k])
                 self.runs.append((regs[first].address, struct.Struct("<" + codes), first, k))
                 first = k
+
+    def store_head(self, mem: bytearray, tick: int, head: tuple[int, int]) -> None:
+        """Store Realtime_Tick and the two values after it (Moving, Moving_Status)."""
+        address, st, a, b = self.runs[0]
+        if (a, b) != (0, 3):  # pragma: no cover - the X series layout is checked at start
+            raise RuntimeError("the present registers' first run is not tick, moving, status")
+        st.pack_into(mem, address, tick, *head)
 
     def store(self, mem: bytearray, values: Sequence[int]) -> None:
         try:
@@ -196,10 +204,10 @@ class _Config:
     """
 
     __slots__ = (
-        "key", "direction", "homing", "moving_threshold", "mode", "position_mode",
-        "temperature_limit", "min_voltage", "max_voltage", "hardware_error", "torque_on",
-        "watchdog", "watchdog_period", "level", "fast_capable", "time_based", "on_by_goal",
-        "profile", "min_position", "max_position",
+        "direction", "fast_capable", "hardware_error", "homing", "key", "level", "max_position",
+        "max_voltage", "min_position", "min_voltage", "mode", "moving_threshold", "on_by_goal",
+        "position_mode", "profile", "temperature_limit", "time_based", "torque_on", "watchdog",
+        "watchdog_period",
     )  # fmt: skip
 
     def __init__(self, servo: EmulatedServo, key: bytes) -> None:
@@ -322,6 +330,10 @@ class EmulatedServo:
         self._config_end = table["Goal_Position"].address
         self._goal_address = table["Goal_Position"].address
         self._cfg: _Config | None = None
+        self._pushed_for: tuple[_Config, int, int] | None = None  # see _cyclic_key
+        # What the last refresh computed its present values from, and its Moving/Moving_Status.
+        self._present_key: tuple[object, ...] | None = None
+        self._present_head = (0, 0)
         # Present values are refreshed at most this often unless a write changed something:
         # the real servo's own internal loop runs at about 1 kHz.
         self.refresh_interval = 0.0005
@@ -413,6 +425,7 @@ class EmulatedServo:
             r = self.table[name]
             self._mem[r.address : r.address + r.size] = r.encode(value)
             self._refreshed_at = None
+            self._present_key = None  # a present register may have been poked
             if name in _COMMAND_REGISTERS:
                 self._push_command()
 
@@ -447,6 +460,15 @@ class EmulatedServo:
         self._refreshed_at = now
         st = self.actuator.state()
         cfg = self._config()
+        tick = int((now - self._t0) * 1000.0) % 32768
+        goal = self._goal_raw() if cfg.position_mode else None
+        key = (st.position, st.velocity, st.current, round(st.temperature), self.input_voltage,
+               cfg, goal, self._turn_offset)  # fmt: skip
+        if key == self._present_key:
+            # A shaft at rest on an unchanged table: every present value but the tick is what
+            # the last refresh stored (and raised no new error then): store the tick alone.
+            self._present.store_head(self._mem, tick, self._present_head)
+            return
         d = cfg.direction
         r_pos = self._reg_position
         actual = round(d * st.position / r_pos.scale) + r_pos.zero + self._turn_offset
@@ -457,17 +479,16 @@ class EmulatedServo:
         volts = round(self.input_voltage * 10)
         moving = abs(vel) > cfg.moving_threshold
         in_position = True
-        if cfg.position_mode:
-            trajectory = self._goal_raw()
+        if goal is not None:
+            trajectory = goal
             in_position = abs(trajectory - pos) <= _IN_POSITION_PULSES
         else:
             trajectory = pos
-        tick = int((now - self._t0) * 1000.0) % 32768
+        head = (int(moving), int(in_position) | (0x02 if moving else 0))
         self._present.store(
-            self._mem,
-            (tick, int(moving), int(in_position) | (0x02 if moving else 0), current, vel, pos,
-             vel, trajectory, volts, temperature),
-        )  # fmt: skip
+            self._mem, (tick, *head, current, vel, pos, vel, trajectory, volts, temperature)
+        )
+        self._present_key, self._present_head = key, head
         # Hardware errors that the servo raises by itself.
         bits = 0
         if temperature > cfg.temperature_limit:
@@ -545,7 +566,19 @@ class EmulatedServo:
         return ActuatorCommand(True, DriveMode.CURRENT)
 
     def _push_command(self) -> None:
+        self._pushed_for = self._cyclic_key()
         self.actuator.command(self._command())
+
+    def _cyclic_key(self) -> tuple[_Config, int, int] | None:
+        """What the command of _command's cyclic branch is made of, or None off that branch.
+
+        Equal keys give equal commands: a goal write that changes none of it (a joint held
+        where it is, cycle after cycle) need not command the shaft again.
+        """
+        cfg = self._config()
+        if cfg.torque_on and not self._halted and cfg.position_mode and cfg.profile is not None:
+            return cfg, self._goal_raw(), self._turn_offset
+        return None
 
     # ------------------------------------------------------------------ faults and watchdog
 
@@ -858,10 +891,12 @@ class EmulatedServo:
             in_range = self._in_range(reg, value, self._mem)
         if not in_range:
             return int(E.DATA_LIMIT)
-        self._mem[address : address + reg.size] = data
-        self._refreshed_at = None
+        if self._mem[address : address + reg.size] != data:
+            self._mem[address : address + reg.size] = data
+            self._refreshed_at = None
         self._halted = False
-        self._push_command()
+        if self._pushed_for is None or self._pushed_for != self._cyclic_key():
+            self._push_command()
         return int(E.NONE)
 
     # ------------------------------------------------------------------ resets
@@ -869,6 +904,7 @@ class EmulatedServo:
     def _reboot(self) -> None:
         """RAM back to its initial values (torque off, errors cleared); EEPROM kept."""
         self._refreshed_at = None
+        self._present_key = None  # the present registers are back to their initial values
         for r in self.table.registers:
             if r.area is Area.RAM:
                 self._mem[r.address : r.address + r.size] = self._factory[

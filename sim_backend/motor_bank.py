@@ -227,7 +227,7 @@ class MotorBank:
 
 
 class BankJoint:
-    """One shaft of a :class:`MotorBank`, seen as an :class:`~hubotd.sim_backend.physics.Actuator`."""
+    """One shaft of a :class:`MotorBank`, as an :class:`~hubotd.sim_backend.physics.Actuator`."""
 
     def __init__(self, bank: MotorBank, index: int) -> None:
         self.bank = bank
