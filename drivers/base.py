@@ -131,7 +131,9 @@ class JointConfig:
         return self.direction * joint_velocity
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: a driver makes one per motor per cycle and hands it straight to the base class
+# (a frozen dataclass takes several times longer to build). Nobody changes one after that.
+@dataclass(slots=True)
 class MotorReading:
     """What a bus driver read from one motor, in motor-side SI units."""
 

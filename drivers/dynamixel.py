@@ -55,6 +55,9 @@ log = logging.getLogger(__name__)
 
 #: Present_Current (2, signed) + Present_Velocity (4, signed) + Present_Position (4, signed).
 _CYCLIC_BLOCK = struct.Struct("<hii")
+#: struct formats of the register sizes (bytes, signed).
+_INT_FORMATS = {(1, False): "<B", (1, True): "<b", (2, False): "<H", (2, True): "<h",
+                (4, False): "<I", (4, True): "<i"}  # fmt: skip
 
 #: Operating Mode (11) values used by hubotd.
 OPERATING_MODE = {ControlMode.POSITION: 3, ControlMode.VELOCITY: 1}
@@ -169,6 +172,18 @@ class DynamixelBus(MotorBus):
         self._opened = False  # the port has opened at least once (torque-off has a bus to try)
         self._parser = dx.PacketParser()
         self._fast_requests: dict[tuple[tuple[int, ...], int, int], bytes] = {}
+        self._goal_codecs = {
+            name: (
+                r.scale,
+                r.zero,
+                r.raw_min,
+                r.raw_max,
+                struct.Struct(_INT_FORMATS[r.size, r.signed]),
+                r,
+            )
+            for name in ("Goal_Position", "Goal_Velocity")
+            for r in (self.table[name],)
+        }
         self._cfg = self.joints  # name -> JointConfig, fixed for the bus's life
         self._by_id = {j.device_id: j.name for j in self._cfg.values()}
         self._ids = tuple(sorted(self._by_id))
@@ -732,13 +747,24 @@ class DynamixelBus(MotorBus):
             self._arm_watchdog(self._ids)
 
     def _write_goals(self, goals: Mapping[str, float]) -> None:
-        by_reg: dict[str, dict[int, int]] = {}
+        # The cycle's Sync Write, packed directly: the goal registers' scale, range and struct
+        # looked up once (Register.from_si and SyncWrite.to_packet did it per value, per cycle).
+        by_reg: dict[str, list[bytes]] = {}
+        codecs = self._goal_codecs
         for name, motor_value in goals.items():
             j = self._cfg[name]
-            reg_name = self._goal_register(j)
-            by_reg.setdefault(reg_name, {})[j.device_id] = self.table[reg_name].from_si(motor_value)
-        for reg_name, raw in by_reg.items():
-            self._sync_write(reg_name, raw)
+            reg_name = "Goal_Position" if j.mode is ControlMode.POSITION else "Goal_Velocity"
+            scale, zero, lo, hi, st, reg = codecs[reg_name]
+            raw = round(motor_value / scale) + zero if math.isfinite(motor_value) else None
+            if raw is None or not lo <= raw <= hi:
+                reg.from_si(motor_value)  # raises ParameterError, naming the value and range
+            by_reg.setdefault(reg_name, []).append(bytes((j.device_id,)) + st.pack(raw))
+        for reg_name, chunks in by_reg.items():
+            reg = codecs[reg_name][5]
+            params = struct.pack("<HH", reg.address, reg.size) + b"".join(chunks)
+            packet = dx.InstructionPacket(dx.BROADCAST_ID, dx.Instruction.SYNC_WRITE, params)
+            self._counters["transactions"] += 1
+            self._send_bytes(packet.encode())
 
     # ------------------------------------------------------------------ safety and recovery
 

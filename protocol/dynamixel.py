@@ -288,13 +288,14 @@ def encode_fast_status(entries: Sequence[FastStatusEntry]) -> bytes:
     crc = 0
     done = 0
     for entry in entries:
-        _check_id(entry.id, allow_broadcast=False)
+        if not 0 <= entry.id <= MAX_ID:
+            _check_id(entry.id, allow_broadcast=False)  # raises, with the reason
         out.append(entry.error & 0xFF)
         out.append(entry.id)
         out += entry.data
-        crc = crc16(memoryview(out)[done:], crc)
+        crc = crc16(out[done:], crc)
         done = len(out)  # the next slot's running CRC also covers this slot's CRC bytes
-        out += struct.pack("<H", crc)
+        out += crc.to_bytes(2, "little")
     return bytes(out)
 
 
