@@ -209,7 +209,7 @@ class HandoverLoop:
         self.waiter: Waiter = waiter or WallClockWaiter(self._stop)
         # The paper's comparison (§3, Figs 14-15): one FSVF (unit 0) for every target, no SOM.
         self.single_fsvf = single_fsvf
-        self._displayed: list[np.ndarray] = []
+        self._displayed: list[list[float]] = []
 
     # ------------------------------------------------------------------ any thread
 
@@ -451,15 +451,18 @@ class HandoverLoop:
         self._wait_arrival(q)
 
     def _wait_arrival(
-        self, q: np.ndarray, tolerance: float = 0.03, record: list[np.ndarray] | None = None
+        self, q: np.ndarray, tolerance: float = 0.03, record: list[list[float]] | None = None
     ) -> None:
-        def arrived() -> bool:
+        goal = [float(v) for v in q]
+        positions = self.daemon.positions
+
+        def arrived() -> bool:  # once per cycle in lockstep: plain floats, not numpy
             if self.daemon.state is not DaemonState.RUNNING:
                 return True  # nothing more will move: the caller looks at the state
-            now = self._arm_now()
+            now = [positions.get(n, 0.0) for n in ARM_JOINTS]
             if record is not None:
                 record.append(now)
-            return bool(np.all(np.abs(now - q) < tolerance))
+            return all(abs(v - g) < tolerance for v, g in zip(now, goal, strict=True))
 
         if not self.waiter.wait_until(arrived, self.display_timeout):
             log.warning("the arm did not reach %s within %.1f s", np.round(q, 3).tolist(),
