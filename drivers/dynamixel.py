@@ -591,11 +591,18 @@ class DynamixelBus(MotorBus):
                 self._fast_requests.clear()
             request = dx.SyncRead(address, length, key[0], fast=True).encode()
             self._fast_requests[key] = request
+        # One deadline for the whole exchange, as _receive keeps: the lean read's wait counts.
+        wait = self.config.timeout + size * self._byte_time
+        deadline = time.monotonic() + wait
         lean, early, missing = self._lean_fast_reply(request, size, len(ids), length)
         if lean is not None:
             entries = lean
+        elif not early and missing == size:  # nothing at all within the port's timeout
+            self._counters["timeouts"] += 1
+            return None
         else:
-            replies = early or self._receive(1, missing)
+            left = max(0.0, deadline - time.monotonic())
+            replies = early or self._receive(1, missing, timeout=left)
             if not replies or not replies[0].is_fast_reply:
                 return None
             try:
@@ -657,7 +664,7 @@ class DynamixelBus(MotorBus):
                 return entries, [], 0
         # Not the plain case: the parser decides, and counts what was wrong.
         found = [p for p in self._parser.feed(raw) if isinstance(p, dx.StatusPacket)]
-        return None, found, max(1, size - len(raw))
+        return None, found, size - len(raw) if len(raw) < size else 1
 
     def _sync_read(self, ids: Sequence[int], address: int, length: int) -> dict[int, bytes]:
         size = len(ids) * (11 + length)

@@ -187,13 +187,6 @@ class _PresentLayout:
                 st.pack_into(mem, address, *clipped[a:b])
 
 
-#: One-byte unsigned registers the cyclic path reads by direct indexing (checked at start).
-_HOT_BYTES = (
-    "Drive_Mode", "Operating_Mode", "Torque_Enable", "Status_Return_Level",
-    "Hardware_Error_Status", "Firmware_Version",
-)  # fmt: skip
-
-
 class _Config:
     """What a servo's cyclic work needs of its control table, decoded once per table content.
 
@@ -314,19 +307,10 @@ class EmulatedServo:
         self._reg_position = table["Present_Position"]
         self._reg_velocity = table["Present_Velocity"]
         self._reg_current = table["Present_Current"]
-        # Addresses of the one-byte registers the cyclic path reads (direct indexing).
-        for name in _HOT_BYTES:
-            reg = table[name]
-            if reg.size != 1 or reg.signed:
-                raise ValueError(f"{table.model}: {name} is not a one-byte unsigned register")
-        self._a_drive = table["Drive_Mode"].address
-        self._a_mode = table["Operating_Mode"].address
-        self._a_torque = table["Torque_Enable"].address
-        self._a_level = table["Status_Return_Level"].address
-        self._a_hw = table["Hardware_Error_Status"].address
-        self._a_firmware = table["Firmware_Version"].address
-        self._a_watchdog = table["Bus_Watchdog"].address
-        self._fast_min_firmware = table.fast_read_min_firmware
+        hw, goal = table["Hardware_Error_Status"], table["Goal_Position"]
+        if (hw.size, hw.signed, goal.size, goal.signed) != (1, False, 4, True):
+            raise ValueError(f"{table.model}: the cyclic path expects the X series' layout")
+        self._a_hw = hw.address  # read by direct indexing
         self._config_end = table["Goal_Position"].address
         self._goal_address = table["Goal_Position"].address
         self._cfg: _Config | None = None
