@@ -11,13 +11,13 @@ Outputs in ``--out DIR``:
 
 - ``trials.csv``: one row per human evaluation (trial, h, unit, posture, target, score, the
   trial's best so far, and how far the twin's hand ended from the planned one);
+- ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
+  the paper's Figs 14-15 quantities (``blocks``);
+- PNGs of the paper's figures (see :mod:`hubotd.experiments.handover_plots`).
 
 The person scores the hand path the twin displayed, as the encoders measured it once per
 control cycle (``HandoverLoop.last_display``), never the planned one: a candidate the arm cannot
 follow is judged by what it did.
-- ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
-  the paper's Figs 14-15 quantities (``blocks``);
-- PNGs of the paper's figures (see :mod:`hubotd.experiments.handover_plots`).
 
 ``--db`` names the knowledge database (default ``DIR/knowledge.db``); an existing one is
 continued, so a run of 300 trials after one of 300 is the life-time learning's trials 301-600.
