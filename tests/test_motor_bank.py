@@ -6,11 +6,14 @@
   (``fast_paths = False``), on the same random request stream of cyclic reads and writes mixed
   with the state changes that decide them (torque, modes, limits, watchdog, hardware errors,
   reboots): the same reply bytes and the same control-table memory after every packet.
+- The lockstep link: a bus served inline has answered before the master's write returns, runs
+  no thread, and answers nothing once stopped.
 """
 
 from __future__ import annotations
 
 import random
+import threading
 
 import pytest
 
@@ -158,3 +161,31 @@ def test_servo_fast_paths_send_the_same_bytes_as_the_general_firmware_logic(seed
     assert answered > 500
     # Goals were taken and refused (limits, a tripped watchdog): both outcomes were compared.
     assert goal_writes["taken"] > 100 and goal_writes["refused"] > 20, goal_writes
+
+
+# --------------------------------------------------------------------------- inline serving
+
+
+def test_an_inline_bus_has_answered_before_the_write_returns_and_has_no_thread() -> None:
+    clock = ManualClock()
+    servos = [EmulatedServo(i, T, FirstOrderActuator(clock), clock) for i in IDS]
+    master, device = memory_serial_pair()
+    master.timeout = 0  # a read never waits: what is there is all there is
+    bus = DynamixelBusEmulator(device, servos).start_inline()
+    threads = {t.name for t in threading.enumerate()}
+    assert bus.name not in threads and bus.running
+    try:
+        master.write(dx.SyncRead(126, 10, IDS, fast=True).encode())
+        reply = dx.decode(master.read(8 + len(IDS) * 14))  # already there
+        assert isinstance(reply, dx.StatusPacket)
+        entries = dx.decode_fast_status(reply, [10] * len(IDS))
+        assert [e.id for e in entries] == list(IDS)
+        master.write(dx.Write(2, GOAL.address, _u32(3000)).encode())
+        status = dx.decode(master.read(11))
+        assert isinstance(status, dx.StatusPacket) and status.id == 2 and status.error == 0
+        assert bus.servo(2).peek("Goal_Position") == 3000
+    finally:
+        assert bus.stop()
+    assert not bus.running
+    master.write(dx.Ping(1).encode())  # stopped: nobody answers any more
+    assert master.read(14) == b""
