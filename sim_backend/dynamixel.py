@@ -166,12 +166,12 @@ class _PresentLayout:
                 codes = "".join(_STRUCT_CODES[r.size, r.signed] for r in regs[first:k])
                 self.runs.append((regs[first].address, struct.Struct("<" + codes), first, k))
                 first = k
+        if self.runs[0][2:] != (0, 3):  # store_head writes tick, Moving, Moving_Status as one
+            raise ValueError(f"{table.model}: Realtime_Tick, Moving, Moving_Status not adjacent")
 
     def store_head(self, mem: bytearray, tick: int, head: tuple[int, int]) -> None:
         """Store Realtime_Tick and the two values after it (Moving, Moving_Status)."""
-        address, st, a, b = self.runs[0]
-        if (a, b) != (0, 3):  # pragma: no cover - the X series layout is checked at start
-            raise RuntimeError("the present registers' first run is not tick, moving, status")
+        address, st, _, _ = self.runs[0]
         st.pack_into(mem, address, tick, *head)
 
     def store(self, mem: bytearray, values: Sequence[int]) -> None:
@@ -1155,6 +1155,7 @@ class DynamixelBusEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._inline = False
+        self._yielded = 0.0  # wall time of the last inline yield
         #: The exception that ended the thread (the port closed under it), if any.
         self.error: BaseException | None = None
         #: Called with every valid request before the servos handle it (e.g. to advance a
@@ -1201,6 +1202,15 @@ class DynamixelBusEmulator:
         self._thread.start()
         return self
 
+    #: Served inline, the bus sleeps ``INLINE_YIELD_S`` every ``INLINE_YIELD_EVERY_S`` of wall
+    #: time. The master's thread then never blocks on the bus, so the twin's other threads (the
+    #: emulated ODrives, the CAN driver's reader) got the GIL only when Python forced a switch,
+    #: and on a busy machine the wheel estimates went stale past the ODrive driver's 50 ms
+    #: (measured: 1-2 "no response" faults per 10 handover trials; none since). A real bus
+    #: blocks its master for longer than this: 0.5 ms in 10 ms is at most 5 % of a run.
+    INLINE_YIELD_EVERY_S = 0.01
+    INLINE_YIELD_S = 0.0005
+
     def start_inline(self) -> DynamixelBusEmulator:
         """Serve the port without a thread (see the class docstring); ``stop()`` ends it."""
         if self.running:
@@ -1212,6 +1222,7 @@ class DynamixelBusEmulator:
         self.port.timeout = 0  # read what is there: the whole packet is, when the hook runs
         serve(self._serve_pending)
         self._inline = True
+        self._yielded = time.monotonic()
         return self
 
     def _serve_pending(self) -> None:
@@ -1227,6 +1238,10 @@ class DynamixelBusEmulator:
         for _delay, chunk in self._process(data):
             if not self._send(chunk):
                 return
+        now = time.monotonic()
+        if now - self._yielded >= self.INLINE_YIELD_EVERY_S:
+            self._sleep(self.INLINE_YIELD_S)  # the twin's other threads run (see above)
+            self._yielded = time.monotonic()
 
     def stop(self, timeout: float = 1.0) -> bool:
         """Stop the thread; True once it has ended. Idempotent; bounded by ``timeout``."""

@@ -84,18 +84,8 @@ class LockstepWaiter:
     experiments' runs are reproducible and never wait on the wall clock.
     """
 
-    #: Every ``YIELD_EVERY_S`` of wall time the waiter sleeps ``YIELD_S``. In lockstep the
-    #: cycling thread never blocks (the emulated Dynamixel bus answers inline), so the twin's
-    #: other threads (the emulated ODrives, the CAN driver's reader) got the GIL only when Python
-    #: forced a switch, and on a busy machine their wheel estimates went stale past the driver's
-    #: 50 ms (measured: 1-2 "no response" faults per 10 trials). 0.5 ms in 10 ms is at most 5 %
-    #: of a run.
-    YIELD_EVERY_S = 0.01
-    YIELD_S = 0.0005
-
     def __init__(self, daemon: Daemon) -> None:
         self.daemon = daemon
-        self._yielded = time.monotonic()
 
     def wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         cycles = max(1, math.ceil(timeout_s / self.daemon.period))
@@ -103,10 +93,6 @@ class LockstepWaiter:
             if done():
                 return True
             self.daemon.cycle()
-            now = time.monotonic()
-            if now - self._yielded >= self.YIELD_EVERY_S:
-                time.sleep(self.YIELD_S)  # let the twin's threads run (see YIELD_EVERY_S)
-                self._yielded = time.monotonic()
         return done()
 
 
