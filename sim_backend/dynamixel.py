@@ -1210,6 +1210,9 @@ class DynamixelBusEmulator:
     #: blocks its master for longer than this: 0.5 ms in 10 ms is at most 5 % of a run.
     INLINE_YIELD_EVERY_S = 0.01
     INLINE_YIELD_S = 0.0005
+    #: Whether the inline bus yields at all: its owner turns it off when no other thread of the
+    #: twin needs the GIL (``EmulatedRobot`` without wheels).
+    inline_yield = True
 
     def start_inline(self) -> DynamixelBusEmulator:
         """Serve the port without a thread (see the class docstring); ``stop()`` ends it."""
@@ -1238,6 +1241,8 @@ class DynamixelBusEmulator:
         for _delay, chunk in self._process(data):
             if not self._send(chunk):
                 return
+        if not self.inline_yield:
+            return
         now = time.monotonic()
         if now - self._yielded >= self.INLINE_YIELD_EVERY_S:
             self._sleep(self.INLINE_YIELD_S)  # the twin's other threads run (see above)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -95,8 +95,14 @@ def build_robot(
     period: float = 0.01,
     gui: bool = False,
     fault_seed: int = 0,
+    servos: Collection[str] | None = None,
+    wheels: bool = True,
 ) -> EmulatedRobot:
     """The emulated Hubot with the chosen physics and clock (not started).
+
+    ``servos`` (names of :data:`HUBOT_SERVOS`) and ``wheels`` build part of the robot: only
+    those servos on the Dynamixel bus, with or without the two ODrives (see
+    :class:`EmulatedRobot`).
 
     ``physics='pybullet'``: the joints are simulated in a :class:`HubotWorld`; ``'none'``: the
     simple motor model. ``clock='lockstep'``: simulated time advances ``period`` seconds per
@@ -128,6 +134,8 @@ def build_robot(
         fault_seed=fault_seed,
         lockstep_period=period if clock == "lockstep" else None,
         world=world,
+        servos=servos,
+        wheels=wheels,
     )
 
 
@@ -254,7 +262,14 @@ def _axis_error(text: str) -> AxisError:
 
 
 class EmulatedRobot:
-    """Every emulated motor controller of Hubot, on the chosen link. ``start()`` / ``stop()``."""
+    """Every emulated motor controller of Hubot, on the chosen link. ``start()`` / ``stop()``.
+
+    ``servos`` names the servos to emulate (default: all of :data:`HUBOT_SERVOS`, with their
+    ids); the others are absent from the bus, as if unplugged. ``wheels=False`` leaves the two
+    ODrives out. A part of the robot answers exactly as the same part of the whole robot does
+    (the shafts are independent), at less cost per cycle: the handover experiment displays on
+    the right arm alone (docs/twin.md, "Speed (lockstep)").
+    """
 
     def __init__(
         self,
@@ -266,9 +281,20 @@ class EmulatedRobot:
         can_bitrate: int = 1_000_000,
         lockstep_period: float | None = None,
         world: HubotWorld | None = None,
+        servos: Collection[str] | None = None,
+        wheels: bool = True,
     ) -> None:
         if link not in LINKS:
             raise ValueError(f"link {link!r}: expected one of {', '.join(LINKS)}")
+        if servos is None:
+            chosen = dict(HUBOT_SERVOS)
+        else:
+            unknown = sorted(set(servos) - set(HUBOT_SERVOS))
+            if unknown:
+                raise ValueError(
+                    f"servos {', '.join(unknown)}: Hubot's servos are {', '.join(HUBOT_SERVOS)}"
+                )
+            chosen = {name: i for name, i in HUBOT_SERVOS.items() if name in servos}
         if link == "vcan" and not vcan_available():
             raise RuntimeError("link 'vcan' needs a SocketCAN vcan0 interface, which is absent")
         self.link = link
@@ -277,16 +303,15 @@ class EmulatedRobot:
         self.motor_bank: MotorBank | None = None
         servo_actuators: dict[str, Actuator]
         if actuator_factory is simple_actuators:
-            self.motor_bank = MotorBank(self.clock, n=len(HUBOT_SERVOS))
-            servo_actuators = {
-                name: self.motor_bank.joint(k) for k, name in enumerate(HUBOT_SERVOS)
-            }
+            self.motor_bank = MotorBank(self.clock, n=max(1, len(chosen)))
+            servo_actuators = {name: self.motor_bank.joint(k) for k, name in enumerate(chosen)}
         else:
-            servo_actuators = {name: actuator_factory(name, self.clock) for name in HUBOT_SERVOS}
+            servo_actuators = {name: actuator_factory(name, self.clock) for name in chosen}
         self.servos: dict[str, EmulatedServo] = {
             name: EmulatedServo(i, XM430_W350, servo_actuators[name], self.clock)
-            for name, i in HUBOT_SERVOS.items()
+            for name, i in chosen.items()
         }
+        self.wheels = wheels
         self._fault_seed = fault_seed
         self._can_bitrate = can_bitrate
         self._pty: PtyLink | None = None
@@ -296,7 +321,9 @@ class EmulatedRobot:
         self._emulator_can: can.BusABC | None = None
         self.dxl_bus: DynamixelBusEmulator | None = None
         self.axes: dict[str, EmulatedODriveAxis] = {}
-        self._wheel_actuators = {n: actuator_factory(n, self.clock) for n in HUBOT_WHEELS}
+        self._wheel_actuators = (
+            {n: actuator_factory(n, self.clock) for n in HUBOT_WHEELS} if wheels else {}
+        )
         self._timers: list[threading.Timer] = []
         self._started = False
         if lockstep_period is not None and not hasattr(self.clock, "advance"):
@@ -333,11 +360,13 @@ class EmulatedRobot:
             # Lockstep: every cyclic read of the daemon is one control period of sim time.
             self.dxl_bus.on_request = lockstep_hook(self.clock, self.lockstep_period)
         if self.link == "memory" and self.lockstep_period is not None:
-            # Lockstep in one process: the bus answers in the daemon's thread, at once.
+            # Lockstep in one process: the bus answers in the daemon's thread, at once. Its
+            # yield is for the emulated ODrives' threads: without wheels there are none.
+            self.dxl_bus.inline_yield = self.wheels
             self.dxl_bus.start_inline()
         else:
             self.dxl_bus.start()
-        for name, node in HUBOT_WHEELS.items():
+        for name, node in HUBOT_WHEELS.items() if self.wheels else ():
             axis = EmulatedODriveAxis(
                 node, self._emulator_can, self._wheel_actuators[name], self.clock
             )
@@ -432,6 +461,14 @@ class EmulatedRobot:
         axis_by_node = {a.node_id: a for a in self.axes.values()}
         kind, args = fault.kind, fault.args
         bus = self.dxl_bus
+        # A part of the robot (servos=, wheels=False) has no such motor to fault.
+        if kind in ("silent", "hw-error") and int(args[0]) not in servo_by_id:
+            raise ValueError(
+                f"fault {kind}:{args[0]}: servo {args[0]} is not in this twin (its servos: "
+                f"{', '.join(str(i) for i in sorted(servo_by_id)) or 'none'})"
+            )
+        if kind in ("heartbeat-stop", "axis-error") and int(args[0]) not in axis_by_node:
+            raise ValueError(f"fault {kind}:{args[0]}: this twin has no ODrive node {args[0]}")
         if kind == "silent":
             servo_by_id[int(args[0])].silent = True
         elif kind == "hw-error":

@@ -119,13 +119,17 @@ def test_a_short_experiment_writes_every_output_and_a_rerun_continues(tmp_path: 
 
 def test_lockstep_runs_are_reproducible_and_single_fsvf_uses_one_unit(tmp_path: Path) -> None:
     runs = []
-    for name in ("a", "b"):
+    for name, twin in (("a", "arm"), ("b", "arm"), ("whole", "robot")):
         out = tmp_path / name
         done = hubotd("experiment", "handover", "--trials", "2", "--seed", "5", "--single-fsvf",
-                      "--out", str(out), "--no-plots", *FAST)  # fmt: skip
+                      "--out", str(out), "--no-plots", "--twin", twin, *FAST)  # fmt: skip
         assert done.returncode == 0, done.stderr
         runs.append(read_csv(out / "trials.csv"))
     assert runs[0] == runs[1]  # same seed, lockstep twin: the same scores, units, hand errors
+    # The right arm alone on the bus displays exactly what the whole robot displays.
+    assert runs[2] == runs[0]
+    whole = json.loads((tmp_path / "whole" / "summary.json").read_text())
+    assert whole["parameters"]["twin"] == "robot"
     assert {r["unit"] for r in runs[0]} == {"0"}
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert summary["mode"] == "single" and summary["parameters"]["single_fsvf"] is True
@@ -136,6 +140,10 @@ def test_bad_arguments_are_refused_with_the_reason(tmp_path: Path) -> None:
     assert done.returncode == 2 and "--trials -3" in done.stderr
     done = hubotd("experiment", "handover", "--rate-hz", "0.1", "--out", str(tmp_path))
     assert done.returncode == 2 and "--rate-hz" in done.stderr
+    done = hubotd(
+        "experiment", "handover", "--physics", "pybullet", "--twin", "arm", "--out", str(tmp_path)
+    )
+    assert done.returncode == 2 and "needs --twin robot" in done.stderr
     assert not (tmp_path / "knowledge.db").exists()
 
 

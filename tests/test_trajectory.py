@@ -339,3 +339,22 @@ def test_the_twist_ramp_limits_acceleration_and_keeps_the_arc() -> None:
     assert ramp.current == Twist()
     with pytest.raises(ValueError, match="linear acceleration"):
         TwistRamp(0.0, 1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(trajectories())
+def test_the_per_period_sample_is_the_segment_formula_to_the_bit(
+    trajectory: JointTrajectory,
+) -> None:
+    # sample() evaluates _Segment.travelled's terms on plain floats (it runs once per control
+    # period); it must give the very floats of the array form, or runs would drift apart.
+    for segment in trajectory._segments:
+        for tau in np.linspace(0.0, segment.duration, 9)[:-1]:
+            t = segment.begin + float(tau)
+            if t <= 0.0 or t >= trajectory.duration:
+                continue
+            if trajectory._segment_at(t) is not segment:
+                continue  # a zero-length neighbour shares this time
+            expected = segment.q0 + segment.sign * segment.travelled(t - segment.begin)
+            got = trajectory.sample(t)
+            assert [got[j] for j in trajectory.joints] == expected.tolist()

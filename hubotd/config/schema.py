@@ -23,7 +23,7 @@ import inspect
 import os
 import re
 import types
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from pathlib import Path
@@ -366,6 +366,23 @@ class HubotConfig:
     def twin_buses(self) -> list[str]:
         """The buses the daemon attaches to the in-process twin."""
         return [name for name, b in self.buses.items() if b.twin]
+
+    def only_joints(self, names: Collection[str]) -> HubotConfig:
+        """A copy with only the joints ``names`` and the buses that carry them (in file order).
+
+        For a run that moves part of the robot on a twin of that part alone (the handover
+        experiment's ``--twin arm``). Raises :class:`ConfigError` naming a joint not in the file.
+        """
+        missing = [n for n in names if n not in self.joints]
+        if missing:
+            raise ConfigError(
+                f"{self.source}: no joint {', '.join(missing)}; the joints are "
+                f"{', '.join(self.joints)}"
+            )
+        joints = {n: j for n, j in self.joints.items() if n in names}
+        used = {j.bus for j in joints.values()}
+        buses = {n: b for n, b in self.buses.items() if n in used}
+        return replace(self, joints=joints, buses=buses)
 
     # -------------------------------------------------------------- command-line overrides
 

@@ -147,6 +147,21 @@ def run_handover(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd experiment handover: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.twin is None:  # the right arm alone unless the world simulates every joint
+        args.twin = "arm" if args.physics == "none" else "robot"
+    if args.twin == "arm":
+        if args.physics != "none":
+            print(
+                f"hubotd experiment handover: --physics {args.physics} needs --twin robot (the "
+                "world simulates every joint)",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
+        try:
+            config = config.only_joints(ARM_JOINTS)
+        except ConfigError as exc:
+            print(f"hubotd experiment handover: --twin arm: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     if not config.twin_buses:
         print(
             f"hubotd experiment handover: {config.source} has no bus on the twin", file=sys.stderr
@@ -200,8 +215,14 @@ def _run(
     done_before = store.trial_count()
     person_model = PersonModel()
     person = SyntheticPerson(person_model, seed=derived_seed(args.seed, done_before, 1))
+    arm_only = args.twin == "arm"
     robot = build_robot(
-        link="memory", physics=args.physics, clock="lockstep", period=1.0 / rate_hz
+        link="memory",
+        physics=args.physics,
+        clock="lockstep",
+        period=1.0 / rate_hz,
+        servos=ARM_JOINTS if arm_only else None,
+        wheels=not arm_only,
     ).start()
     daemon: Daemon | None = None
     loop: HandoverLoop | None = None
@@ -337,6 +358,7 @@ def _summary(
             "single_fsvf": args.single_fsvf,
             "database": str(db_path),
             "physics": args.physics,
+            "twin": args.twin,
             "rate_hz": rate_hz,
             "iga": dataclasses.asdict(loop.iga_params),
             "som": dataclasses.asdict(loop.som_params),

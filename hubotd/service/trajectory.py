@@ -196,7 +196,9 @@ class JointTrajectory:
     kept as waypoints but take no time.
     """
 
-    __slots__ = ("_begins", "_joints", "_knots", "_limits", "_segments", "_start", "_waypoints")
+    __slots__ = (
+        "_begins", "_columns", "_joints", "_knots", "_limits", "_segments", "_start", "_waypoints",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -233,6 +235,16 @@ class JointTrajectory:
         self._segments = tuple(segments)
         self._begins = tuple(s.begin for s in segments)
         self._knots = tuple(knots)
+        self._columns = tuple(
+            tuple(
+                zip(
+                    self._joints,
+                    *(a.tolist() for a in (s.q0, s.sign, s.distance, s.cruise, s.accel, s.ramp)),
+                    strict=True,
+                )
+            )
+            for s in segments
+        )
 
     # -- what it is --------------------------------------------------------------------------
 
@@ -292,13 +304,27 @@ class JointTrajectory:
             return self.end  # also for a trajectory of no duration: done(0) holds
         if t <= 0.0:
             return self.start
-        segment = self._segment_at(t)
-        if segment is None:
+        i = bisect.bisect_right(self._begins, t) - 1
+        if i < 0:
             return self.end
+        segment = self._segments[i]
         tau = t - segment.begin
         if tau >= segment.duration:
             return self._as_dict(segment.q1)
-        return self._as_dict(segment.q0 + segment.sign * segment.travelled(tau))
+        # Once per control period: _Segment.travelled's arithmetic, term for term (so the same
+        # floats), on plain floats, which costs a fifth of a dozen ufunc calls on tiny arrays.
+        duration = segment.duration
+        tail = duration - tau
+        out = {}
+        for j, q0, sign, distance, cruise, accel, ramp in self._columns[i]:
+            if tau < ramp:
+                s = 0.5 * accel * tau * tau
+            elif tail < ramp:
+                s = distance - 0.5 * accel * tail * tail
+            else:
+                s = 0.5 * distance + cruise * (tau - 0.5 * duration)
+            out[j] = q0 + sign * s
+        return out
 
     def velocity(self, t: float) -> dict[str, float]:
         """The commanded joint velocities (rad/s) ``t`` seconds after the start."""

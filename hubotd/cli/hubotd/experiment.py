@@ -56,6 +56,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "pybullet: the full twin)",
     )
     h.add_argument(
+        "--twin",
+        choices=("arm", "robot"),
+        help="what the twin emulates: arm (the default with --physics none) is the right arm's "
+        "four servos alone, on the same bus, driver and daemon, which displays every candidate "
+        "exactly as the whole robot does at a third of the cost per cycle; robot (the default "
+        "and the only choice with --physics pybullet) is all 12 servos and both ODrives",
+    )
+    h.add_argument(
         "--rate-hz",
         type=float,
         metavar="HZ",
