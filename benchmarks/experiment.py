@@ -37,6 +37,11 @@ Nothing passes or fails: issue 14's goals (``trials_per_minute`` >= 150, i.e. 30
 <= 120 s) are printed beside the figures. The machine's load average at the start is recorded,
 since other work on the cores changes every figure.
 
+With ``--twin arm`` (the experiment's default with ``--physics none``) the same N trials also run
+once on the whole robot's twin (``--twin robot``), as the baseline in the same run:
+``robot_trial_wall_s``, ``arm_speedup`` (its ratio to ``handover_trial_wall_s``) and
+``arm_same_trials_csv`` (whether both wrote the same trials.csv, byte for byte).
+
 The last line is a JSON object with at least ``handover_trial_wall_s``, ``trials_per_minute``,
 ``projected_300_trials_s``, ``startup_wall_s``, ``trial_wall_s_median``, ``trial_wall_s_p90``,
 ``cycles_per_trial``, ``simulated_s_per_trial`` and ``loadavg_at_start``.
@@ -85,6 +90,7 @@ class Run:
     csv_rows: int  # evaluations
     #: perf_counter() at each progress line, by trials done (1 … N).
     progress_at: dict[int, float] = field(default_factory=dict)
+    csv_text: str = ""  # trials.csv as written
 
     @property
     def run_section(self) -> dict[str, Any]:
@@ -132,12 +138,12 @@ class _PtyReader:
             os.close(self.master)
 
 
-def run_experiment(trials: int, seed: int, physics: str, out: Path) -> Run:
+def run_experiment(trials: int, seed: int, physics: str, out: Path, twin: str) -> Run:
     """Run the command once with a fresh output directory; raise SystemExit if it fails."""
     cmd = [
         sys.executable, "-m", "hubotd.cli.hubotd", "experiment", "handover",
         "--trials", str(trials), "--seed", str(seed), "--out", str(out), "--no-plots",
-        "--physics", physics,
+        "--physics", physics, "--twin", twin,
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO), "XDG_STATE_HOME": str(out.parent)}
     stderr = _PtyReader()
@@ -157,8 +163,8 @@ def run_experiment(trials: int, seed: int, physics: str, out: Path) -> Run:
             f"hubotd experiment handover --trials {trials} exited {rc}:\n{stdout}{stderr.text}"
         )
     summary = json.loads((out / "summary.json").read_text())
-    with (out / "trials.csv").open(newline="") as f:
-        rows = list(csv.DictReader(f))
+    csv_text = (out / "trials.csv").read_text()
+    rows = list(csv.DictReader(csv_text.splitlines()))
     return Run(
         trials=trials,
         wall_s=wall,
@@ -166,6 +172,7 @@ def run_experiment(trials: int, seed: int, physics: str, out: Path) -> Run:
         csv_trials=len({r["trial"] for r in rows}),
         csv_rows=len(rows),
         progress_at=stderr.progress_at,
+        csv_text=csv_text,
     )
 
 
@@ -189,8 +196,8 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     runs: list[Run] = []
     for k in range(args.repeats):
         # Start-up first, then the trials: each pair under the same conditions.
-        startups.append(run_experiment(0, args.seed, args.physics, tmp / f"startup-{k}"))
-        run = run_experiment(args.trials, args.seed, args.physics, tmp / f"trials-{k}")
+        startups.append(run_experiment(0, args.seed, args.physics, tmp / f"startup-{k}", args.twin))
+        run = run_experiment(args.trials, args.seed, args.physics, tmp / f"trials-{k}", args.twin)
         if run.csv_trials != args.trials or run.run_section["trials"] != args.trials:
             raise SystemExit(
                 f"run {k}: {run.run_section['trials']} trials in summary.json, "
@@ -209,11 +216,24 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     startup = statistics.median(s.wall_s for s in startups)
     sim_s = statistics.median(sim_per_trial)
     walls = [w for r in runs for w in r.trial_walls()]
+    robot: dict[str, Any] = {}
+    if args.twin == "arm":
+        # The baseline in the same run: the same trials on the whole robot's twin, once, after
+        # the rounds (its start-up measured the same way).
+        base_start = run_experiment(0, args.seed, args.physics, tmp / "robot-startup", "robot")
+        base = run_experiment(args.trials, args.seed, args.physics, tmp / "robot-trials", "robot")
+        robot_trial = (base.wall_s - base_start.wall_s) / n
+        robot = {
+            "robot_trial_wall_s": round(robot_trial, 4),
+            "arm_speedup": round(robot_trial / trial_wall, 2),
+            "arm_same_trials_csv": base.csv_text == runs[-1].csv_text,
+        }
     return {
         "trials": n,
         "repeats": args.repeats,
         "seed": args.seed,
         "physics": args.physics,
+        "twin": args.twin,
         "rate_hz": rate_hz,
         "handover_trial_wall_s": round(trial_wall, 4),
         "trials_per_minute": round(60.0 / trial_wall, 1),
@@ -232,6 +252,7 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "sim_s_per_wall_s": round(sim_s / trial_wall, 2),
         "evaluations_per_trial": round(statistics.fmean(r.csv_rows for r in runs) / n, 2),
         "avg_score": runs[-1].run_section["avg_score"],
+        **robot,
         "goal_trials_per_minute": GOAL_TRIALS_PER_MINUTE,
         "goal_300_trials_s": GOAL_300_TRIALS_S,
     }
@@ -250,9 +271,17 @@ def main() -> None:
         default="none",
         help="the twin's physics (default none, as the experiment's own default)",
     )
+    parser.add_argument(
+        "--twin",
+        choices=("arm", "robot"),
+        help="the experiment's --twin (default: its own default, arm with --physics none); with "
+        "arm the same trials also run once on the whole robot, as the baseline",
+    )
     args = parser.parse_args()
     if args.trials < 1 or args.repeats < 1:
         parser.error("--trials and --repeats must be >= 1")
+    if args.twin is None:
+        args.twin = "arm" if args.physics == "none" else "robot"
 
     loadavg = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench-experiment-") as tmp:
@@ -260,7 +289,7 @@ def main() -> None:
     out["loadavg_at_start"] = [round(x, 2) for x in loadavg]
 
     tpm, proj = out["trials_per_minute"], out["projected_300_trials_s"]
-    rows = (
+    rows: list[tuple[str, Any, str]] = [
         ("wall s per trial (start-up excluded)", out["handover_trial_wall_s"], ""),
         ("trials per minute", tpm, f"goal >= {GOAL_TRIALS_PER_MINUTE:g}"),
         ("projected 300 trials, s", proj, f"goal <= {GOAL_300_TRIALS_S:g}"),
@@ -270,10 +299,16 @@ def main() -> None:
         ("simulated s per trial", out["simulated_s_per_trial"], ""),
         ("daemon cycles per trial", out["cycles_per_trial"], f"at {out['rate_hz']:g} Hz"),
         ("simulated s per wall s", out["sim_s_per_wall_s"], ""),
-    )
+    ]
+    if "robot_trial_wall_s" in out:
+        rows += [
+            ("whole robot: wall s per trial", out["robot_trial_wall_s"], "baseline, same run"),
+            ("arm twin speed-up", out["arm_speedup"], ""),
+            ("same trials.csv as the whole robot", out["arm_same_trials_csv"], ""),
+        ]
     print(
         f"hubotd experiment handover, {out['trials']} trials × {out['repeats']}, "
-        f"physics {out['physics']}, load average {out['loadavg_at_start']}"
+        f"physics {out['physics']}, twin {out['twin']}, load average {out['loadavg_at_start']}"
     )
     for label, value, note in rows:
         print(f"{label:<38}{value!s:>10}  {note}".rstrip())
