@@ -9,6 +9,10 @@ How it reads: ODrives send Heartbeat (100 ms) and Get_Encoder_Estimates (10 ms) 
 node, the latest value of every message with its arrival time; ``read()`` turns that cache into
 readings and judges freshness. Torques and temperatures are not cyclic by default; ``read()``
 asks for them with RTR frames at most every ``telemetry_period`` and uses the last answers.
+A bus that delivers frames by a call as they are sent (``serve_inline``: the in-process lockstep
+twin's link, python-can interface ``hubotd-lockstep``) gets the listener directly and no thread;
+``clock`` (default ``time.monotonic``) is what arrival times and freshness are measured on, and
+the twin passes its simulated clock there, so that a run does not depend on the machine's speed.
 
 Units: the joint side is SI (rad, rad/s); CANSimple speaks rev and rev/s. The conversion
 (1 rev = 2π rad) happens in this module and nowhere else.
@@ -115,7 +119,7 @@ def message_to_frame(msg: can.Message) -> cs.Frame:
 
 @dataclass(slots=True)
 class _NodeCache:
-    """The latest of everything one node has sent, with time.monotonic() of arrival."""
+    """The latest of everything one node has sent, with its time of arrival on the bus's clock."""
 
     heartbeat_at: float | None = None
     axis_error: int = 0
@@ -208,8 +212,13 @@ class ODriveBus(MotorBus):
         trap_accel: float = 10.0,
         watchdog_endpoints: WatchdogEndpoints | None = DEFAULT_WATCHDOG_ENDPOINTS,
         backoff: Backoff | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__(name, joints, fault_after=fault_after)
+        #: What the cache's arrival times, and so every freshness check, are measured on: the
+        #: wall clock on a robot; the twin's simulated clock in lockstep, where a frame arrives
+        #: at a simulated time however long the machine took (the waits stay on the wall clock).
+        self._clock = clock
         for key, value in (
             ("heartbeat_timeout", heartbeat_timeout),
             ("current_limit", current_limit),
@@ -325,7 +334,7 @@ class ODriveBus(MotorBus):
         nodes = list(self._nodes.values())
 
         def readable(c: _NodeCache) -> bool:
-            now = time.monotonic()
+            now = self._clock()
             return (
                 c.heartbeat_at is not None
                 and now - c.heartbeat_at <= self.heartbeat_timeout
@@ -353,15 +362,23 @@ class ODriveBus(MotorBus):
             raise BusUnavailableError(_open_failure(self.can_kwargs, exc)) from exc
         self._opened = True
         listener = _CanSimpleListener(self)
-        try:
-            notifier = can.Notifier(bus, [listener], timeout=_NOTIFIER_TIMEOUT)
-        except Exception as exc:
-            _shutdown_quietly(bus)
-            raise BusUnavailableError(
-                f"bus {self.name!r}: cannot start the CAN reader: {exc}"
-            ) from exc
+        serve = getattr(bus, "serve_inline", None)
+        notifier: can.Notifier | None = None
+        if not callable(serve):
+            try:
+                notifier = can.Notifier(bus, [listener], timeout=_NOTIFIER_TIMEOUT)
+            except Exception as exc:
+                _shutdown_quietly(bus)
+                raise BusUnavailableError(
+                    f"bus {self.name!r}: cannot start the CAN reader: {exc}"
+                ) from exc
         with self._tx_lock:
             self._bus, self._notifier, self._listener = bus, notifier, listener
+        if callable(serve):
+            # A bus that delivers frames by a call as they are sent (the lockstep twin's link,
+            # sim_backend/can_lockstep.py): no reader thread, so a frame is in the cache before
+            # the send that caused it returns, whatever the machine's load.
+            serve(listener.on_message_received)
         log.info("bus %s: opened %s", self.name, self.can_kwargs)
 
     def _close(self) -> None:
@@ -374,6 +391,8 @@ class ODriveBus(MotorBus):
                 notifier.stop(timeout=_NOTIFIER_STOP)
             except Exception as exc:
                 log.warning("bus %s: stopping the CAN reader failed: %s", self.name, exc)
+        elif bus is not None and callable(getattr(bus, "serve_inline", None)):
+            bus.serve_inline(None)  # type: ignore[attr-defined]  # checked just above
         if bus is not None:
             _shutdown_quietly(bus)
 
@@ -409,7 +428,7 @@ class ODriveBus(MotorBus):
     def _on_frame(self, listener: _CanSimpleListener, msg: can.Message) -> None:
         if listener is not self._listener:
             return  # a frame that an old bus's reader delivered while being stopped
-        now = time.monotonic()
+        now = self._clock()
         kind = ""
         if msg.is_error_frame:
             kind = "ErrorFrame"
@@ -550,7 +569,7 @@ class ODriveBus(MotorBus):
             for node in nodes:
                 for ep in (eps.timeout, eps.enable):
                     self._cache[node].sdo.pop(ep, None)
-        since = time.monotonic()
+        since = self._clock()
         for node in nodes:
             # Timeout first, then enable: enabling with a stale timeout could trip at once.
             self._send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.timeout, timeout_bytes))
@@ -594,10 +613,10 @@ class ODriveBus(MotorBus):
         self._reset_cache()
         self._open()
         self._supervisor.reset()
-        opened = time.monotonic()
+        opened = self._clock()
         nodes = list(self._nodes.values())
         wait = self.heartbeat_timeout * 3
-        missing = self._await_heartbeats(nodes, opened, opened + wait)
+        missing = self._await_heartbeats(nodes, opened, time.monotonic() + wait)
         if missing:
             raise DeviceMismatchError(
                 self.name,
@@ -639,7 +658,8 @@ class ODriveBus(MotorBus):
                 self._send_to(self._nodes[name], message)
 
         send_goals()
-        requested = time.monotonic()
+        requested = self._clock()
+        wait_until = time.monotonic() + self.request_timeout
         for node in nodes:
             self._send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL))
 
@@ -656,7 +676,7 @@ class ODriveBus(MotorBus):
         self._wait_for(
             nodes,
             settled,
-            requested + self.request_timeout,
+            wait_until,
             tick=tick,
             tick_period=self.watchdog_timeout / 4,
         )
@@ -705,7 +725,7 @@ class ODriveBus(MotorBus):
     def _do_read(self) -> dict[str, MotorReading | None]:
         if not self._supervisor.poll():
             return dict.fromkeys(self._nodes)
-        now = time.monotonic()
+        now = self._clock()
         if now - self._last_telemetry >= self.telemetry_period:
             self._last_telemetry = now
             self._query_all(
@@ -761,7 +781,8 @@ class ODriveBus(MotorBus):
 
     def _do_clear_faults(self, names: list[str]) -> dict[str, str]:
         result: dict[str, str] = {}
-        sent_at = time.monotonic()
+        sent_at = self._clock()
+        wait_until = time.monotonic() + self.request_timeout
         nodes: list[int] = []
         for name in names:
             node = self._nodes[name]
@@ -777,7 +798,7 @@ class ODriveBus(MotorBus):
         self._wait_for(
             nodes,
             cleared,
-            sent_at + self.request_timeout,
+            wait_until,
             tick=lambda: self._query_all(nodes, cs.Command.HEARTBEAT),
         )
         for node in nodes:
@@ -803,8 +824,8 @@ class ODriveBus(MotorBus):
         was_active = self.state is LifecycleState.ACTIVE
         self._close()
         self._open()
-        opened = time.monotonic()
-        deadline = opened + self.request_timeout
+        opened = self._clock()
+        deadline = time.monotonic() + self.request_timeout
         nodes = list(self._nodes.values())
 
         def answered(c: _NodeCache) -> bool:

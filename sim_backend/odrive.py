@@ -24,6 +24,12 @@ Timing: the cyclic messages are paced in real time (``time.monotonic``), as the 
 timeouts are; the actuator integrates on its own clock. Each axis has one named daemon thread for
 the cyclic messages and the watchdog; received frames are handled on the bus's reader thread,
 which one shared ``can.Notifier`` per bus fans out to the axes by node id.
+
+On a bus that delivers frames by calling a receiver (``serve_inline``: the lockstep link of
+:mod:`hubotd.sim_backend.can_lockstep`) there is no thread at all: frames are handled in the
+sender's thread as they are sent, the axis's time is its ``clock`` (the twin's lockstep clock,
+for the cyclic messages and the watchdog alike), and its owner calls :meth:`EmulatedODriveAxis.tick`
+whenever that clock has advanced.
 """
 
 from __future__ import annotations
@@ -112,7 +118,12 @@ class _BusFanout(can.Listener):
         self.bus = bus
         self.axes: dict[int, EmulatedODriveAxis] = {}
         self.errors = 0
-        self.notifier = can.Notifier(bus, [self], timeout=_NOTIFIER_TIMEOUT)
+        self.notifier: can.Notifier | None = None
+        serve = getattr(bus, "serve_inline", None)
+        if callable(serve):
+            serve(self.on_message_received)  # frames arrive as they are sent: no thread
+        else:
+            self.notifier = can.Notifier(bus, [self], timeout=_NOTIFIER_TIMEOUT)
 
     @classmethod
     def attach(cls, bus: can.BusABC, axis: EmulatedODriveAxis) -> None:
@@ -134,7 +145,10 @@ class _BusFanout(can.Listener):
             if fanout.axes:
                 return
             del cls._registry[id(bus)]
-        fanout.notifier.stop(timeout=timeout)
+        if fanout.notifier is not None:
+            fanout.notifier.stop(timeout=timeout)
+        else:
+            bus.serve_inline(None)  # type: ignore[attr-defined]  # the inline case above
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id > cs.ARBITRATION_ID_MAX:
@@ -223,6 +237,10 @@ class EmulatedODriveAxis:
         self.vel_integrator_gain = 0.32
         self.watchdog_enabled = False
         self.watchdog_timeout = 0.0  # s
+        #: The axis's time: the wall clock, or its ``clock`` on an inline bus (see start()).
+        self._now: Callable[[], float] = time.monotonic
+        self._inline = callable(getattr(bus, "serve_inline", None))
+        self._next_heartbeat = self._next_estimate = 0.0
         self._last_feed = time.monotonic()
         self.counters: Counter[str] = Counter()
 
@@ -239,6 +257,12 @@ class EmulatedODriveAxis:
                 return
             self._started = True
             self._stop.clear()
+            if self._inline:
+                # Lockstep in one process: the owner ticks the axis when its clock advances.
+                self._now = self.clock.now
+                self._last_feed = self._next_heartbeat = self._next_estimate = self._now()
+                _BusFanout.attach(self.bus, self)
+                return
             _BusFanout.attach(self.bus, self)
             self._thread = threading.Thread(
                 target=self._run, name=f"emulated-odrive-node{self.node_id}", daemon=True
@@ -281,6 +305,25 @@ class EmulatedODriveAxis:
             return cs.Heartbeat(self.axis_error, self.axis_state, self.procedure_result, done)
 
     # ------------------------------------------------------------------ cyclic messages
+
+    def tick(self) -> None:
+        """On an inline bus: the watchdog and the cyclic messages due at the clock's time now.
+
+        What the thread does once per wake-up on other buses; call it after every advance of
+        the axis's clock. Does nothing before start() or after stop(), or on a threaded bus.
+        """
+        if not (self._inline and self._started):
+            return
+        now = self._now()
+        self._check_watchdog(now)
+        if now >= self._next_estimate:
+            self._next_estimate = _next_deadline(self._next_estimate, self.encoder_period, now)
+            if not self.silent:
+                self._send(self._answer(cs.Command.GET_ENCODER_ESTIMATES))
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = _next_deadline(self._next_heartbeat, self.heartbeat_period, now)
+            if not self.silent and self.heartbeat_enabled:
+                self._send(self.heartbeat())
 
     def _run(self) -> None:
         next_heartbeat = next_estimate = time.monotonic()
@@ -344,7 +387,7 @@ class EmulatedODriveAxis:
         if isinstance(message, cs.Query):
             return [self._answer(message.command)]
         if isinstance(message, _FEEDING):
-            self._last_feed = time.monotonic()
+            self._last_feed = self._now()
         match message:
             case cs.Estop():
                 self._disarm(cs.AxisError.ESTOP_REQUESTED)
@@ -448,7 +491,7 @@ class EmulatedODriveAxis:
         if ep == WATCHDOG_ENDPOINTS["axis0.config.enable_watchdog"]:
             if message.opcode == cs.SdoOpcode.WRITE:
                 self.watchdog_enabled = message.value[0] != 0
-                self._last_feed = time.monotonic()  # enabling starts a fresh period
+                self._last_feed = self._now()  # enabling starts a fresh period
                 return []
             return [cs.TxSdo(ep, bytes([int(self.watchdog_enabled), 0, 0, 0]))]
         self.counters["unknown_endpoints"] += 1

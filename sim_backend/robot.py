@@ -29,8 +29,9 @@ import can
 
 from hubotd.protocol.cansimple import AxisError
 from hubotd.protocol.control_table import XM430_W350
-from hubotd.protocol.dynamixel import HardwareError
+from hubotd.protocol.dynamixel import AnyRequest, HardwareError
 from hubotd.sim_backend.can_links import SlcanPtyLink, vcan_available, vcan_link, virtual_link
+from hubotd.sim_backend.can_lockstep import LockstepCanLink
 from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
 from hubotd.sim_backend.motor_bank import MotorBank
 from hubotd.sim_backend.odrive import EmulatedODriveAxis
@@ -319,6 +320,7 @@ class EmulatedRobot:
         self._memory_ends: tuple[MemorySerial, MemorySerial] | None = None
         self._can_kwargs: dict[str, Any] = {}
         self._emulator_can: can.BusABC | None = None
+        self._can_link: LockstepCanLink | None = None
         self.dxl_bus: DynamixelBusEmulator | None = None
         self.axes: dict[str, EmulatedODriveAxis] = {}
         self._wheel_actuators = (
@@ -338,10 +340,19 @@ class EmulatedRobot:
         if self._started:
             return self
         servos = list(self.servos.values())
+        # Lockstep in one process: no thread anywhere in the twin (the Dynamixel bus served in
+        # the daemon's thread, the CAN link delivering frames as they are sent), so a run is the
+        # same whatever the machine's load (docs/twin.md, "Speed (lockstep)").
+        inline = self.link == "memory" and self.lockstep_period is not None
         if self.link == "memory":
             self._memory_ends = memory_serial_pair("dxl")
             device = self._memory_ends[1]
-            self._can_kwargs, self._emulator_can = virtual_link()
+            if inline:
+                self._can_link = LockstepCanLink.open()
+                self._can_kwargs = self._can_link.can_kwargs
+                self._emulator_can = self._can_link.end()
+            else:
+                self._can_kwargs, self._emulator_can = virtual_link()
             self.dxl_bus = DynamixelBusEmulator(device, servos, fault_rng_seed=self._fault_seed)
         else:
             self._pty = PtyLink()
@@ -358,11 +369,24 @@ class EmulatedRobot:
             from hubotd.sim_backend.world import lockstep_hook
 
             # Lockstep: every cyclic read of the daemon is one control period of sim time.
-            self.dxl_bus.on_request = lockstep_hook(self.clock, self.lockstep_period)
-        if self.link == "memory" and self.lockstep_period is not None:
-            # Lockstep in one process: the bus answers in the daemon's thread, at once. Its
-            # yield is for the emulated ODrives' threads: without wheels there are none.
-            self.dxl_bus.inline_yield = self.wheels
+            advance = lockstep_hook(self.clock, self.lockstep_period)
+            if inline:
+                clock, axes = self.clock, self.axes
+
+                def hook(request: AnyRequest) -> None:
+                    before = clock.now()
+                    advance(request)
+                    if clock.now() != before:  # the ODrives' cyclic messages at the new time
+                        for axis in axes.values():
+                            axis.tick()
+
+                self.dxl_bus.on_request = hook
+            else:
+                self.dxl_bus.on_request = advance
+        if inline:
+            # The bus answers in the daemon's thread, at once; no other thread of the twin
+            # needs the GIL, so it does not yield either.
+            self.dxl_bus.inline_yield = False
             self.dxl_bus.start_inline()
         else:
             self.dxl_bus.start()
@@ -393,6 +417,9 @@ class EmulatedRobot:
         elif self._emulator_can is not None:
             self._emulator_can.shutdown()
         self._emulator_can = None
+        if self._can_link is not None:
+            self._can_link.close()
+            self._can_link = None
         if self._pty is not None:
             self._pty.close()
             self._pty = None
@@ -430,6 +457,15 @@ class EmulatedRobot:
     def can_kwargs(self) -> dict[str, Any]:
         """What the daemon passes to ``can.Bus`` for the ``can`` bus."""
         return dict(self._can_kwargs)
+
+    @property
+    def can_clock(self) -> Callable[[], float] | None:
+        """The clock a CAN driver should stamp frames with, or None for the wall clock.
+
+        On the lockstep link the ODrives send at simulated times, and the driver must judge
+        their freshness in simulated time too (``ODriveBus(clock=...)``).
+        """
+        return self.clock.now if self._can_link is not None else None
 
     def endpoints(self) -> dict[str, Any]:
         """The endpoints-file content for a daemon in another process."""

@@ -3,13 +3,17 @@
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
+from hubotd.config.buses import build_buses
 from hubotd.config.loader import load_config
 from hubotd.config.schema import sim_config_path
 from hubotd.drivers.dynamixel import DynamixelBus
 from hubotd.drivers.errors import ConfigError
 from hubotd.protocol import dynamixel as dx
+from hubotd.service.daemon import Daemon, SetTwist
 from hubotd.sim_backend.robot import HUBOT_SERVOS, Fault, build_robot
 
 ARM = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
@@ -51,13 +55,37 @@ def test_a_partial_twin_answers_for_its_servos_only_and_has_no_odrives() -> None
         robot.stop()
 
 
-def test_the_whole_twin_yields_for_its_odrive_threads() -> None:
+def _drive_the_base(cycles: int) -> tuple[dict[str, float], set[str]]:
+    """The whole lockstep twin under the daemon, the base driven forward: (wheel positions
+    after ``cycles`` cycles, the names of the threads that ran meanwhile beyond the test's)."""
+    before = {t.name for t in threading.enumerate()}
     robot = build_robot(link="memory", physics="none", clock="lockstep", period=0.02).start()
+    config = load_config(sim_config_path())
+    daemon = Daemon(build_buses(config, robot), rate_hz=50, paced=False)
     try:
-        assert len(robot.axes) == 2 and len(robot.servos) == len(HUBOT_SERVOS)
-        assert robot.dxl_bus is not None and robot.dxl_bus.inline_yield is True
+        daemon.startup()
+        daemon.submit(SetTwist(0.2, 0.3))
+        seen: set[str] = set()
+        for _ in range(cycles):
+            daemon.cycle()
+            seen |= {t.name for t in threading.enumerate()} - before
+        states = {n: s for b in daemon.buses for n, s in b.states().items()}
+        assert not states["wheel_left"].stale and not states["wheel_left"].fault
+        assert daemon.odometry.x > 0.0  # the base went forward: the ODrives took the goals
+        return {n: daemon.positions[n] for n in ("wheel_left", "wheel_right")}, seen
     finally:
+        daemon.shutdown()
         robot.stop()
+
+
+def test_the_whole_lockstep_twin_runs_no_thread_and_repeats_its_wheels_to_the_bit() -> None:
+    first, threads = _drive_the_base(60)
+    # The Dynamixel bus is served in the daemon's thread and the CAN link delivers frames as
+    # they are sent: no emulator thread, no CAN reader thread, nothing that timing could reorder.
+    assert threads == set(), threads
+    second, _ = _drive_the_base(60)
+    assert first == second  # the same cycles, the same simulated wheel motion, to the bit
+    assert first["wheel_left"] != 0.0
 
 
 def test_unknown_servo_names_are_refused_with_the_known_ones() -> None:

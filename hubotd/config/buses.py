@@ -6,6 +6,7 @@ drive the same drivers with the same settings.
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 from hubotd.config.schema import HubotConfig
@@ -34,11 +35,15 @@ def build_buses(config: HubotConfig, robot: EmulatedRobot | None) -> list[MotorB
             buses.append(DynamixelBus(name, joints, dxl, port=port))
         else:
             kwargs = robot.can_kwargs if settings.twin and robot is not None else None
+            # On the lockstep twin's link the ODrives send at simulated times: the driver
+            # judges freshness on the same clock (drivers/cansimple.py).
+            clock = robot.can_clock if settings.twin and robot is not None else None
             buses.append(
                 ODriveBus(
                     name,
                     joints,
                     can_kwargs=kwargs or config.can_kwargs(name),
+                    clock=clock or time.monotonic,
                     **config.odrive_settings(name),
                 )
             )
