@@ -1210,8 +1210,9 @@ class DynamixelBusEmulator:
     #: blocks its master for longer than this: 0.5 ms in 10 ms is at most 5 % of a run.
     INLINE_YIELD_EVERY_S = 0.01
     INLINE_YIELD_S = 0.0005
-    #: Whether the inline bus yields at all: its owner turns it off when no other thread of the
-    #: twin needs the GIL (``EmulatedRobot`` without wheels).
+    #: Whether the inline bus yields at all: for a master that runs other emulators on threads
+    #: beside it. ``EmulatedRobot`` turns it off: in lockstep its CAN link is inline too, and no
+    #: thread of the twin needs the GIL (docs/twin.md, "No thread on the CAN side either").
     inline_yield = True
 
     def start_inline(self) -> DynamixelBusEmulator:
