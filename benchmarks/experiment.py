@@ -7,9 +7,9 @@ minutes or less. This script runs the real command, in its own process, exactly 
         --physics P
 
 (cwd and ``PYTHONPATH`` = this tree, a fresh ``DIR`` and knowledge database each time), times the
-whole process from start to exit, and reads ``DIR/summary.json`` (its ``run`` section: ``wall_s``,
-``simulated_s``, ``evaluations``; ``parameters.rate_hz``) and ``DIR/trials.csv`` (one row per
-evaluation, column ``trial``).
+whole process from start to exit, and reads ``DIR/summary.json`` (its ``run`` section:
+``simulated_s``, ``evaluations``; ``parameters.rate_hz``), ``DIR/timing.json`` (``wall_s``) and
+``DIR/trials.csv`` (one row per evaluation, column ``trial``).
 
 The baseline, in the same run: the same command with ``--trials 0``, i.e. the process's start-up
 alone (imports, configuration, the twin and the daemon started and shut down, no trial). So that
@@ -163,6 +163,7 @@ def run_experiment(trials: int, seed: int, physics: str, out: Path, twin: str) -
             f"hubotd experiment handover --trials {trials} exited {rc}:\n{stdout}{stderr.text}"
         )
     summary = json.loads((out / "summary.json").read_text())
+    summary["run"]["wall_s"] = json.loads((out / "timing.json").read_text())["wall_s"]
     csv_text = (out / "trials.csv").read_text()
     rows = list(csv.DictReader(csv_text.splitlines()))
     return Run(

@@ -171,3 +171,37 @@ def test_a_short_imitation_experiment_finds_learns_answers_and_writes_its_output
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     with KnowledgeStore(out / "knowledge.db", readonly=True) as store:
         assert store.integrity_check() == "ok" and store.gesture_count() == 2
+
+
+def _outputs(out: Path) -> dict[str, bytes]:
+    """Every file a run wrote but the database (its own timestamps) and timing.json."""
+    return {
+        str(p.relative_to(out)): p.read_bytes()
+        for p in sorted(out.rglob("*"))
+        if p.is_file() and not p.name.startswith("knowledge.db") and p.name != "timing.json"
+    }
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("handover", "--trials", "2", "--seed", "3", *FAST),
+        ("imitation", "--gestures", "2", "--seed", "3", "--quiet"),
+    ],
+    ids=["handover", "imitation"],
+)
+def test_a_rerun_with_the_same_seed_writes_the_same_bytes(tmp_path: Path, args: tuple[str]) -> None:
+    out = tmp_path / "run"  # the same --out both times: summary.json names its database
+    runs = []
+    for k in range(2):
+        done = hubotd("experiment", *args, "--out", str(out))
+        assert done.returncode == 0, done.stderr
+        runs.append(_outputs(out))
+        timing = json.loads((out / "timing.json").read_text())
+        assert timing["wall_s"] > 0 and timing["simulated_s"] > 0
+        out.rename(tmp_path / f"run-{k}")
+    assert runs[0].keys() == runs[1].keys()
+    assert {name for name in runs[0] if name.endswith(".png")}, "the figures are compared too"
+    for name in runs[0]:
+        assert runs[0][name] == runs[1][name], f"{name} differs between identical runs"
+    assert "wall_s" not in json.loads(runs[0]["summary.json"])["run"]

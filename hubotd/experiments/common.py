@@ -62,6 +62,22 @@ def write_json_atomic(path: Path, data: Any) -> None:
         raise
 
 
+def write_timing(out: Path, wall_s: float, simulated_s: float) -> None:
+    """``out/timing.json``: the run's wall-clock figures, kept apart from ``summary.json``.
+
+    Everything else an experiment writes depends only on its arguments and seed, so that two
+    runs compare byte for byte; how long a run took depends on the machine.
+    """
+    write_json_atomic(
+        out / "timing.json",
+        {
+            "wall_s": round(wall_s, 2),
+            "simulated_s": round(simulated_s, 2),
+            "simulated_s_per_wall_s": round(simulated_s / wall_s, 2) if wall_s > 0 else None,
+        },
+    )
+
+
 def derived_seed(*parts: int) -> int:
     """A seed for one random stream of a run, derived from the run's seed and the stream's ids."""
     return int(np.random.SeedSequence([abs(p) for p in parts]).generate_state(1)[0])

@@ -13,6 +13,9 @@ Outputs in ``--out DIR``:
   trial's best so far, and how far the twin's hand ended from the planned one);
 - ``summary.json``: the run's parameters and, per block of 100 trials of the database's life,
   the paper's Figs 14-15 quantities (``blocks``);
+- ``timing.json``: the wall time (``wall_s``, ``simulated_s``, ``simulated_s_per_wall_s``),
+  apart, because it is the one output that depends on the machine: the same arguments and seed
+  give the other files byte for byte;
 - PNGs of the paper's figures (see :mod:`hubotd.experiments.handover_plots`).
 
 The person scores the hand path the twin displayed, as the encoders measured it once per
@@ -56,6 +59,7 @@ from hubotd.experiments.common import (
     Progress,
     derived_seed,
     write_json_atomic,
+    write_timing,
 )
 from hubotd.knowledge.store import (
     EvaluationRecord,
@@ -310,9 +314,9 @@ def _run(
     if loop is None:  # interrupted before the first trial
         return EXIT_INTERRUPTED
     summary = _summary(args, store, db_path, mode, rate_hz, person_model, loop, results)
+    write_timing(out, time.monotonic() - wall_start, sim_s)
     summary["run"].update(
         {
-            "wall_s": round(time.monotonic() - wall_start, 2),
             "simulated_s": round(sim_s, 2),
             "interrupted": interrupted,
             "display_error_mm": {

@@ -15,7 +15,9 @@ glove's projected ground truth, ``gesture_ari`` and ``gesture_purity`` of the le
 clustering by the final gesture SOM, ``imitation_error`` median/p95 — docs/imitation.md defines
 it — and the recognition accuracy of the interaction phase), ``gestures.csv`` (one row per
 gesture), ``gestures/NNN.csv`` (per gesture: each frame's detection and ground truth, and the
-robot's measured hand path), and PNGs: the person's motion and the robot's imitation as
+robot's measured hand path), ``timing.json`` (the wall time: the one output that depends on the
+machine, kept apart so that the same arguments and seed give every other file byte for byte),
+and PNGs: the person's motion and the robot's imitation as
 snapshot strips for the first right-to-left and top-to-bottom gestures (the paper's Figs 10-11),
 and the hand paths against the robot hand paths.
 """
@@ -48,6 +50,7 @@ from hubotd.experiments.common import (
     Progress,
     derived_seed,
     write_json_atomic,
+    write_timing,
 )
 from hubotd.knowledge.gesture_som import adjusted_rand_index, purity
 from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
@@ -263,8 +266,8 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         robot.stop()
 
     summary = _summary(args, config, store, rows, all_errors, rate_hz)
+    write_timing(out, time.monotonic() - wall, sim_s)
     summary["run"] = {
-        "wall_s": round(time.monotonic() - wall, 2),
         "simulated_s": round(sim_s, 2),
         "interrupted": interrupted,
     }
