@@ -124,6 +124,26 @@ class SyntheticPerson:
         reach = float(np.linalg.norm(path[-1] - np.asarray(target, dtype=float)))
         return stray + self.model.reach_weight * reach
 
+    def noiseless_scores(
+        self, posture: Posture, hand_paths: FloatArray, target: FloatArray
+    ) -> FloatArray:
+        """The score without noise or rounding (0 … 9, real) of each path in ``(N, m, 3)``.
+
+        :meth:`cost` for many paths of the same length at once, through the same grading as
+        :meth:`score`: what an oracle planner may plan with (the bound of a study, simulation
+        only; the learner never sees it).
+        """
+        paths = np.asarray(hand_paths, dtype=float)
+        if paths.ndim != 3 or paths.shape[2] != 3 or paths.shape[1] < 2:
+            raise ValueError(f"hand paths of shape {paths.shape}: expected (N, m >= 2, 3)")
+        goal = np.asarray(target, dtype=float)
+        preferred = sample_polyline(self.preferred_path(posture, REST_HAND, goal), paths.shape[1])
+        stray = np.linalg.norm(paths - preferred[None], axis=2).mean(axis=1)
+        reach = np.linalg.norm(paths[:, -1] - goal[None], axis=1)
+        c = stray + self.model.reach_weight * reach
+        ideal: FloatArray = 9.0 * c / (c + self.model.half_score_cost)
+        return ideal
+
     def score(self, posture: Posture, hand_path: FloatArray, target: FloatArray) -> int:
         """0 (excellent) .. 9: graded by :meth:`cost`, with noise."""
         c = self.cost(posture, hand_path, target)

@@ -205,3 +205,55 @@ def test_a_rerun_with_the_same_seed_writes_the_same_bytes(tmp_path: Path, args: 
     for name in runs[0]:
         assert runs[0][name] == runs[1][name], f"{name} differs between identical runs"
     assert "wall_s" not in json.loads(runs[0]["summary.json"])["run"]
+
+
+def test_the_control_arms_freeze_the_fsvfs_or_plan_with_the_person_and_say_so(
+    tmp_path: Path,
+) -> None:
+    from hubotd.config import load_config, sim_config_path
+    from hubotd.knowledge.fsvf import StateValueFunction
+
+    fsvf_params = load_config(sim_config_path()).fsvf_params()
+    for arm in ("frozen", "oracle"):
+        out = tmp_path / arm
+        done = hubotd("experiment", "handover", "--arm", arm, "--trials", "3", "--seed", "4",
+                      "--out", str(out), "--no-plots", *FAST)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        rows = read_csv(out / "trials.csv")
+        assert {r["arm"] for r in rows} == {arm}
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["parameters"]["arm"] == arm
+        store = KnowledgeStore(out / "knowledge.db")
+        try:
+            units = {int(r["unit"]) for r in rows}
+            learned = [store.load_fsvf(u, fsvf_params) for u in units]
+        finally:
+            store.close()
+        fresh = StateValueFunction(fsvf_params).weights
+        if arm == "frozen":  # scored, and yet every FSVF is still its initial one
+            assert all(f is None or np.array_equal(f.weights, fresh) for f in learned)
+            assert "bound" not in summary
+        else:  # the bound: marked in summary.json (and on stderr without --quiet)
+            assert "noiseless" in summary["bound"]
+            assert any(f is not None and not np.array_equal(f.weights, fresh) for f in learned)
+    # A database learned in one arm is not continued in another.
+    done = hubotd("experiment", "handover", "--arm", "multi", "--trials", "1",
+                  "--out", str(tmp_path / "frozen"), "--no-plots", *FAST)  # fmt: skip
+    assert done.returncode == 2 and "was learned as --arm frozen" in done.stderr
+    done = hubotd("experiment", "handover", "--arm", "oracle", "--single-fsvf",
+                  "--out", str(tmp_path / "x"))  # fmt: skip
+    assert done.returncode == 2 and "--single-fsvf is --arm single" in done.stderr
+
+
+def test_the_oracle_values_every_position_of_a_path_by_the_persons_noiseless_score() -> None:
+    from hubotd.experiments.handover import PersonOracle
+    from hubotd.sim_backend.synthetic_person import SyntheticPerson
+
+    person = SyntheticPerson(seed=3)
+    posture, target = person.offer()
+    paths = target + np.random.default_rng(1).normal(0.0, 0.1, (7, 6, 3))
+    values = PersonOracle(person, posture, target).value(paths)
+    assert values.shape == (7, 6)
+    for path, row in zip(paths, values, strict=True):
+        c = person.cost(posture, path, target)
+        assert np.allclose(row, 0.9 * c / (c + person.model.half_score_cost))

@@ -36,7 +36,7 @@ from hubotd.knowledge.fsvf import StateValueFunction
 from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
 from hubotd.knowledge.som import SelfOrganizingMap
 from hubotd.knowledge.store import KnowledgeStore
-from hubotd.planning.iga import IGAParams, InteractiveGA
+from hubotd.planning.iga import IGAParams, InteractiveGA, ValueModel
 from hubotd.planning.kinematics import KinematicChain, arm
 from hubotd.service.daemon import Daemon, DaemonState, MoveJoints
 
@@ -152,6 +152,7 @@ class HandoverLoop:
         chain: KinematicChain | None = None,
         waiter: Waiter | None = None,
         single_fsvf: bool = False,
+        freeze_fsvf: bool = False,
     ) -> None:
         self.daemon = daemon
         self.store = store
@@ -195,6 +196,9 @@ class HandoverLoop:
         self.waiter: Waiter = waiter or WallClockWaiter(self._stop)
         # The paper's comparison (§3, Figs 14-15): one FSVF (unit 0) for every target, no SOM.
         self.single_fsvf = single_fsvf
+        #: A control (a study's "frozen" arm): the FSVFs are never updated, so whatever the
+        #: learning achieves beyond this comes from them (the stored trajectories still are).
+        self.freeze_fsvf = freeze_fsvf
         self._displayed: list[list[float]] = []
 
     # ------------------------------------------------------------------ any thread
@@ -280,23 +284,32 @@ class HandoverLoop:
         target: np.ndarray,
         scorer: Scorer | None = None,
         label: str | None = None,
+        value_model: ValueModel | None = None,
     ) -> TrialResult:
         """One whole trial towards ``target`` on the calling thread (see the module docstring).
 
         Scores come from ``scorer`` when given (experiments), else from :meth:`submit_score`.
-        ``label`` is stored with the trial (e.g. the synthetic person's posture). A trial that
-        fails half-way is aborted in the store, and the exception propagates.
+        ``label`` is stored with the trial (e.g. the synthetic person's posture). The GA plans
+        with the selected unit's FSVF, or with ``value_model`` when given (a study's oracle
+        bound). A trial that fails half-way is aborted in the store, and the exception
+        propagates.
         """
         target = np.asarray(target, dtype=float).reshape(3)
         try:
-            return self._trial(target, scorer, label)
+            return self._trial(target, scorer, label, value_model)
         except BaseException:
             if self.current_trial is not None:
                 self.store.abort_trial(self.current_trial)
                 self.current_trial = None
             raise
 
-    def _trial(self, target: np.ndarray, scorer: Scorer | None, label: str | None) -> TrialResult:
+    def _trial(
+        self,
+        target: np.ndarray,
+        scorer: Scorer | None,
+        label: str | None,
+        value_model: ValueModel | None = None,
+    ) -> TrialResult:
         unit = 0 if self.single_fsvf else int(self.som.winner(target))
         self.current_unit = unit
         fsvf = self._fsvf(unit)
@@ -317,7 +330,10 @@ class HandoverLoop:
         # scores rose with that drift (the person judges paths from the rest pose).
         q0 = self.rest.copy()
         self._move_to(q0)
-        ga = InteractiveGA(self.iga_params, self.chain.positions, fsvf, self.limits, self.rng)
+        planner_value = fsvf if value_model is None else value_model
+        ga = InteractiveGA(
+            self.iga_params, self.chain.positions, planner_value, self.limits, self.rng
+        )
         ga.start(q0, target, seed_trajectory=seed)
         self.events({"event": "started", "trial": trial, "unit": unit, "target": target.tolist()})
         best_score, best_traj, h_max = math.inf, None, self.iga_params.max_human_evaluations
@@ -355,7 +371,8 @@ class HandoverLoop:
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
             weights = fsvf.weights.copy()
-            fsvf.update(hand_path, pending.score)  # eq. 9
+            if not self.freeze_fsvf:
+                fsvf.update(hand_path, pending.score)  # eq. 9
             try:
                 self.store.record_evaluation(
                     trial, h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,

@@ -79,8 +79,31 @@ BLOCK = 100
 
 CSV_FIELDS = (
     "trial", "h", "unit", "posture", "target_x", "target_y", "target_z",
-    "score", "best_so_far", "display_error_mm",
+    "score", "best_so_far", "display_error_mm", "arm",
 )  # fmt: skip
+
+#: The arms of a study (``--arm``): the paper, its comparison, and two controls.
+ARMS = ("multi", "single", "frozen", "oracle")
+#: How the oracle arm is marked in its outputs: it is a bound, not a learner.
+ORACLE_NOTE = (
+    "oracle: the GA planned with the synthetic person's own noiseless score, the bound of a "
+    "study (simulation only; no learner can see it)"
+)
+
+
+class PersonOracle:
+    """The oracle arm's value model: the synthetic person's noiseless score of each planned
+    path, per hand position (the same for the m positions of a path, on the FSVF's scale of
+    score / 10 per position). Simulation only: the bound a learner's FSVF could reach at best."""
+
+    def __init__(self, person: SyntheticPerson, posture: Posture, target: np.ndarray) -> None:
+        self.person, self.posture, self.target = person, posture, np.asarray(target, dtype=float)
+
+    def value(self, points: np.ndarray) -> np.ndarray:
+        hands = np.asarray(points, dtype=float)
+        scores = self.person.noiseless_scores(self.posture, hands, self.target)
+        out: np.ndarray = np.repeat((scores / 10.0)[:, None], hands.shape[1], axis=1)
+        return out
 
 
 # ---------------------------------------------------------------------- pure summaries
@@ -145,6 +168,14 @@ def run_handover(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out: Path = args.out
     db_path: Path = args.db or out / "knowledge.db"
+    if args.single_fsvf and args.arm not in (None, "single"):
+        print(
+            f"hubotd experiment handover: --single-fsvf is --arm single; not with --arm {args.arm}",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    args.arm = args.arm or ("single" if args.single_fsvf else "multi")
+    args.single_fsvf = args.arm == "single"
     mode = "single" if args.single_fsvf else "multi"
     try:
         config = load_config(args.config or sim_config_path())
@@ -197,7 +228,16 @@ def run_handover(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return EXIT_USAGE
+        known_arm = store.meta().get("arm")
+        if known_arm is not None and known_arm != args.arm and store.trial_count() > 0:
+            print(
+                f"hubotd experiment handover: {db_path} was learned as --arm {known_arm}; "
+                f"continue it so, or give another --db",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
         store.set_meta("learning_mode", mode)
+        store.set_meta("arm", args.arm)
         return _run(args, config, store, db_path, mode, rate_hz)
     finally:
         store.close()
@@ -255,6 +295,7 @@ def _run(
             seed=derived_seed(args.seed, done_before, 2),
             waiter=LockstepWaiter(daemon),
             single_fsvf=args.single_fsvf,
+            freeze_fsvf=args.arm == "frozen",
         )
         chain = arm("r")
         som_before = loop.som.reference.copy()
@@ -290,11 +331,12 @@ def _run(
                     best[0] = min(best[0], score)
                     writer.writerow(
                         [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),
-                         score, int(best[0]), round(error_mm, 2)]
+                         score, int(best[0]), round(error_mm, 2), args.arm]
                     )  # fmt: skip
                     return score
 
-                result = loop.run_trial(target, scorer=scorer, label=posture)
+                oracle = PersonOracle(person, posture, target) if args.arm == "oracle" else None
+                result = loop.run_trial(target, scorer=scorer, label=posture, value_model=oracle)
                 results.append(result)
                 f.flush()
                 recent = [s for r in results[-20:] for s in r.scores]
@@ -326,10 +368,14 @@ def _run(
             },
         }
     )
+    if args.arm == "oracle":
+        summary["bound"] = ORACLE_NOTE
     if not args.no_plots:
         summary["plots"] = _plots(args, store, loop, som_before, summary)
     write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
+        if args.arm == "oracle":
+            print(f"hubotd experiment handover: {ORACLE_NOTE}", file=sys.stderr)
         for b in summary["blocks"]:
             print(
                 f"trials {b['first']}-{b['last']}: avg score {b['avg_score']:.2f}, "
@@ -360,6 +406,7 @@ def _summary(
             "trials": args.trials,
             "seed": args.seed,
             "single_fsvf": args.single_fsvf,
+            "arm": args.arm,
             "database": str(db_path),
             "physics": args.physics,
             "twin": args.twin,

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -45,6 +46,18 @@ from hubotd.knowledge.params import FloatArray
 from hubotd.planning.steady_state import breed
 
 ForwardKinematics = Callable[[FloatArray], FloatArray]
+
+
+class ValueModel(Protocol):
+    """What the GA's fV term asks: ``value(hands)`` for hands ``(N, m, 3)``, shape ``(N, m)``.
+
+    Estimated scores / 10 per hand position, lower is better. A
+    :class:`~hubotd.knowledge.fsvf.StateValueFunction` is one (its value depends on the point
+    alone); a study's oracle arm plans with the synthetic person's own noiseless score instead.
+    """
+
+    def value(self, points: FloatArray) -> FloatArray: ...
+
 
 #: One value per joint, in the order of the arm's joints (shoulder pitch, roll, yaw, elbow).
 PerJoint = tuple[float, ...]
@@ -158,7 +171,7 @@ class InteractiveGA:
         self,
         params: IGAParams,
         fk: ForwardKinematics,
-        fsvf: StateValueFunction,
+        fsvf: StateValueFunction | ValueModel,
         joint_limits: FloatArray,
         rng: np.random.Generator,
     ) -> None:

@@ -28,9 +28,17 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     h.add_argument("--trials", type=int, default=300, metavar="N", help="trials (default 300)")
     h.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
     h.add_argument(
+        "--arm",
+        choices=handover.ARMS,
+        help="what learns (default multi): multi is the paper (one FSVF per SOM unit); single "
+        "its comparison (one FSVF for every target, no SOM); frozen is multi with the FSVFs "
+        "never updated (what they add); oracle plans with the synthetic person's noiseless "
+        "score, the bound (simulation only, marked so in the outputs)",
+    )
+    h.add_argument(
         "--single-fsvf",
         action="store_true",
-        help="the paper's comparison: one fuzzy state-value function for every target, no SOM",
+        help="the same as --arm single (the paper's comparison)",
     )
     h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     h.add_argument(
