@@ -19,7 +19,10 @@ Pure numpy: hand paths in, scores out. ``rng`` makes the noise reproducible.
 
 from __future__ import annotations
 
+import math
+import tomllib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -59,6 +62,63 @@ class PersonModel:
     reach_weight: float = 3.0
     #: Standard deviation of the score noise (in score units): people are not consistent.
     noise: float = 0.6
+
+
+#: The keys of a person file besides ``kind`` (``PersonModel``'s fields).
+_PERSON_KEYS = ("standing_box", "seated_box", "half_score_cost", "reach_weight", "noise")
+#: The kinds of synthetic person a file may name.
+PERSON_KINDS = ("path-follower",)
+
+
+def load_person(path: Path) -> PersonModel:
+    """A :class:`PersonModel` from a TOML person file (``config/people/*.toml``).
+
+    Raises ValueError naming the file and every problem: an unknown key (with the known ones),
+    an unknown kind, a box that is not two [x, y, z] corners low < high, a number out of range.
+    """
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"person file {path}: {exc}") from None
+    problems = []
+    kind = data.pop("kind", "path-follower")
+    if kind not in PERSON_KINDS:
+        problems.append(f"kind {kind!r}: expected one of {', '.join(PERSON_KINDS)}")
+    unknown = sorted(set(data) - set(_PERSON_KEYS))
+    if unknown:
+        problems.append(
+            f"unknown key {', '.join(unknown)}; the keys are kind, {', '.join(_PERSON_KEYS)}"
+        )
+    values: dict[str, object] = {}
+    for key in ("standing_box", "seated_box"):
+        if key not in data:
+            continue
+        box = data[key]
+        ok = (
+            isinstance(box, list)
+            and len(box) == 2
+            and all(isinstance(c, list) and len(c) == 3 for c in box)
+            and all(isinstance(v, int | float) for c in box for v in c)
+        )
+        if not ok or not all(lo < hi for lo, hi in zip(box[0], box[1], strict=True)):
+            problems.append(f"{key} {box!r}: expected [[x, y, z], [x, y, z]] with low < high")
+            continue
+        values[key] = (tuple(map(float, box[0])), tuple(map(float, box[1])))
+    for key, low in (("half_score_cost", 0.0), ("reach_weight", 0.0), ("noise", 0.0)):
+        if key not in data:
+            continue
+        v = data[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            problems.append(f"{key} {v!r}: expected a number")
+        elif v < low or (key == "half_score_cost" and v == 0):
+            problems.append(
+                f"{key} {v!r}: expected {'> 0' if key == 'half_score_cost' else '>= 0'}"
+            )
+        else:
+            values[key] = float(v)
+    if problems:
+        raise ValueError(f"person file {path}: " + "; ".join(problems))
+    return PersonModel(**values)  # type: ignore[arg-type]  # checked key by key above
 
 
 def reachable(point: FloatArray) -> FloatArray:

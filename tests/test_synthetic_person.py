@@ -3,6 +3,8 @@ conflict there, graded along the whole path."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -89,3 +91,28 @@ def test_every_preferred_corner_is_within_the_arms_reach() -> None:
         posture, target = person.offer()
         corner = person.preferred_path(posture, REST_HAND, target)[1]
         assert 0.24 - 1e-9 <= np.linalg.norm(corner - shoulder) <= 0.46 + 1e-9
+
+
+def test_the_shipped_person_file_is_the_default_person_and_bad_files_are_refused(
+    tmp_path: Path,
+) -> None:
+    from hubotd.config.schema import CONFIG_DIR
+    from hubotd.sim_backend.synthetic_person import PersonModel, load_person
+
+    assert load_person(CONFIG_DIR / "people" / "path-follower.toml") == PersonModel()
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text('kind = "path-follower"\nnoise = 1.5\n')
+    assert load_person(noisy) == PersonModel(noise=1.5)  # the other keys keep their defaults
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'kind = "mind-reader"\nnoize = 1\nseated_box = [[0.3, 0.0, 0.9], [0.2, 0.1, 1.0]]\n'
+        "half_score_cost = 0\n"
+    )
+    with pytest.raises(ValueError) as info:
+        load_person(bad)
+    text = str(info.value)
+    assert str(bad) in text
+    assert "kind 'mind-reader': expected one of path-follower" in text
+    assert "unknown key noize; the keys are kind, standing_box" in text
+    assert "seated_box" in text and "low < high" in text
+    assert "half_score_cost 0: expected > 0" in text

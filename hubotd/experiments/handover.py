@@ -49,6 +49,7 @@ import numpy as np
 
 from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
 from hubotd.config import load_config, sim_config_path
+from hubotd.config.schema import CONFIG_DIR
 from hubotd.drivers.errors import ConfigError
 from hubotd.experiments.common import (
     DEFAULT_RATE_HZ,
@@ -70,7 +71,12 @@ from hubotd.knowledge.store import (
 )
 from hubotd.planning.kinematics import arm
 from hubotd.service.daemon import Daemon
-from hubotd.sim_backend.synthetic_person import PersonModel, Posture, SyntheticPerson
+from hubotd.sim_backend.synthetic_person import (
+    PersonModel,
+    Posture,
+    SyntheticPerson,
+    load_person,
+)
 
 log = logging.getLogger("hubotd.experiment")
 
@@ -81,6 +87,9 @@ CSV_FIELDS = (
     "trial", "h", "unit", "posture", "target_x", "target_y", "target_z",
     "score", "best_so_far", "display_error_mm", "arm",
 )  # fmt: skip
+
+#: The synthetic person unless ``--person`` names another file (config/people/).
+DEFAULT_PERSON = CONFIG_DIR / "people" / "path-follower.toml"
 
 #: The arms of a study (``--arm``): the paper, its comparison, and two controls.
 ARMS = ("multi", "single", "frozen", "oracle")
@@ -175,6 +184,12 @@ def run_handover(args: argparse.Namespace) -> int:
         )
         return EXIT_USAGE
     args.arm = args.arm or ("single" if args.single_fsvf else "multi")
+    args.person = args.person or DEFAULT_PERSON
+    try:
+        args.person_model = load_person(Path(args.person))
+    except ValueError as exc:
+        print(f"hubotd experiment handover: --person: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     args.single_fsvf = args.arm == "single"
     mode = "single" if args.single_fsvf else "multi"
     try:
@@ -257,7 +272,7 @@ def _run(
 
     out: Path = args.out
     done_before = store.trial_count()
-    person_model = PersonModel()
+    person_model: PersonModel = args.person_model
     person = SyntheticPerson(person_model, seed=derived_seed(args.seed, done_before, 1))
     arm_only = args.twin == "arm"
     robot = build_robot(
@@ -416,6 +431,7 @@ def _summary(
             "fsvf": dataclasses.asdict(loop.fsvf_params),
             "trial_loop": dataclasses.asdict(loop.trial_params),
             "person": dataclasses.asdict(person_model),
+            "person_file": Path(args.person).name,
         },
         "run": {
             "trials": len(results),

@@ -519,3 +519,60 @@ def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -
         _save(fig, path)
     finally:
         plt.close(fig)
+
+
+def study_plot(path: Path, study: Mapping[str, Any]) -> str:
+    """A study's arms side by side per block, each figure with its 95 % interval over seeds.
+
+    ``study`` is ``study.json``'s content (:mod:`hubotd.experiments.handover_study`). Three
+    panels: average score, average best score of a trial (both on the fixed 0–9 axis, 0 =
+    excellent), average evaluations until the best. Each arm is a point per block with its
+    interval as an error bar, offset so that the arms do not hide each other; the oracle arm
+    is labelled as the bound. Returns the file name written.
+    """
+    arms: Mapping[str, Any] = study["arms"]
+    keys = sorted({(int(b["first"]), int(b["last"])) for a in arms.values() for b in a["blocks"]})
+    position = {key: i for i, key in enumerate(keys)}
+    colours = plt.get_cmap("tab10")
+    panels = (
+        ("avg_score", "average score", (0.0, float(MAX_SCORE))),
+        ("avg_best_score", "average best score of a trial", (0.0, float(MAX_SCORE))),
+        ("avg_evals_to_best", "average evaluations until the best", None),
+    )
+    fig, axes = plt.subplots(1, 3, figsize=(15.0, 4.8))
+    try:
+        width = 0.7 / max(len(arms), 1)
+        for a, (arm, data) in enumerate(arms.items()):
+            label = f"{arm} (bound, simulation only)" if arm == "oracle" else arm
+            offset = (a - (len(arms) - 1) / 2) * width
+            for ax, (figure, _title, _lim) in zip(axes, panels, strict=True):
+                blocks = data["blocks"]
+                x = [position[(int(b["first"]), int(b["last"]))] + offset for b in blocks]
+                mean = np.array([b[figure]["mean"] for b in blocks])
+                lo = np.array([b[figure]["ci95"][0] for b in blocks])
+                hi = np.array([b[figure]["ci95"][1] for b in blocks])
+                ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="o", capsize=4,
+                            color=colours(a % 10), label=label)  # fmt: skip
+        for ax, (_figure, title, lim) in zip(axes, panels, strict=True):
+            ax.set_xticks(range(len(keys)))
+            ax.set_xticklabels([f"{a}–{b}" for a, b in keys])
+            ax.set_xlim(-0.5, max(len(keys), 1) - 0.5)
+            ax.set_xlabel("trials")
+            ax.set_title(title)
+            ax.grid(True, alpha=0.3)
+            if lim is not None:
+                ax.set_ylim(*lim)
+                ax.set_ylabel("score (0 = excellent … 9)")
+            else:
+                ax.set_ylim(bottom=0.0)
+                ax.set_ylabel("evaluations")
+        axes[0].legend(fontsize=8, loc="best")
+        fig.suptitle(
+            f"{len(study['seeds'])} seeds × {study['trials']} trials, person {study['person']}: "
+            "mean and 95 % interval over seeds"
+        )
+        fig.tight_layout()
+        _save(fig, path)
+    finally:
+        plt.close(fig)
+    return Path(path).name

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hubotd.experiments import handover, imitation
+from hubotd.experiments import handover, handover_study, imitation
 
 
 def _first_paragraph(doc: str | None) -> str | None:
@@ -39,6 +39,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "--single-fsvf",
         action="store_true",
         help="the same as --arm single (the paper's comparison)",
+    )
+    h.add_argument(
+        "--person",
+        type=Path,
+        metavar="FILE",
+        help="the synthetic person, a TOML file (default config/people/path-follower.toml; "
+        "docs/learning.md, 'Synthetic persons', gives the format); the learner never reads it",
     )
     h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     h.add_argument(
@@ -87,7 +94,43 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
     h.add_argument("--quiet", action="store_true", help="no progress bar")
     h.set_defaults(handler=handover.run_handover)
+    _add_study(commands)
     _add_imitation(commands)
+
+
+def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    s = commands.add_parser(
+        "handover-study",
+        help="the hand-to-hand experiment over seeds and arms, with 95 %% intervals",
+        description=_first_paragraph(handover_study.__doc__),
+    )
+    s.add_argument("--seeds", default="1-5", help="seeds, e.g. 1-5 or 1,2,7 (default 1-5)")
+    s.add_argument("--trials", type=int, default=300, metavar="N", help="trials per run (300)")
+    s.add_argument(
+        "--arms",
+        default="multi,single,frozen,oracle",
+        help="comma-separated arms of --arm (default multi,single,frozen,oracle)",
+    )
+    s.add_argument(
+        "--block-size", type=int, default=100, metavar="N", help="trials per block (default 100)"
+    )
+    s.add_argument(
+        "--person",
+        type=Path,
+        metavar="FILE",
+        help="the synthetic person file for every run (default config/people/path-follower.toml)",
+    )
+    s.add_argument(
+        "--jobs",
+        type=int,
+        metavar="N",
+        help="runs at a time, each its own process (default: cores)",
+    )
+    s.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
+    s.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    s.add_argument("--no-plots", action="store_true", help="write study.json only")
+    s.add_argument("--quiet", action="store_true", help="no progress or table on stderr")
+    s.set_defaults(handler=handover_study.run_study)
 
 
 def _add_imitation(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
