@@ -178,7 +178,8 @@ def test_the_sim_config_drives_the_in_process_twin() -> None:
 def test_the_config_schema_follows_the_drivers(tmp_path: Path) -> None:
     params = inspect.signature(ODriveBus.__init__).parameters.values()
     kwonly = {p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    assert {f.name for f in fields(ODriveSettings)} == kwonly - {"can_kwargs", "backoff"}
+    # Wiring, not settings: the bus, the rebuild back-off, the clock (the twin's in lockstep).
+    assert {f.name for f in fields(ODriveSettings)} == kwonly - {"can_kwargs", "backoff", "clock"}
     defaults = {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
     for f in fields(ODriveSettings):
         assert f.default == defaults[f.name], f.name
