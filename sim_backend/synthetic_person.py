@@ -19,6 +19,7 @@ Pure numpy: hand paths in, scores out. ``rng`` makes the noise reproducible.
 
 from __future__ import annotations
 
+import itertools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -62,12 +63,23 @@ class PersonModel:
     reach_weight: float = 3.0
     #: Standard deviation of the score noise (in score units): people are not consistent.
     noise: float = 0.6
+    #: How the person judges a path: ``path-follower`` (the r-th of the m positions against
+    #: the point r/m along the preferred polyline) or ``comfort-field`` (each position's
+    #: distance to that polyline as a set: where the hand passes, not when; see the module).
+    kind: str = "path-follower"
+    #: comfort-field: the cost (m) that scores 9; the score is 9 · min(1, cost / worst_cost).
+    worst_cost: float = 0.25
+    #: comfort-field: the weight of the path's length beyond the preferred polyline's.
+    smoothness_weight: float = 0.5
 
 
 #: The keys of a person file besides ``kind`` (``PersonModel``'s fields).
-_PERSON_KEYS = ("standing_box", "seated_box", "half_score_cost", "reach_weight", "noise")
+_PERSON_KEYS = (
+    "standing_box", "seated_box", "half_score_cost", "reach_weight", "noise", "worst_cost",
+    "smoothness_weight",
+)  # fmt: skip
 #: The kinds of synthetic person a file may name.
-PERSON_KINDS = ("path-follower",)
+PERSON_KINDS = ("path-follower", "comfort-field")
 
 
 def load_person(path: Path) -> PersonModel:
@@ -104,21 +116,21 @@ def load_person(path: Path) -> PersonModel:
             problems.append(f"{key} {box!r}: expected [[x, y, z], [x, y, z]] with low < high")
             continue
         values[key] = (tuple(map(float, box[0])), tuple(map(float, box[1])))
-    for key, low in (("half_score_cost", 0.0), ("reach_weight", 0.0), ("noise", 0.0)):
+    positive = ("half_score_cost", "worst_cost")
+    for key in ("half_score_cost", "reach_weight", "noise", "worst_cost", "smoothness_weight"):
         if key not in data:
             continue
         v = data[key]
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             problems.append(f"{key} {v!r}: expected a number")
-        elif v < low or (key == "half_score_cost" and v == 0):
-            problems.append(
-                f"{key} {v!r}: expected {'> 0' if key == 'half_score_cost' else '>= 0'}"
-            )
+        elif v < 0 or (key in positive and v == 0):
+            bound = "> 0" if key in positive else ">= 0"
+            problems.append(f"{key} {v!r}: expected {bound}")
         else:
             values[key] = float(v)
     if problems:
         raise ValueError(f"person file {path}: " + "; ".join(problems))
-    return PersonModel(**values)  # type: ignore[arg-type]  # checked key by key above
+    return PersonModel(kind=kind, **values)  # type: ignore[arg-type]  # checked key by key
 
 
 def reachable(point: FloatArray) -> FloatArray:
@@ -129,6 +141,20 @@ def reachable(point: FloatArray) -> FloatArray:
         d, n = np.array([1.0, 0.0, 0.0]), 1.0  # at the shoulder itself: straight ahead
     out: FloatArray = SHOULDER + d * (float(np.clip(n, *REACH_SHELL)) / n)
     return out
+
+
+def polyline_distance(points: FloatArray, corners: FloatArray) -> FloatArray:
+    """Distance (m) from each point ``(..., 3)`` to the polyline through ``corners`` (k, 3)."""
+    pts = np.asarray(points, dtype=float)
+    c = np.asarray(corners, dtype=float)
+    best = np.full(pts.shape[:-1], np.inf)
+    for a, b in itertools.pairwise(c):
+        ab = b - a
+        length2 = float(ab @ ab)
+        t = np.zeros(pts.shape[:-1]) if length2 == 0.0 else ((pts - a) @ ab) / length2
+        nearest = a + np.clip(t, 0.0, 1.0)[..., None] * ab
+        best = np.minimum(best, np.linalg.norm(pts - nearest, axis=-1))
+    return best
 
 
 def sample_polyline(corners: FloatArray, m: int) -> FloatArray:
@@ -179,6 +205,8 @@ class SyntheticPerson:
         path = np.asarray(hand_path, dtype=float)
         if path.ndim != 2 or path.shape[1] != 3 or len(path) < 2:
             raise ValueError(f"hand path of shape {path.shape}: expected (m >= 2, 3)")
+        if self.model.kind == "comfort-field":
+            return float(self._comfort_costs(posture, path[None], target)[0])
         corners = self.preferred_path(posture, REST_HAND, target)
         stray = float(np.mean(np.linalg.norm(path - sample_polyline(corners, len(path)), axis=1)))
         reach = float(np.linalg.norm(path[-1] - np.asarray(target, dtype=float)))
@@ -197,6 +225,8 @@ class SyntheticPerson:
         if paths.ndim != 3 or paths.shape[2] != 3 or paths.shape[1] < 2:
             raise ValueError(f"hand paths of shape {paths.shape}: expected (N, m >= 2, 3)")
         goal = np.asarray(target, dtype=float)
+        if self.model.kind == "comfort-field":
+            return self._grade(self._comfort_costs(posture, paths, goal))
         preferred = sample_polyline(self.preferred_path(posture, REST_HAND, goal), paths.shape[1])
         stray = np.linalg.norm(paths - preferred[None], axis=2).mean(axis=1)
         reach = np.linalg.norm(paths[:, -1] - goal[None], axis=1)
@@ -204,9 +234,31 @@ class SyntheticPerson:
         ideal: FloatArray = 9.0 * c / (c + self.model.half_score_cost)
         return ideal
 
+    def _comfort_costs(self, posture: Posture, paths: FloatArray, target: FloatArray) -> FloatArray:
+        """comfort-field: per path (N, m, 3), the mean distance of its positions to the
+        preferred polyline, plus the weighted reach error and length beyond the polyline's."""
+        goal = np.asarray(target, dtype=float)
+        corners = self.preferred_path(posture, REST_HAND, goal)
+        field = polyline_distance(paths, corners).mean(axis=1)
+        reach = np.linalg.norm(paths[:, -1] - goal[None], axis=1)
+        length = np.linalg.norm(np.diff(paths, axis=1), axis=2).sum(axis=1)
+        preferred = float(np.linalg.norm(np.diff(corners, axis=0), axis=1).sum())
+        extra = np.maximum(length - preferred, 0.0)
+        m = self.model
+        c: FloatArray = field + m.reach_weight * reach + m.smoothness_weight * extra
+        return c
+
+    def _grade(self, c: FloatArray) -> FloatArray:
+        """comfort-field: cost (m) to the noiseless score, 9 · min(1, c / worst_cost)."""
+        ideal: FloatArray = 9.0 * np.minimum(1.0, np.asarray(c) / self.model.worst_cost)
+        return ideal
+
     def score(self, posture: Posture, hand_path: FloatArray, target: FloatArray) -> int:
         """0 (excellent) .. 9: graded by :meth:`cost`, with noise."""
         c = self.cost(posture, hand_path, target)
-        ideal = 9.0 * c / (c + self.model.half_score_cost)  # 0 at cost 0, 4.5 at the half cost
+        if self.model.kind == "comfort-field":
+            ideal = float(self._grade(np.array([c]))[0])
+        else:
+            ideal = 9.0 * c / (c + self.model.half_score_cost)  # 0 at cost 0, 4.5 at the half
         noisy = ideal + self.rng.normal(0.0, self.model.noise)
         return int(np.clip(np.rint(noisy), 0, 9))

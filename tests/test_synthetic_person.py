@@ -116,3 +116,33 @@ def test_the_shipped_person_file_is_the_default_person_and_bad_files_are_refused
     assert "unknown key noize; the keys are kind, standing_box" in text
     assert "seated_box" in text and "low < high" in text
     assert "half_score_cost 0: expected > 0" in text
+
+
+def test_the_comfort_field_person_grades_where_the_hand_passes() -> None:
+    from hubotd.config.schema import CONFIG_DIR
+    from hubotd.sim_backend.synthetic_person import load_person, sample_polyline
+
+    model = load_person(CONFIG_DIR / "people" / "comfort-field.toml")
+    assert model.kind == "comfort-field"
+    person = SyntheticPerson(model, seed=5)
+    for posture in ("standing", "seated"):
+        target = np.array([0.36, -0.25, 1.0 if posture == "standing" else 0.8])
+        corners = person.preferred_path(posture, REST_HAND, target)
+        along = sample_polyline(corners, 40)  # on the corridor, to the hand
+        assert person.cost(posture, along, target) == pytest.approx(0.0, abs=1e-9)
+        # The same positions more densely sampled: the same cost (where, not when).
+        dense = sample_polyline(corners, 160)
+        assert person.cost(posture, dense, target) == pytest.approx(0.0, abs=1e-9)
+        # 5 cm to the side all the way, so 5 cm from the hand: the reach costs 3 × 0.05, the
+        # field up to 0.05 (less where the corridor itself runs sideways).
+        beside = along + np.array([0.0, 0.05, 0.0])
+        cost = person.cost(posture, beside, target)
+        assert 0.15 + 0.03 < cost <= 0.2 + 1e-12
+        paths = np.stack([along, beside])
+        assert person.noiseless_scores(posture, paths, target) == pytest.approx(
+            [0.0, 9.0 * cost / model.worst_cost]
+        )
+    # The postures conflict: the standing corridor is far from the seated one's.
+    target = np.array([0.36, -0.25, 0.9])
+    standing = sample_polyline(person.preferred_path("standing", REST_HAND, target), 40)
+    assert person.cost("seated", standing, target) > 0.05
