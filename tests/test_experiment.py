@@ -152,8 +152,12 @@ def test_a_short_imitation_experiment_finds_learns_answers_and_writes_its_output
 ) -> None:
     out = tmp_path / "imitation"
     done = hubotd("experiment", "imitation", "--gestures", "2", "--seed", "2", "--out", str(out),
-                  "--quiet", timeout=400)  # fmt: skip
+                  timeout=400)  # fmt: skip
     assert done.returncode == 0, done.stderr
+    # It ends with one sentence, as the handover experiment does; the figures are in the file.
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("2 of 2 persons found and 2 gestures learned: hand detection error")
+    assert last.endswith(f"the figures are in {out / 'summary.json'}")
     summary = json.loads((out / "summary.json").read_text())
     rows = read_csv(out / "gestures.csv")
     assert [r["found"] for r in rows] == ["True", "True"]  # human search found each person

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import logging
 import math
 import statistics
@@ -278,10 +277,27 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         summary["plots"] = imitation_plots.write_all(out, strips, rows)
     write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
-        print(json.dumps({k: summary[k] for k in ("detection_error_px", "gesture_ari",
-                                                  "gesture_purity", "imitation_error")}),
-              file=sys.stderr)  # fmt: skip
+        print(_sentence(summary, out), file=sys.stderr)
     return EXIT_INTERRUPTED if interrupted else EXIT_OK
+
+
+def _sentence(summary: dict[str, Any], out: Path) -> str:
+    """The run in one sentence (the figures themselves are in summary.json)."""
+
+    def num(value: Any, digits: int = 2) -> str:
+        return "n/a" if value is None else f"{value:.{digits}f}"
+
+    detection = (summary["detection_error_px"] or {}).get("median")
+    imitation = (summary["imitation_error"] or {}).get("median")
+    recognised = summary["interaction_recognised"]
+    return (
+        f"{summary['found']} of {summary['gestures']} persons found and {summary['learned']} "
+        f"gestures learned: hand detection error {num(detection, 1)} px (median), gesture "
+        f"clustering ARI {num(summary['gesture_ari'])}, imitation error {num(imitation)} "
+        f"(median; 0 = the same shape, above 1 a different one), "
+        f"{'n/a' if recognised is None else f'{100 * recognised:.0f} %'} of the interaction "
+        f"showings recognised; the figures are in {out / 'summary.json'}"
+    )
 
 
 def _episode(
@@ -344,9 +360,11 @@ def _episode(
     return record
 
 
-def _film_display(coordinator: Any, world: Any, trajectory: np.ndarray) -> list[np.ndarray]:
-    """The arm going through ``trajectory``, filmed from in front of the robot as its hand
-    passes each configuration (the paper's Figs 10-11 (5)-(8))."""
+def _film_display(
+    coordinator: Any, world: Any, trajectory: np.ndarray
+) -> list[tuple[float, np.ndarray]]:
+    """The arm going through ``trajectory``, filmed from in front of the robot at each
+    configuration (the paper's Figs 10-11 (5)-(8)): (seconds since the first, image)."""
     from hubotd.behaviours.imitation import ARM_JOINTS
     from hubotd.service.daemon import MoveJoints
 
@@ -357,17 +375,22 @@ def _film_display(coordinator: Any, world: Any, trajectory: np.ndarray) -> list[
     view = yaw - 0.25
     eye = [x + 1.3 * math.cos(view), y + 1.3 * math.sin(view), 1.25]
     shoulder = [x + 0.19 * math.sin(yaw), y - 0.19 * math.cos(yaw), 0.95]
-    shots = []
-    waypoints = tuple(dict(zip(ARM_JOINTS, map(float, q), strict=True)) for q in trajectory)
-    daemon.submit(MoveJoints(waypoints))
-    for q in trajectory:
+    shots: list[tuple[float, np.ndarray]] = []
+    began = 0.0
+    # The arm first goes to the imitation's first configuration, unfilmed (like the person's
+    # approach, it is not part of the gesture); then to each configuration in turn, filmed on
+    # arrival with the time since the first: the strip shows the stroke, not the rise to it.
+    for k, q in enumerate(trajectory):
+        daemon.submit(MoveJoints((dict(zip(ARM_JOINTS, map(float, q), strict=True)),)))
 
         def near(q: np.ndarray = q) -> bool:
             now = np.array([daemon.positions.get(n, 0.0) for n in ARM_JOINTS])
-            return bool(np.all(np.abs(now - q) < 0.08))
+            return bool(np.all(np.abs(now - q) < 0.02))
 
         coordinator.waiter.wait_until(near, 5.0)
-        shots.append(_render_view(world, eye, shoulder))
+        if k == 0:
+            began = daemon.now()
+        shots.append((daemon.now() - began, _render_view(world, eye, shoulder)))
     daemon.submit(MoveJoints((dict.fromkeys(ARM_JOINTS, 0.0),)))
     coordinator.waiter.wait_until(lambda: False, 3.0)
     return shots

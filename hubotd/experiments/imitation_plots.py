@@ -18,24 +18,35 @@ _CASES = {"right-to-left": "fig10_case1_right_to_left.png",
           "top-to-bottom": "fig11_case2_top_to_bottom.png"}  # fmt: skip
 
 
-def plot_strip(path: Path, kind: str, human: Sequence[np.ndarray], robot: Sequence[np.ndarray],
-               human_path: np.ndarray) -> None:  # fmt: skip
+def plot_strip(
+    path: Path,
+    kind: str,
+    human: Sequence[tuple[float, np.ndarray]],
+    robot: Sequence[tuple[float, np.ndarray]],
+    human_path: np.ndarray,
+) -> None:
     """Two rows: (1)-(4) the person's motion as the head camera saw it (with the detected
-    hand path drawn), (5)-(8) the robot's imitation seen from in front of it."""
+    hand path drawn), (5)-(8) the robot's imitation seen from in front of it, from its first
+    configuration. Each frame is ``(seconds since the row's first frame, image)``, and its
+    title says when it was taken."""
     n = max(len(human), len(robot), 1)
-    fig, axes = plt.subplots(2, n, figsize=(2.6 * n, 4.6), squeeze=False)
+    fig, axes = plt.subplots(2, n, figsize=(2.6 * n, 4.8), squeeze=False)
     try:
         for k in range(n):
             for row, shots in enumerate((human, robot)):
                 ax = axes[row][k]
                 ax.axis("off")
                 if k < len(shots):
-                    ax.imshow(shots[k])
-                    ax.set_title(f"({row * n + k + 1})", fontsize=9)
+                    t, image = shots[k]
+                    ax.imshow(image)
+                    ax.set_title(f"({row * n + k + 1}) t = {t:.2f} s", fontsize=9)
             ok = ~np.isnan(human_path).any(axis=1)
             if k < len(human):
                 axes[0][k].plot(human_path[ok, 0], human_path[ok, 1], "-", color="yellow", lw=1)
-        fig.suptitle(f"{kind}: the person (head camera, top) and the robot's imitation (bottom)")
+        fig.suptitle(
+            f"{kind}: the person (head camera, top) and the robot's imitation from its first "
+            "configuration (bottom)"
+        )
         fig.tight_layout()
         fig.savefig(path, dpi=110)
     finally:
@@ -58,7 +69,7 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
             b = np.asarray(r["robot_path"])
             ax.plot(h[:, 1], h[:, 2], "o-", ms=3, label="person's hand (mapped)")
             ax.plot(b[:, 1], b[:, 2], "-", lw=2, label="robot's hand")
-            ax.plot(h[0, 1], h[0, 2], "k^", ms=6)
+            ax.plot(h[0, 1], h[0, 2], "k^", ms=6, label="start of the gesture")
             # One square window around both paths, the same scale on both axes.
             both = np.vstack([h[:, 1:], b[:, 1:]])
             mid = 0.5 * (both.min(axis=0) + both.max(axis=0))
@@ -68,8 +79,9 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
             ax.set_aspect("equal")
             ax.tick_params(labelsize=7)
             err = r.get("imitation_error")
-            ax.set_title(f"{kind}\nimitation error {err:.2f}" if err is not None else kind,
-                         fontsize=9)  # fmt: skip
+            # The error's scale (docs/imitation.md): 0 the same shape, above 1 a different one.
+            title = f"{kind}\nimitation error {err:.2f} (0 same shape, >1 other)"
+            ax.set_title(title if err is not None else kind, fontsize=9)
             ax.set_xlabel("y (m)")
             ax.set_ylabel("z (m)")
         axes[0][0].legend(fontsize=7, loc="best")
@@ -87,8 +99,9 @@ def write_all(out: Path, strips: Mapping[str, Mapping[str, Any]],
         seen = [i for i in range(len(capture.frames)) if not np.isnan(capture.path_px[i, 0])]
         picks = [seen[int(k)] for k in np.linspace(0, len(seen) - 1, 4)] if seen else []
         name = _CASES.get(kind, f"strip_{kind}.png")
-        plot_strip(out / name, kind, [capture.frames[i] for i in picks], strip.get("robot", []),
-                   capture.path_px)  # fmt: skip
+        t0 = capture.times[picks[0]] if picks else 0.0
+        human = [(float(capture.times[i] - t0), capture.frames[i]) for i in picks]
+        plot_strip(out / name, kind, human, strip.get("robot", []), capture.path_px)
         written.append(name)
     plot_paths(out / "hand_paths.png", rows)
     written.append("hand_paths.png")
