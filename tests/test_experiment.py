@@ -8,6 +8,7 @@ plotting. The paper-length runs are the experiment itself (docs/learning.md).
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import subprocess
 import sys
@@ -169,8 +170,15 @@ def test_a_short_imitation_experiment_finds_learns_answers_and_writes_its_output
     assert summary["database"]["gestures"] == 2
     frames = read_csv(out / "gestures" / "001.csv")
     assert {r["phase"] for r in frames} >= {"imitation", "interaction", "display"}
+    # Fig. 12 of the 2004 paper: search, imitation, interaction per gesture, back to back.
+    spans = summary["timeline"]
+    assert [s["mode"] for s in spans] == ["search", "imitation", "interaction"] * 2
+    assert [s["gesture"] for s in spans] == [1, 1, 1, 2, 2, 2]
+    assert all(a["t1"] <= b["t0"] + 1e-9 for a, b in itertools.pairwise(spans))
+    assert all(s["t0"] < s["t1"] for s in spans)
+    assert spans[0]["label"] == "human found" and spans[1]["label"].startswith("imitated, unit")
     for name in ("fig10_case1_right_to_left.png", "fig11_case2_top_to_bottom.png",
-                 "hand_paths.png"):  # fmt: skip
+                 "hand_paths.png", "fig12_modes.png"):  # fmt: skip
         assert name in summary["plots"]
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     with KnowledgeStore(out / "knowledge.db", readonly=True) as store:

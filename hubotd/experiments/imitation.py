@@ -19,6 +19,8 @@ robot's measured hand path), ``timing.json`` (the wall time: the one output that
 machine, kept apart so that the same arguments and seed give every other file byte for byte),
 and PNGs: the person's motion and the robot's imitation as
 snapshot strips for the first right-to-left and top-to-bottom gestures (the paper's Figs 10-11),
+the behaviour modes over time (Fig. 12, ``fig12_modes.png``; the spans in ``summary.json``'s
+``timeline``),
 and the hand paths against the robot hand paths.
 """
 
@@ -176,6 +178,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         accelerations={name: j.acceleration_max for name, j in config.joints.items()},
     )
     rows: list[dict[str, Any]] = []
+    timeline: list[dict[str, Any]] = []  # each mode's activity: simulated start, end, event
     all_errors: list[float] = []
     strips: dict[str, dict[str, Any]] = {}
     interrupted = False
@@ -241,6 +244,8 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
             record["gesture"] = i + 1
             rows.append(record)
             all_errors.extend(record.pop("_errors"))
+            for span in record.pop("_timeline"):
+                timeline.append({**span, "gesture": i + 1, "kind": kind})
             _write_gesture_csv(out / "gestures" / f"{i + 1:03d}.csv", record.pop("_frames"))
             if kind not in strips and record.get("_learned") is not None and kind in KINDS[:2]:
                 strips[kind] = {"capture": record["_capture"], "learned": record["_learned"]}
@@ -266,6 +271,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
 
     summary = _summary(args, config, store, rows, all_errors, rate_hz)
     write_timing(out, time.monotonic() - wall, sim_s)
+    summary["timeline"] = timeline
     summary["run"] = {
         "simulated_s": round(sim_s, 2),
         "interrupted": interrupted,
@@ -274,7 +280,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
     if not args.no_plots and rows:
         from hubotd.experiments import imitation_plots
 
-        summary["plots"] = imitation_plots.write_all(out, strips, rows)
+        summary["plots"] = imitation_plots.write_all(out, strips, rows, timeline)
     write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
         print(_sentence(summary, out), file=sys.stderr)
@@ -308,10 +314,17 @@ def _episode(
                               "known": False, "imitation_error": None, "detections": 0}  # fmt: skip
     frames: list[dict[str, Any]] = []
     errors: list[float] = []
+    timeline: list[dict[str, Any]] = []
     for _ in range(3):  # search, imitation, interaction (the protocol's cycle)
         mode = coordinator.mode
         start = len(source.truth)
+        began = coordinator.daemon.now()
         outcome = coordinator.step()
+        ended = coordinator.daemon.now()
+        timeline.append(
+            {"mode": mode.value, "t0": round(began, 3), "t1": round(ended, 3),
+             "event": outcome.event, "label": _what_happened(outcome)}
+        )  # fmt: skip
         truth = source.truth[start:]
         if outcome.capture is not None:
             # Each captured frame's detection against the last ground truth taken with it.
@@ -357,7 +370,18 @@ def _episode(
             break  # the hand was not seen: the episode ends
     record["_errors"] = errors
     record["_frames"] = frames
+    record["_timeline"] = timeline
     return record
+
+
+def _what_happened(outcome: Any) -> str:
+    """How one mode's activity ended, in words (Fig. 12's labels)."""
+    if outcome.learned is not None:
+        return f"imitated, unit {outcome.learned.unit + 1}"
+    if outcome.recognition is not None:
+        r = outcome.recognition
+        return f"recognised, unit {r.unit + 1}" if r.known else "not recognised"
+    return str(outcome.event).replace("_", " ")
 
 
 def _film_display(

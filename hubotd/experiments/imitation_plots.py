@@ -1,6 +1,6 @@
 """PNGs of the imitation experiment: the paper's Figs 10-11 (snapshot strips of the person's
-motion and of the robot's imitation, rendered from the twin) and the hand paths against the
-robot's hand paths."""
+motion and of the robot's imitation, rendered from the twin), the hand paths against the
+robot's hand paths, and Fig. 12 (the behaviour modes over time)."""
 
 from __future__ import annotations
 
@@ -91,8 +91,48 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
         plt.close(fig)
 
 
-def write_all(out: Path, strips: Mapping[str, Mapping[str, Any]],
-              rows: Sequence[Mapping[str, Any]]) -> list[str]:  # fmt: skip
+_MODE_LANES = ("search", "imitation", "interaction")
+
+
+def plot_timeline(path: Path, timeline: Sequence[Mapping[str, Any]]) -> None:
+    """The 2004 paper's Fig. 12: the behaviour mode over (simulated) time, one lane per mode,
+    each activity a bar coloured by the gesture's kind and labelled with how it ended (the
+    person found, the gesture shown and imitated, recognised, then the next person searched
+    for)."""
+    kinds = sorted({str(s["kind"]) for s in timeline})
+    colours = {k: plt.get_cmap("tab10")(i % 10) for i, k in enumerate(kinds)}
+    fig, ax = plt.subplots(figsize=(12.0, 3.2))
+    try:
+        for span in timeline:
+            lane = _MODE_LANES.index(span["mode"]) if span["mode"] in _MODE_LANES else -1
+            t0, t1 = float(span["t0"]), float(span["t1"])
+            ax.barh(lane, max(t1 - t0, 0.05), left=t0, height=0.6,
+                    color=colours[str(span["kind"])], edgecolor="black", lw=0.5)  # fmt: skip
+            label = span.get("label") or str(span["event"]).replace("_", " ")
+            ax.text(t1, lane + 0.38, label, fontsize=6, ha="right", va="bottom")
+        for kind in kinds:
+            ax.barh(0, 0, color=colours[kind], label=kind)  # legend entries only
+        ax.set_yticks(range(len(_MODE_LANES)))
+        ax.set_yticklabels(_MODE_LANES)
+        ax.set_ylim(-0.6, len(_MODE_LANES) - 0.1)
+        ax.set_xlabel("simulated time (s)")
+        ax.set_title("Behaviour modes over time (seed 2004, Fig. 12): search, imitative learning, "
+                     "interaction, then the next person")  # fmt: skip
+        ax.grid(True, axis="x", alpha=0.3)
+        if kinds:
+            ax.legend(fontsize=7, loc="upper left", ncols=len(kinds))
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def write_all(
+    out: Path,
+    strips: Mapping[str, Mapping[str, Any]],
+    rows: Sequence[Mapping[str, Any]],
+    timeline: Sequence[Mapping[str, Any]] = (),
+) -> list[str]:
     written = []
     for kind, strip in strips.items():
         capture = strip["capture"]
@@ -105,4 +145,7 @@ def write_all(out: Path, strips: Mapping[str, Mapping[str, Any]],
         written.append(name)
     plot_paths(out / "hand_paths.png", rows)
     written.append("hand_paths.png")
+    if timeline:
+        plot_timeline(out / "fig12_modes.png", timeline)
+        written.append("fig12_modes.png")
     return written
