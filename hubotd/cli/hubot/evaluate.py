@@ -390,9 +390,13 @@ def _eval_interactive(args: argparse.Namespace) -> int:
                 say("")
                 raise trials.gone_error()
             if pending is not None and (shown is None or shown.key != pending.key):
+                # Keys pressed before the prompt are forgotten (a score is for what the person
+                # has seen), so the flush comes before the prompt is printed: after it, a key
+                # pressed at once could be flushed too (a prompt answered quickly, or on a loaded
+                # machine, was lost that way).
+                keys.discard_typeahead()
                 say(pending.describe())
                 say(prompt, end="" if tty else "\n")
-                keys.discard_typeahead()
                 shown = pending
             raw = keys.next(pending is not None, POLL_S)
             if raw is None:
