@@ -136,7 +136,7 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def _add_imitation(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = commands.add_parser(
         "imitation",
-        help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-11)",
+        help="imitation of a simulated person's gestures (seed 2004 §3, Figs 10-12)",
         description=_first_paragraph(imitation.__doc__),
     )
     p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
