@@ -164,6 +164,14 @@ class _CanSimpleListener(can.Listener):
     def on_error(self, exc: Exception) -> None:
         self._owner._on_listener_error(self, exc)
 
+    def deliver(self, msg: can.Message) -> None:
+        """A frame from an inline bus: what a Notifier does, an error going to on_error, so
+        that a failure here never propagates into the sender (the emulator) instead."""
+        try:
+            self.on_message_received(msg)
+        except Exception as exc:
+            self.on_error(exc)
+
 
 def _state_name(state: int) -> str:
     try:
@@ -378,7 +386,7 @@ class ODriveBus(MotorBus):
             # A bus that delivers frames by a call as they are sent (the lockstep twin's link,
             # sim_backend/can_lockstep.py): no reader thread, so a frame is in the cache before
             # the send that caused it returns, whatever the machine's load.
-            serve(listener.on_message_received)
+            serve(listener.deliver)
         log.info("bus %s: opened %s", self.name, self.can_kwargs)
 
     def _close(self) -> None:
