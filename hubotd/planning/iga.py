@@ -101,9 +101,13 @@ class IGAParams:
     # w3: fV in its own units (S/10 per configuration), the reference the others are set against.
     w_value: float = 1.0
     # ρ_fraction: the r-th sphere's radius is 0.3 × the segment × (m − r)/m (+ ρ_floor): tight
-    # enough that the r-th hand position stays near the r-th part of the way, as Fig. 6 intends,
-    # loose enough for a path that rises along the body and then reaches out (Fig. 13d: the
-    # synthetic person's preferred paths pay 0.6–1.5 cm of penalty). With 1.0 the spheres
+    # enough that the r-th hand position stays near the r-th part of the way, as Fig. 6 intends.
+    # It is NOT loose enough for the path-follower person's standing preference (rise along the
+    # body, then reach out, Fig. 13d): measured over 400 offered hands, that path sampled at the
+    # m configurations lies 11.2 cm outside the zone in sum (up to 13.5 cm at one position), so
+    # it pays about 2.2 fitness units at w1 = 20; the seated one pays 1.0 cm (an earlier comment
+    # here said 0.6–1.5 cm for both, which was wrong). A softer zone is issue 15's work (its own
+    # weight, or wider spheres, chosen by measurement). With 1.0 the spheres
     # constrained nothing; the FSVF then drew every hand position into the well-scored region
     # near the target (all scores are learned there) and the learned preference was never
     # followed: in the 300-trial experiment multi-FSVF scores did not fall (docs/learning.md).
