@@ -1118,7 +1118,9 @@ class DynamixelBusEmulator:
     writes is handled in the master's own thread before its write returns (lockstep: the reply
     is read at once, no thread hand-over, no wait). Inline, return delays are not slept (they
     are bus timing, and lockstep time only moves with the control cycles) and the servos are
-    polled at every packet rather than every ``poll_interval``.
+    polled at every packet rather than every ``poll_interval``. The master's thread then never
+    blocks on the bus: other threads that emulate beside it get the GIL only when Python forces
+    a switch, which is why the lockstep twin has none (its CAN link is inline too).
     """
 
     def __init__(
@@ -1155,7 +1157,6 @@ class DynamixelBusEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._inline = False
-        self._yielded = 0.0  # wall time of the last inline yield
         #: The exception that ended the thread (the port closed under it), if any.
         self.error: BaseException | None = None
         #: Called with every valid request before the servos handle it (e.g. to advance a
@@ -1202,19 +1203,6 @@ class DynamixelBusEmulator:
         self._thread.start()
         return self
 
-    #: Served inline, the bus sleeps ``INLINE_YIELD_S`` every ``INLINE_YIELD_EVERY_S`` of wall
-    #: time. The master's thread then never blocks on the bus, so the twin's other threads (the
-    #: emulated ODrives, the CAN driver's reader) got the GIL only when Python forced a switch,
-    #: and on a busy machine the wheel estimates went stale past the ODrive driver's 50 ms
-    #: (measured: 1-2 "no response" faults per 10 handover trials; none since). A real bus
-    #: blocks its master for longer than this: 0.5 ms in 10 ms is at most 5 % of a run.
-    INLINE_YIELD_EVERY_S = 0.01
-    INLINE_YIELD_S = 0.0005
-    #: Whether the inline bus yields at all: for a master that runs other emulators on threads
-    #: beside it. ``EmulatedRobot`` turns it off: in lockstep its CAN link is inline too, and no
-    #: thread of the twin needs the GIL (docs/twin.md, "No thread on the CAN side either").
-    inline_yield = True
-
     def start_inline(self) -> DynamixelBusEmulator:
         """Serve the port without a thread (see the class docstring); ``stop()`` ends it."""
         if self.running:
@@ -1226,7 +1214,6 @@ class DynamixelBusEmulator:
         self.port.timeout = 0  # read what is there: the whole packet is, when the hook runs
         serve(self._serve_pending)
         self._inline = True
-        self._yielded = time.monotonic()
         return self
 
     def _serve_pending(self) -> None:
@@ -1242,12 +1229,6 @@ class DynamixelBusEmulator:
         for _delay, chunk in self._process(data):
             if not self._send(chunk):
                 return
-        if not self.inline_yield:
-            return
-        now = time.monotonic()
-        if now - self._yielded >= self.INLINE_YIELD_EVERY_S:
-            self._sleep(self.INLINE_YIELD_S)  # the twin's other threads run (see above)
-            self._yielded = time.monotonic()
 
     def stop(self, timeout: float = 1.0) -> bool:
         """Stop the thread; True once it has ended. Idempotent; bounded by ``timeout``."""

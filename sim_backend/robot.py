@@ -384,10 +384,7 @@ class EmulatedRobot:
             else:
                 self.dxl_bus.on_request = advance
         if inline:
-            # The bus answers in the daemon's thread, at once; no other thread of the twin
-            # needs the GIL, so it does not yield either.
-            self.dxl_bus.inline_yield = False
-            self.dxl_bus.start_inline()
+            self.dxl_bus.start_inline()  # the bus answers in the daemon's thread, at once
         else:
             self.dxl_bus.start()
         for name, node in HUBOT_WHEELS.items() if self.wheels else ():

@@ -44,8 +44,6 @@ def test_a_partial_twin_answers_for_its_servos_only_and_has_no_odrives() -> None
         assert whole.configure() is False  # the left arm, head and grippers are unplugged
         assert "id 5 (l_shoulder_pitch) missing" in whole.last_error
         assert robot.axes == {}
-        # No thread of the twin needs the GIL: the inline bus does not yield for one.
-        assert robot.dxl_bus is not None and robot.dxl_bus.inline_yield is False
         left_pitch = HUBOT_SERVOS["l_shoulder_pitch"]
         with pytest.raises(ValueError, match=f"servo {left_pitch} is not in this twin"):
             robot.apply(Fault("silent", (str(left_pitch),)))

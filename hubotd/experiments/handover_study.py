@@ -39,7 +39,13 @@ from pathlib import Path
 from typing import Any
 
 from hubotd.experiments.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, write_json_atomic
-from hubotd.experiments.handover import ARMS, ORACLE_NOTE, block_summary, scores_by_trial
+from hubotd.experiments.handover import (
+    ARMS,
+    DEFAULT_PERSON,
+    ORACLE_NOTE,
+    block_summary,
+    scores_by_trial,
+)
 from hubotd.knowledge.store import KnowledgeStore
 
 log = logging.getLogger("hubotd.experiment")
@@ -213,7 +219,7 @@ def run_study(args: argparse.Namespace) -> int:
 def _aggregate(
     args: argparse.Namespace, arms: list[str], seeds: list[int], out: Path
 ) -> dict[str, Any]:
-    person = Path(args.person).stem if args.person is not None else "path-follower"
+    person = Path(args.person or DEFAULT_PERSON).stem
     study: dict[str, Any] = {
         "trials": args.trials,
         "seeds": seeds,
