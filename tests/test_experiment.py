@@ -95,10 +95,13 @@ def test_a_short_experiment_writes_every_output_and_a_rerun_continues(tmp_path: 
     (block,) = summary["blocks"]
     assert (block["first"], block["last"], block["trials"]) == (1, 4, 4)
     assert block["avg_score"] == pytest.approx(np.mean([e.score for e in evaluations]), abs=1e-3)
-    expected = {"fig07_08_som.png", "fig10_units.png", "fig12_unit_scores.png",
-                "fig13_fsvf.png", "fig14_15_blocks.png"}  # fmt: skip
-    assert set(summary["plots"]) == expected
-    for name in expected:
+    expected = {"fig07_08_som.png", "fig10_units.png", "fig11_unit_distance.png",
+                "fig12_unit_scores.png", "fig13_fsvf.png", "fig14_15_blocks.png"}  # fmt: skip
+    # Fig. 13d needs its unit in 2 trials of the 4: drawn, or skipped with the reason.
+    optional = {"fig13d_fsvf_over_time.png"}
+    assert expected <= set(summary["plots"]) <= expected | optional
+    assert set(summary["plots"]) | set(summary["plots_not_drawn"]) == expected | optional
+    for name in summary["plots"]:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
 
     # The same database again: the life-time learning goes on (trials 5-6), nothing is lost.

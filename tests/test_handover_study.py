@@ -50,7 +50,7 @@ def test_a_small_study_writes_study_json_from_its_runs_and_continues(tmp_path: P
     assert done.returncode == 0, done.stderr
     study = json.loads((out / "study.json").read_text())
     assert (study["trials"], study["seeds"], study["block_size"]) == (3, [1, 2], 100)
-    assert study["person"] == "path-follower" and list(study["arms"]) == ["multi", "oracle"]
+    assert study["person"] == "comfort-field" and list(study["arms"]) == ["multi", "oracle"]
     assert "simulation only" in study["arms"]["oracle"]["bound"]
     assert (out / "study.png").stat().st_size > 10_000
     for arm, data in study["arms"].items():

@@ -100,7 +100,7 @@ CSV_FIELDS = (
 TARGET_SOURCES = ("truth", "vision")
 
 #: The synthetic person unless ``--person`` names another file (config/people/).
-DEFAULT_PERSON = CONFIG_DIR / "people" / "path-follower.toml"
+DEFAULT_PERSON = CONFIG_DIR / "people" / "comfort-field.toml"
 
 #: The arms of a study (``--arm``): the paper, its comparison, and two controls.
 ARMS = ("multi", "single", "frozen", "oracle")
@@ -124,6 +124,27 @@ class PersonOracle:
         scores = self.person.noiseless_scores(self.posture, hands, self.target)
         out: np.ndarray = np.repeat((scores / 10.0)[:, None], hands.shape[1], axis=1)
         return out
+
+
+@dataclasses.dataclass
+class RunSnapshots:
+    """What the figures need of every trial of this run, kept in memory as it runs.
+
+    Per trial (in run order): its id in the store and unit, the SOM's reference vectors after
+    it (Fig. 11) and the weights of its unit's FSVF after it (Fig. 13d). 300 trials of a
+    36-unit map and 7³ rules are about 1 MB.
+    """
+
+    trials: list[int] = dataclasses.field(default_factory=list)
+    units: list[int] = dataclasses.field(default_factory=list)
+    references: list[np.ndarray] = dataclasses.field(default_factory=list)
+    weights: list[np.ndarray] = dataclasses.field(default_factory=list)
+
+    def record(self, result: TrialResult, loop: HandoverLoop) -> None:
+        self.trials.append(result.trial)
+        self.units.append(result.unit)
+        self.references.append(loop.som.reference.copy())
+        self.weights.append(loop.fsvf_for(result.unit).weights.copy())
 
 
 # ---------------------------------------------------------------------- pure summaries
@@ -311,6 +332,7 @@ def _run(
     wall_start = time.monotonic()
     display_errors: list[float] = []
     results: list[TrialResult] = []
+    snapshots = RunSnapshots()  # for the figures
     seen_offers: list[Any] = []  # SeenOffer with --target-from vision
     refused = 0  # located targets outside the workspace (the daemon refuses them too)
     try:
@@ -416,6 +438,8 @@ def _run(
                 if offers is not None:
                     offers.leave()
                 results.append(result)
+                if not args.no_plots:
+                    snapshots.record(result, loop)
                 f.flush()
                 recent = [s for r in results[-20:] for s in r.scores]
                 progress.update(i + 1, f"avg score {statistics.fmean(recent):.2f} (last 20)")
@@ -450,7 +474,9 @@ def _run(
     if args.arm == "oracle":
         summary["bound"] = ORACLE_NOTE
     if not args.no_plots:
-        summary["plots"] = _plots(args, store, loop, som_before, summary)
+        summary["plots"], summary["plots_not_drawn"] = _plots(
+            args, store, loop, som_before, summary, snapshots
+        )
     write_json_atomic(out / "summary.json", summary)
     if not args.quiet:
         if args.arm == "oracle":
@@ -534,58 +560,136 @@ def _summary(
     }
 
 
+#: Fig. 16's trials: the paper shows the single-FSVF comparison's last 30.
+FIG16_TRIALS = 30
+
+
 def _plots(
     args: argparse.Namespace,
     store: KnowledgeStore,
     loop: HandoverLoop,
     som_before: np.ndarray,
     summary: Mapping[str, Any],
-) -> list[str]:
+    snapshots: RunSnapshots | None = None,
+) -> tuple[list[str], dict[str, str]]:
+    """Draw the figures in ``args.out``: the files written, and per figure not drawn, why.
+
+    A figure with too little to draw (e.g. fewer than 2 trials) is skipped, and one that fails
+    is reported (summary.json's ``plots_not_drawn``, and a log line) instead of raised: a figure
+    never costs a run its summary. ``snapshots`` is what the trial loop kept of this run.
+    """
     from hubotd.experiments import handover_plots as plots  # matplotlib loads only when plotting
 
     out: Path = args.out
+    snaps = snapshots if snapshots is not None else RunSnapshots()
     trials = [t for t in store.trials() if t.status == "finished"]
-    if not trials:
-        return []
-    by_trial = scores_by_trial(store.evaluations())
     written: list[str] = []
+    not_drawn: dict[str, str] = {}
+    if not trials:
+        return written, {"all": "no finished trial in the database"}
+    by_trial = scores_by_trial(store.evaluations())
+    grid = loop.som_params.grid_shape
 
-    def path(name: str) -> Path:
+    def skip(name: str, why: str) -> None:
+        not_drawn[name] = why
+        if not args.quiet:
+            print(f"hubotd experiment handover: {name} not drawn: {why}", file=sys.stderr)
+
+    def draw(name: str, figure: Any, *data: Any, **options: Any) -> None:
+        try:
+            figure(out / name, *data, **options)
+        except Exception as exc:  # a figure is never worth the run's summary
+            log.error("%s failed", name, exc_info=True)
+            (out / name).unlink(missing_ok=True)
+            skip(name, f"failed: {type(exc).__name__}: {exc}")
+            return
         written.append(name)
-        return out / name
 
     if not args.single_fsvf:
-        plots.plot_som(
-            path("fig07_08_som.png"),
+        draw(
+            "fig07_08_som.png",
+            plots.plot_som,
             som_before,
             loop.som.reference,
-            loop.som_params.grid_shape,
+            grid,
             np.array([t.target for t in trials]),
             [t.label or "" for t in trials],
         )
-    plots.plot_unit_history(
-        path("fig10_units.png"), [t.unit for t in trials], loop.som_params.units
-    )
+        # Fig. 10 is the history of the units the SOM selected. The single-FSVF comparison has
+        # no SOM: every trial uses unit 0, so the figure would be a flat line saying only what
+        # summary.json's mode (and trials.csv's unit column) already say, under a title that
+        # would be wrong. It is not drawn, as Figs 7-8 are not.
+        draw(
+            "fig10_units.png",
+            plots.plot_unit_history,
+            [t.unit for t in trials],
+            loop.som_params.units,
+        )
+        name = "fig11_unit_distance.png"
+        choice = plots.fig11_unit(grid, snaps.units)
+        if len(snaps.trials) < 2:
+            skip(name, f"{len(snaps.trials)} trial(s) in this run; the figure needs 2")
+        elif choice is None:
+            skip(name, f"no unit of the grid {grid} has a neighbour")
+        else:
+            unit11, why = choice
+            before = snaps.trials[0] - 1
+            draw(
+                name,
+                plots.plot_unit_distance,
+                [before, *snaps.trials],
+                [som_before, *snaps.references],
+                grid,
+                unit11,
+                why=f"{why}; at trial {before}, the map before this run",
+            )
     unit = Counter(t.unit for t in trials).most_common(1)[0][0]
     unit_evals = [(t.id, s) for t in trials if t.unit == unit for s in by_trial.get(t.id, [])]
-    plots.plot_unit_scores(
-        path("fig12_unit_scores.png"), unit, [t for t, _ in unit_evals], [s for _, s in unit_evals]
+    draw(
+        "fig12_unit_scores.png",
+        plots.plot_unit_scores,
+        unit,
+        [t for t, _ in unit_evals],
+        [s for _, s in unit_evals],
     )
     stored = store.best_trajectory(unit)
     chain = arm("r")
+    start = chain.positions(np.zeros((1, len(ARM_JOINTS))))[0]
     hand_path = None if stored is None else chain.positions(np.asarray(stored.trajectory))
     stored_trial = None if stored is None else store.trial(stored.trial_id)
     target = stored_trial.target if stored_trial is not None else trials[-1].target
     fsvf = loop.fsvf_for(unit)
-    plots.plot_fsvf_boxes(
-        path("fig13_fsvf.png"),
+    draw(
+        "fig13_fsvf.png",
+        plots.plot_fsvf_boxes,
         fsvf.centres,
         fsvf.weights,
         hand_path,
-        chain.positions(np.zeros((1, len(ARM_JOINTS))))[0],
+        start,
         np.asarray(target),
         unit,
     )
+    # Fig. 13d: the same unit's FSVF over this run's trials that used it.
+    own = [
+        (t, w)
+        for t, u, w in zip(snaps.trials, snaps.units, snaps.weights, strict=True)
+        if u == unit
+    ]
+    if len(own) < 2:
+        skip(
+            "fig13d_fsvf_over_time.png",
+            f"unit {unit + 1} (counted from 1) ran {len(own)} trial(s) in this run; the figure "
+            "needs 2",
+        )
+    else:
+        draw(
+            "fig13d_fsvf_over_time.png",
+            plots.plot_fsvf_over_time,
+            fsvf.centres,
+            [t for t, _ in own],
+            [w for _, w in own],
+            unit,
+        )
     runs: dict[str, Any] = {
         "single FSVF" if args.single_fsvf else "multiple FSVFs": summary["blocks"]
     }
@@ -598,5 +702,26 @@ def _plots(
             runs[label] = other["blocks"]
         except (OSError, ValueError, KeyError) as exc:
             print(f"hubotd experiment handover: --compare {args.compare}: {exc}", file=sys.stderr)
-    plots.plot_blocks(path("fig14_15_blocks.png"), runs)
-    return written
+    draw("fig14_15_blocks.png", plots.plot_blocks, runs)
+    if args.single_fsvf:
+        last = [t for t in trials if by_trial.get(t.id)][-FIG16_TRIALS:]
+        if len(last) < 2:
+            skip("fig16_single_fsvf.png", f"{len(last)} finished trial(s); the figure needs 2")
+        else:
+            paths = []
+            for t in last:  # the hand path of each trial's best evaluation (the first to reach it)
+                best = min(store.evaluations(t.id), key=lambda e: (e.score, e.h))
+                paths.append(chain.positions(np.asarray(best.trajectory)))
+            single = loop.fsvf_for(0)
+            draw(
+                "fig16_single_fsvf.png",
+                plots.plot_single_fsvf,
+                single.centres,
+                single.weights,
+                [t.id for t in last],
+                paths,
+                np.array([t.target for t in last]),
+                start,
+                [by_trial[t.id] for t in last],
+            )
+    return written, not_drawn

@@ -1,27 +1,38 @@
-"""PNG figures of the hand-to-hand experiment, after the seed paper's §3 (Kubota 2005, Figs 7–15).
+"""PNG figures of the hand-to-hand experiment, after the seed paper's §3 (Kubota 2005, Figs 7–16).
 
 ``hubotd experiment handover`` runs the paper's experiment (SOM + one fuzzy state-value function
 per unit + IGA, against a scoring person) and calls these functions to draw its figures:
 
 * :func:`plot_som` — Figs 7–8: the SOM's reference vectors before and after training, in three
-  views, with the grid's face-adjacent units joined and the trained-on targets behind them.
-* :func:`plot_unit_history` — Fig. 10: the unit selected at each trial.
+  views, with the grid's face-adjacent units joined, each trained unit's index written next to
+  it, the trained-on targets behind them, and the spread of both (did the map contract?).
+* :func:`plot_unit_history` — Fig. 10: the unit selected by the SOM at each trial.
+* :func:`plot_unit_distance` — Fig. 11: the distance of one unit's reference vector to each of
+  its grid neighbours over the trials (:func:`fig11_unit` picks the unit).
 * :func:`plot_unit_scores` — Fig. 12: the human scores of the most used unit's evaluations.
 * :func:`plot_fsvf_boxes` — Fig. 13: one unit's FSVF as boxes sized by goodness, with the best
   trajectory's hand path, in 3-D and three projections.
+* :func:`plot_fsvf_over_time` — Fig. 13d here (not the paper's 13d, its snapshots of the robot):
+  snapshots of one unit's FSVF at about 10, 40, 70 and 100 % of its trials.
 * :func:`plot_blocks` — Figs 14–15: average score and evaluations-until-best per block of
-  trials, one line per run (multiple FSVFs against a single FSVF).
+  trials, one line per run (multiple FSVFs against a single FSVF), scores on a fixed 0–9 axis.
+* :func:`plot_single_fsvf` — Fig. 16: the single-FSVF comparison's one FSVF with the best hand
+  paths of its last trials over it, and those trials' scores (the paper's Fig. 16 is only the
+  scores).
 
 Every function writes one PNG to the ``path`` it is given (creating its parent directory) and
 closes its figure, so a long run can draw many without memory growing. Units are numbered from 0
-in the code and shown from 1, as the paper counts them. Robot frame: x forward, y left, z up,
-in metres. Scores are the human's 0 (excellent) … 9.
+in the code (C order over the grid, as :func:`grid_edges`). Figs 10, 12 and 13 show them from 1,
+as the paper counts them; Fig. 8 writes the code's index (from 0) next to each unit, and Fig. 11
+gives both; every figure says which. Robot frame: x forward, y left, z up, in metres. Scores are
+the human's 0 (excellent) … 9.
 
 The Agg backend is selected at import: the figures are files, never windows.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -103,6 +114,62 @@ def grid_edges(grid_shape: tuple[int, int, int]) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(i, j, strict=True)]
 
 
+def grid_neighbours(grid_shape: tuple[int, int, int], unit: int) -> list[int]:
+    """The units sharing a face with ``unit`` on the grid (code indices from 0), ascending."""
+    n = int(np.prod(grid_shape))
+    if not 0 <= unit < n:
+        raise ValueError(f"unit {unit}: the grid {grid_shape} has units 0…{n - 1}")
+    return sorted(b if a == unit else a for a, b in grid_edges(grid_shape) if unit in (a, b))
+
+
+#: Fig. 11's unit as the code indexes it: the paper's "ninth output unit", counted from 1. On the
+#: paper's 3×4×3 grid in C order its face neighbours counted from 1 are 6, 8, 12 and 21; the paper
+#: names 6, 8, 11 and 21 (four, with 6, 8 and 21 among them), so it counts from 1 in (nearly)
+#: this order. Index 9, the reading "from 0", has only three neighbours: indices 6, 10 and 21.
+FIG11_UNIT = 8
+
+
+def fig11_unit(grid_shape: tuple[int, int, int], units: Sequence[int]) -> tuple[int, str] | None:
+    """Fig. 11's unit and why it was chosen, or None when no unit of the grid has a neighbour.
+
+    :data:`FIG11_UNIT` (the paper's unit 9) when the grid has it; otherwise the most selected of
+    ``units`` (the trials' units) that has a neighbour, the lowest index on a tie, and with no
+    such trial the first unit that has one.
+    """
+    n = int(np.prod(grid_shape))
+    if n > FIG11_UNIT and grid_neighbours(grid_shape, FIG11_UNIT):
+        return FIG11_UNIT, "the paper's unit 9"
+    used = np.asarray([u for u in units if 0 <= u < n], dtype=np.int64)
+    counts = np.bincount(used, minlength=n)
+    connected = [u for u in range(n) if grid_neighbours(grid_shape, u)]
+    if not connected:
+        return None
+    if counts[connected].max() > 0:
+        best = max(connected, key=lambda u: (int(counts[u]), -u))
+        why = f"the grid has no unit 9 (counted from 1): the most selected, {counts[best]} trials"
+        return best, why
+    return connected[0], "the grid has no unit 9 (counted from 1) and no trial used a unit"
+
+
+def spread_cm(points: np.ndarray) -> FloatArray:
+    """Per-axis standard deviation (x, y, z) of ``points`` (N, 3) m, in cm (0 for one point)."""
+    p = _points(points, "points")
+    out: FloatArray = 100.0 * np.std(p, axis=0)
+    return out
+
+
+def snapshot_indices(n: int, fractions: Sequence[float] = (0.1, 0.4, 0.7, 1.0)) -> list[int]:
+    """Indices (from 0, ascending, distinct) of the items after ``fractions`` of ``n`` items.
+
+    The item after fraction f is the ⌈f·n⌉-th (at least the first): with n = 300, fractions
+    0.1 … 1.0 give 29, 119, 209 and 299; with n = 2 they give 0 and 1.
+    """
+    if n < 1:
+        return []
+    picked = {min(n, max(1, math.ceil(f * n - 1e-9))) - 1 for f in fractions}
+    return sorted(picked)
+
+
 def goodness(weights: np.ndarray) -> FloatArray:
     """Goodness of rule singletons ≈ S/10: 1 at score 0 (excellent), 0 at score 9 or worse."""
     w = np.asarray(weights, dtype=np.float64)
@@ -139,6 +206,12 @@ def plot_som(
     is a dot and face-adjacent units on the grid are joined; the targets the map was trained on
     are faint markers behind, coloured by their label (e.g. "standing", "seated"). All six
     panels of a view share limits, with equal aspect, so the rows compare directly.
+
+    In the "after" row each unit's index is written next to it, from 0 as the code numbers the
+    units (C order over the grid; the paper counts from 1). Every panel states the spread
+    (standard deviation, cm) of its row's reference vectors and of the targets along its two
+    axes, and the caption all three axes with their ratio after/targets: a map that contracted
+    spreads clearly less than the targets it was trained on.
     """
     n_units = int(np.prod(grid_shape))
     maps = {
@@ -158,8 +231,10 @@ def plot_som(
     colours = plt.get_cmap("tab10")
     edges = grid_edges(grid_shape)
     views = (_TOP, _SIDE, _FRONT)
+    spreads = {name: spread_cm(ref) for name, ref in maps.items()}
+    spreads["targets"] = spread_cm(q) if q.shape[0] else np.full(3, np.nan)
 
-    fig, axes = plt.subplots(2, 3, figsize=(13.5, 8.8), squeeze=False)
+    fig, axes = plt.subplots(2, 3, figsize=(13.5, 9.4), squeeze=False)
     try:
         every = [*maps.values(), q]
         for col, view in enumerate(views):
@@ -194,6 +269,33 @@ def plot_som(
                     zorder=3,
                     label="reference vectors" if row == 0 and col == 0 else None,
                 )
+                if row == 1:  # the trained map: each unit's index (from 0, as the code)
+                    for u in range(n_units):
+                        ax.annotate(
+                            str(u),
+                            (ref[u, view[0]], ref[u, view[1]]),
+                            xytext=(2.5, 2.5),
+                            textcoords="offset points",
+                            fontsize=6,
+                            color="tab:blue",
+                            zorder=4,
+                            annotation_clip=True,
+                        )
+                ax.text(
+                    0.02,
+                    0.98,
+                    "σ (cm) ref / targets\n"
+                    + "\n".join(
+                        f"{_AXIS_NAMES[a]}: {spreads[name][a]:.1f} / {spreads['targets'][a]:.1f}"
+                        for a in view
+                    ),
+                    transform=ax.transAxes,
+                    ha="left",
+                    va="top",
+                    fontsize=7,
+                    bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8, "lw": 0.4},
+                    zorder=5,
+                )
                 ax.set_xlim(*xlim)
                 ax.set_ylim(*ylim)
                 ax.set_aspect("equal", adjustable="box")
@@ -201,14 +303,38 @@ def plot_som(
                 _label_axes(ax, view)
                 ax.grid(True, alpha=0.25)
         handles, names = axes[0][0].get_legend_handles_labels()
+        names = [
+            "reference vectors (after: index from 0, C order over the grid)"
+            if n == "reference vectors"
+            else n
+            for n in names
+        ]
         fig.legend(
             handles, names, loc="lower center", ncol=max(1, len(names)), fontsize=9, markerscale=2
+        )
+        after, tgt = spreads["after training"], spreads["targets"]
+        ratio = np.divide(after, tgt, out=np.full(3, np.nan), where=tgt > 0.0)
+
+        def xyz(v: FloatArray, fmt: str = ".1f") -> str:
+            return " / ".join(format(float(a), fmt) for a in v)
+
+        fig.text(
+            0.5,
+            0.045,
+            f"Spread σ (cm, x / y / z): targets {xyz(tgt)}; "
+            f"before {xyz(spreads['before training'])}; after {xyz(after)} "
+            f"(after ÷ targets {xyz(ratio, '.2f')})\nBelow 1: the trained map is narrower "
+            "than the targets it was trained on. Unit numbers from 0, as the code (the paper "
+            "counts from 1).",
+            ha="center",
+            va="bottom",
+            fontsize=8.5,
         )
         fig.suptitle(
             f"SOM reference vectors ({grid_shape[0]}×{grid_shape[1]}×{grid_shape[2]} units, "
             f"{q.shape[0]} targets)"
         )
-        fig.tight_layout(rect=(0.0, 0.05, 1.0, 0.96))
+        fig.tight_layout(rect=(0.0, 0.09, 1.0, 0.96))
         _save(fig, path)
     finally:
         plt.close(fig)
@@ -227,13 +353,80 @@ def plot_unit_history(path: Path, units: Sequence[int], n_units: int) -> None:
     try:
         ax.scatter(trials, u + 1, s=10, color="tab:blue")
         ax.set_xlabel("trial")
-        ax.set_ylabel("selected unit")
+        ax.set_ylabel("selected unit (counted from 1)")
         ax.set_xlim(0, max(1, u.size) + 1)
         ax.set_ylim(0.5, n_units + 0.5)
         ax.yaxis.set_major_locator(MaxNLocator(nbins=12, integer=True, min_n_ticks=1))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         ax.set_title(f"Output unit selected by the SOM at each trial ({n_units} units)")
+        fig.tight_layout()
+        _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+# ---------------------------------------------------------------------- Fig. 11
+
+
+def plot_unit_distance(
+    path: Path,
+    trials: Sequence[int],
+    references: Sequence[np.ndarray] | np.ndarray,
+    grid_shape: tuple[int, int, int],
+    unit: int,
+    *,
+    why: str = "",
+) -> None:
+    """Fig. 11: the distance (m) of ``unit``'s reference vector to each of its grid neighbours.
+
+    ``references[i]`` (n_units, 3) are the SOM's reference vectors after trial ``trials[i]``
+    (e.g. the first entry the map before the run, at the trial before its first). One thin line
+    per face neighbour on the grid and, bold, their mean: the paper's "average distance from
+    the position of the ninth output unit to its neighbouring output units". ``unit`` is the
+    code's index (from 0); the title gives it counted from 1 as well, and ``why`` (e.g. "the
+    paper's unit 9") says how it was chosen. Raises ValueError for a unit without neighbours.
+    """
+    refs = np.asarray(references, dtype=np.float64)
+    n_units = int(np.prod(grid_shape))
+    if refs.ndim != 3 or refs.shape[1:] != (n_units, 3):
+        raise ValueError(
+            f"reference history: shape {refs.shape}, expected (trials, {n_units}, 3) for the "
+            f"grid {grid_shape}"
+        )
+    t = np.asarray(list(trials), dtype=np.int64)
+    if t.shape != (refs.shape[0],):
+        raise ValueError(f"reference history: {refs.shape[0]} snapshots but {t.size} trials")
+    neighbours = grid_neighbours(grid_shape, unit)
+    if not neighbours:
+        raise ValueError(f"unit {unit} has no neighbour on the grid {grid_shape}")
+    dist = np.linalg.norm(refs[:, neighbours, :] - refs[:, [unit], :], axis=2)  # (T, k)
+    colours = plt.get_cmap("tab10")
+    fig, ax = plt.subplots(figsize=(9.0, 4.8))
+    try:
+        for k, nb in enumerate(neighbours):
+            ax.plot(
+                t,
+                dist[:, k],
+                "-",
+                linewidth=0.9,
+                alpha=0.75,
+                color=colours(k % 10),
+                label=f"index {nb} (unit {nb + 1})",
+            )
+        ax.plot(t, dist.mean(axis=1), "-", color="black", linewidth=2.0, label="mean")
+        ax.set_xlabel("trial")
+        ax.set_ylabel("distance of the reference vectors (m)")
+        ax.set_ylim(bottom=0.0)
+        ax.set_xlim(float(t.min()), float(max(t.max(), t.min() + 1)))
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best", ncol=2 if len(neighbours) > 4 else 1)
+        ax.set_title(
+            f"Distance from unit {unit + 1} (counted from 1; index {unit} from 0) to its "
+            f"{len(neighbours)} grid neighbours" + (f"\n{why}" if why else ""),
+            fontsize=10,
+        )
         fig.tight_layout()
         _save(fig, path)
     finally:
@@ -303,13 +496,81 @@ def plot_unit_scores(
         plt.close(fig)
 
 
-# ---------------------------------------------------------------------- Fig. 13
+# ---------------------------------------------------------------------- Figs 13, 13d and 16
 
 
 def _cell_sizes(c: FloatArray) -> FloatArray:
     """Width of each rule's cell along one axis (the local spacing of its set centres)."""
     w: FloatArray = np.abs(np.gradient(c)) if c.size > 1 else np.ones_like(c)
     return w
+
+
+def _fsvf_arrays(centres: np.ndarray, weights: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    c = np.asarray(centres, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    if c.ndim != 2 or c.shape[0] != 3:
+        raise ValueError(f"FSVF centres: shape {c.shape}, expected (3, k)")
+    k = c.shape[1]
+    if w.shape != (k, k, k):
+        raise ValueError(f"FSVF weights: shape {w.shape}, expected ({k}, {k}, {k})")
+    return c, w
+
+
+def _kept_rules(
+    g: FloatArray, keep_fraction: float, min_goodness: float
+) -> tuple[NDArray[np.bool_], float]:
+    """The rules drawn (above ``min_goodness`` and within the best ``keep_fraction``, ties at the
+    cut all kept) and the cut."""
+    if not 0.0 < keep_fraction <= 1.0:
+        raise ValueError(f"keep_fraction {keep_fraction}: expected 0 < f <= 1")
+    cut = max(min_goodness, float(np.quantile(g, 1.0 - keep_fraction)))
+    keep: NDArray[np.bool_] = (g > min_goodness) & (g >= cut)
+    return keep, cut
+
+
+def _draw_boxes_2d(
+    ax: Axes,
+    c: FloatArray,
+    g: FloatArray,
+    keep: NDArray[np.bool_],
+    view: tuple[int, int],
+    norm: Normalize,
+    cmap: Any,
+) -> None:
+    """The kept rules projected on ``view``: per cell a box of side ∝ the largest goodness along
+    the hidden axis (times the cell's size), coloured by it."""
+    sizes = [_cell_sizes(c[a]) for a in range(3)]
+    hidden = 3 - view[0] - view[1]
+    proj = np.max(np.where(keep, g, 0.0), axis=hidden)  # (k, k): view[0] × view[1]
+    rects = []
+    values = []
+    for i, j in zip(*np.nonzero(proj > 0.0), strict=True):
+        gv = float(proj[i, j])
+        dw = sizes[view[0]][i] * gv
+        dh = sizes[view[1]][j] * gv
+        cx, cy = c[view[0], i], c[view[1], j]
+        rects.append(Rectangle((cx - dw / 2.0, cy - dh / 2.0), dw, dh))
+        values.append(gv)
+    if rects:
+        pc = PatchCollection(rects, cmap=cmap, norm=norm, alpha=0.7, edgecolors="0.3")
+        pc.set_linewidth(0.4)
+        pc.set_array(np.asarray(values))
+        ax.add_collection(pc, autolim=False)
+
+
+def _box_limits(
+    ax: Axes, c: FloatArray, view: tuple[int, int], extra: Sequence[FloatArray] = ()
+) -> None:
+    """Limits covering every cell of ``view`` and the ``extra`` points (N, 3), equal aspect."""
+    sizes = [_cell_sizes(c[a]) for a in range(3)]
+    half = [sizes[a] / 2.0 for a in view]
+    xs = [c[view[0]] - half[0], c[view[0]] + half[0], *(p[:, view[0]] for p in extra)]
+    ys = [c[view[1]] - half[1], c[view[1]] + half[1], *(p[:, view[1]] for p in extra)]
+    ax.set_xlim(*_limits(xs, 0.02))
+    ax.set_ylim(*_limits(ys, 0.02))
+    ax.set_aspect("equal", adjustable="box")
+    _label_axes(ax, view)
+    ax.grid(True, alpha=0.2)
 
 
 def plot_fsvf_boxes(
@@ -335,15 +596,7 @@ def plot_fsvf_boxes(
     ``hand_path`` points (m, 3) is drawn over every panel with the start and the target; with
     ``hand_path`` None only the boxes and the two points.
     """
-    c = np.asarray(centres, dtype=np.float64)
-    w = np.asarray(weights, dtype=np.float64)
-    if c.ndim != 2 or c.shape[0] != 3:
-        raise ValueError(f"FSVF centres: shape {c.shape}, expected (3, k)")
-    k = c.shape[1]
-    if w.shape != (k, k, k):
-        raise ValueError(f"FSVF weights: shape {w.shape}, expected ({k}, {k}, {k})")
-    if not 0.0 < keep_fraction <= 1.0:
-        raise ValueError(f"keep_fraction {keep_fraction}: expected 0 < f <= 1")
+    c, w = _fsvf_arrays(centres, weights)
     p0 = _points(start, "start").reshape(3)
     goal = _points(target, "target").reshape(3)
     route = p0.reshape(1, 3)
@@ -351,15 +604,13 @@ def plot_fsvf_boxes(
         route = np.vstack([route, _points(hand_path, "hand path")])
 
     g = goodness(w)
-    cut = max(min_goodness, float(np.quantile(g, 1.0 - keep_fraction)))
-    keep = (g > min_goodness) & (g >= cut)
+    keep, cut = _kept_rules(g, keep_fraction, min_goodness)
     ia, ib, ic = np.nonzero(keep)
     # Size is goodness itself (comparable across units); colour spans the drawn range so that
     # small differences between the kept rules still show.
     g_top = float(np.max(g[keep])) if keep.any() else cut
     norm = Normalize(cut, max(g_top, cut + 0.01))
     cmap = plt.get_cmap("viridis_r")
-    sizes = [_cell_sizes(c[a]) for a in range(3)]
 
     fig = plt.figure(figsize=(11.5, 9.5))
     try:
@@ -395,31 +646,9 @@ def plot_fsvf_boxes(
         panels = (("b", _SIDE), ("c", _FRONT), ("d", _TOP))
         for n, (letter, view) in enumerate(panels, start=2):
             ax = fig.add_subplot(2, 2, n)
-            hidden = 3 - view[0] - view[1]
-            proj = np.max(np.where(keep, g, 0.0), axis=hidden)  # (k, k): view[0] × view[1]
-            rects = []
-            values = []
-            for i, j in zip(*np.nonzero(proj > 0.0), strict=True):
-                gv = float(proj[i, j])
-                dw = sizes[view[0]][i] * gv
-                dh = sizes[view[1]][j] * gv
-                cx, cy = c[view[0], i], c[view[1], j]
-                rects.append(Rectangle((cx - dw / 2.0, cy - dh / 2.0), dw, dh))
-                values.append(gv)
-            if rects:
-                pc = PatchCollection(rects, cmap=cmap, norm=norm, alpha=0.7, edgecolors="0.3")
-                pc.set_linewidth(0.4)
-                pc.set_array(np.asarray(values))
-                ax.add_collection(pc, autolim=False)
+            _draw_boxes_2d(ax, c, g, keep, view, norm, cmap)
             _draw_route_2d(ax, route, goal, view, hand_path is not None)
-            half = [sizes[a] / 2.0 for a in view]
-            xs = [c[view[0]] - half[0], c[view[0]] + half[0], route[:, view[0]], goal[[view[0]]]]
-            ys = [c[view[1]] - half[1], c[view[1]] + half[1], route[:, view[1]], goal[[view[1]]]]
-            ax.set_xlim(*_limits(xs, 0.02))
-            ax.set_ylim(*_limits(ys, 0.02))
-            ax.set_aspect("equal", adjustable="box")
-            _label_axes(ax, view)
-            ax.grid(True, alpha=0.2)
+            _box_limits(ax, c, view, (route, goal.reshape(1, 3)))
             ax.set_title(f"{letter}  {_VIEW_TITLES[view]}", fontsize=10)
             if n == 2:
                 handles, names = ax.get_legend_handles_labels()
@@ -462,6 +691,160 @@ def _draw_route_2d(
     ax.scatter(goal[h], goal[v], color="tab:red", marker="*", s=110, label="target", zorder=5)
 
 
+def plot_fsvf_over_time(
+    path: Path,
+    centres: np.ndarray,
+    trials: Sequence[int],
+    weights: Sequence[np.ndarray],
+    unit: int,
+    *,
+    fractions: Sequence[float] = (0.1, 0.4, 0.7, 1.0),
+    min_goodness: float = 0.1,
+) -> None:
+    """Fig. 13d here: ``unit``'s FSVF after about 10, 40, 70 and 100 % of its trials.
+
+    ``weights[i]`` (k, k, k) is the FSVF after the unit's trial ``trials[i]`` (in run order).
+    The snapshots are those after ``fractions`` of its trials (:func:`snapshot_indices`; fewer
+    columns when the unit ran fewer trials than there are fractions). One column per snapshot:
+    the top (x–y) view above the side (x–z) view, drawn as Fig. 13's projections, but every rule
+    with goodness above ``min_goodness`` is drawn, on one colour scale 0…1 for every column, so
+    that a box that grows, shrinks or moves is the learning. ``unit`` is the code's index; the
+    title counts it from 1, as Fig. 13. Raises ValueError with no snapshot.
+    """
+    if len(trials) != len(weights):
+        raise ValueError(f"FSVF history: {len(trials)} trials but {len(weights)} weight arrays")
+    picks = snapshot_indices(len(trials), fractions)
+    if not picks:
+        raise ValueError("FSVF history: no snapshot to draw")
+    arrays = [_fsvf_arrays(centres, weights[i]) for i in picks]
+    c = arrays[0][0]
+    norm = Normalize(0.0, 1.0)
+    cmap = plt.get_cmap("viridis_r")
+    n = len(picks)
+    fig, axes = plt.subplots(
+        2, n, figsize=(3.6 * n + 1.6, 7.6), squeeze=False, layout="constrained"
+    )
+    try:
+        for col, (i, (_, w)) in enumerate(zip(picks, arrays, strict=True)):
+            g = goodness(w)
+            keep = g > min_goodness
+            for row, view in enumerate((_TOP, _SIDE)):
+                ax = axes[row][col]
+                _draw_boxes_2d(ax, c, g, keep, view, norm, cmap)
+                _box_limits(ax, c, view)
+                ax.set_title(_VIEW_TITLES[view], fontsize=9)
+            axes[0][col].set_title(
+                f"after trial {trials[i]} ({i + 1} of {len(trials)})\n"
+                f"{int(keep.sum())} rules > {min_goodness:g}, mean goodness {g.mean():.2f}\n"
+                f"{_VIEW_TITLES[_TOP]}",
+                fontsize=9,
+            )
+        sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="goodness 1 − w/0.9 (box side ∝ goodness)")
+        fig.suptitle(
+            f"FSVF of unit {unit + 1} (counted from 1) over its {len(trials)} trials: the largest "
+            "goodness along the hidden axis"
+        )
+        _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def plot_single_fsvf(
+    path: Path,
+    centres: np.ndarray,
+    weights: np.ndarray,
+    trials: Sequence[int],
+    hand_paths: Sequence[np.ndarray],
+    targets: np.ndarray,
+    start: np.ndarray,
+    scores: Sequence[Sequence[int]],
+    *,
+    keep_fraction: float = 0.25,
+    min_goodness: float = 0.1,
+) -> None:
+    """Fig. 16: the single-FSVF comparison's one FSVF with the best hand paths of its last trials.
+
+    ``trials[i]`` is a trial, ``hand_paths[i]`` (m, 3) the hand path of its best evaluation,
+    ``targets[i]`` its target and ``scores[i]`` its human scores in the order h = 1, 2, …
+    Panels a–c are Fig. 13's x–z, y–z and x–y projections of the FSVF (the same rules kept),
+    with every trial's path from ``start`` coloured by its best score and its target as a star
+    of that colour: with one FSVF for every target, the paths to the standing and the seated
+    hands share the one value model. Panel d is the paper's Fig. 16, those trials' scores (each
+    evaluation, and the trial's best joined).
+    """
+    c, w = _fsvf_arrays(centres, weights)
+    n = len(trials)
+    if not n or len(hand_paths) != n or len(scores) != n:
+        raise ValueError(
+            f"single FSVF: {n} trials, {len(hand_paths)} hand paths and {len(scores)} score "
+            "lists: expected the same number, at least one"
+        )
+    goals = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    if goals.shape[0] != n:
+        raise ValueError(f"single FSVF: {goals.shape[0]} targets for {n} trials")
+    if any(len(s) == 0 for s in scores):
+        raise ValueError("single FSVF: a trial without scores")
+    p0 = _points(start, "start").reshape(1, 3)
+    routes = [np.vstack([p0, _points(h, "hand path")]) for h in hand_paths]
+    bests = [min(s) for s in scores]
+    g = goodness(w)
+    keep, cut = _kept_rules(g, keep_fraction, min_goodness)
+    g_top = float(np.max(g[keep])) if keep.any() else cut
+    box_norm = Normalize(cut, max(g_top, cut + 0.01))
+    box_cmap = plt.get_cmap("Greys")
+    score_norm = Normalize(0.0, float(MAX_SCORE))
+    score_cmap = plt.get_cmap("coolwarm")
+
+    fig = plt.figure(figsize=(12.5, 10.0), layout="constrained")
+    try:
+        panels = (("a", _SIDE), ("b", _FRONT), ("c", _TOP))
+        for n_ax, (letter, view) in enumerate(panels, start=1):
+            ax = fig.add_subplot(2, 2, n_ax)
+            _draw_boxes_2d(ax, c, g, keep, view, box_norm, box_cmap)
+            h, v = view
+            for route, goal, best in zip(routes, goals, bests, strict=True):
+                colour = score_cmap(score_norm(best))
+                ax.plot(route[:, h], route[:, v], "-", color=colour, linewidth=1.0, alpha=0.8)
+                ax.scatter(goal[h], goal[v], marker="*", s=70, color=colour, edgecolors="0.2",
+                           linewidths=0.4, zorder=5)  # fmt: skip
+            ax.scatter(p0[0, h], p0[0, v], color="tab:green", s=50, zorder=6, label="start")
+            _box_limits(ax, c, view, (*routes, goals))
+            ax.set_title(f"{letter}  {_VIEW_TITLES[view]}", fontsize=10)
+            if n_ax == 1:
+                ax.plot([], [], "-", color="0.4", label="a trial's best hand path")
+                ax.scatter([], [], marker="*", s=70, color="0.6", edgecolors="0.2",
+                           label="its target")  # fmt: skip
+                ax.legend(fontsize=8, loc="lower right", title="colour: the trial's best score",
+                          title_fontsize=8)  # fmt: skip
+        ax_d = fig.add_subplot(2, 2, 4)
+        for t, s in zip(trials, scores, strict=True):
+            ax_d.scatter([t] * len(s), s, s=12, color="tab:blue", alpha=0.5, linewidths=0)
+        ax_d.plot(list(trials), bests, "-o", color="tab:red", markersize=4, label="best of trial")
+        ax_d.scatter([], [], s=12, color="tab:blue", alpha=0.5, label="each evaluation")
+        ax_d.set_ylim(-0.5, MAX_SCORE + 0.5)
+        ax_d.set_yticks(range(MAX_SCORE + 1))
+        ax_d.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax_d.set_xlabel("trial")
+        ax_d.set_ylabel("human score (0 = excellent)")
+        ax_d.grid(True, alpha=0.3)
+        ax_d.legend(fontsize=8, loc="upper right")
+        ax_d.set_title(f"d  scores of the last {n} trials (the paper's Fig. 16)", fontsize=10)
+        box_axes = fig.axes[:3]
+        fig.colorbar(plt.cm.ScalarMappable(norm=box_norm, cmap=box_cmap), ax=box_axes,
+                     shrink=0.6, label="goodness of a rule (box side ∝ it)",
+                     location="left")  # fmt: skip
+        fig.colorbar(plt.cm.ScalarMappable(norm=score_norm, cmap=score_cmap), ax=box_axes,
+                     shrink=0.6, label="best score of the path's trial")  # fmt: skip
+        fig.suptitle(
+            f"The single FSVF (index 0; no SOM) with the best hand paths of the last {n} trials "
+            f"({int(keep.sum())} of {g.size} rules, goodness ≥ {cut:.2f})"
+        )
+        _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
 # ---------------------------------------------------------------------- Figs 14–15
 
 
@@ -471,8 +854,9 @@ def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -
     ``runs`` maps a run's label (e.g. "multiple FSVFs", "single FSVF") to its blocks, each a
     mapping with ``first``, ``last`` (trial numbers), ``avg_score``, ``avg_best_score`` and
     ``avg_evals_to_best``. Left: the average score (solid) and average best score of a trial
-    (dashed); right: the average number of evaluations until the trial's best. x is the block
-    ("1–100", …); runs of different lengths or block boundaries share one sorted axis.
+    (dashed), on the fixed axis 0–9 so that runs compare; right: the average number of
+    evaluations until the trial's best. x is the block ("1–100", …); runs of different lengths
+    or block boundaries share one sorted axis.
     """
     keys = sorted({(int(b["first"]), int(b["last"])) for blocks in runs.values() for b in blocks})
     position = {key: i for i, key in enumerate(keys)}
@@ -509,7 +893,9 @@ def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -
                 ax.legend(fontsize=8, loc="best")
             else:
                 ax.text(0.5, 0.5, "no blocks", ha="center", va="center", transform=ax.transAxes)
+        # Fixed 0–9, the whole score scale, whatever the data: runs' figures compare at a glance.
         ax_s.set_ylim(0.0, MAX_SCORE)
+        ax_s.set_yticks(range(MAX_SCORE + 1))
         ax_s.set_ylabel("average human score (0 = excellent)")
         ax_s.set_title("Average score per block")
         ax_e.set_ylim(bottom=0.0)

@@ -44,8 +44,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "--person",
         type=Path,
         metavar="FILE",
-        help="the synthetic person, a TOML file (default config/people/path-follower.toml; "
-        "docs/learning.md, 'Synthetic persons', gives the format); the learner never reads it",
+        help="the synthetic person, a TOML file (default config/people/comfort-field.toml; the "
+        "hard case is config/people/path-follower.toml; docs/learning.md, 'Synthetic persons', "
+        "gives the format); the learner never reads it",
     )
     h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     h.add_argument(
@@ -126,7 +127,8 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--person",
         type=Path,
         metavar="FILE",
-        help="the synthetic person file for every run (default config/people/path-follower.toml)",
+        help="the synthetic person file for every run (default config/people/comfort-field.toml; "
+        "the hard case is config/people/path-follower.toml)",
     )
     s.add_argument(
         "--jobs",
