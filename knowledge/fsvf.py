@@ -154,25 +154,39 @@ class StateValueFunction:
 
     # ------------------------------------------------------------------ eq. 9
 
-    def update_point(self, point: FloatArray, score: float) -> float:
-        """One eq. 9 step towards ``score`` (0–9) at one hand position; returns v before it."""
+    def learning_target(self, score: float, baseline: float | None = None) -> float:
+        """What eq. 9 moves v towards for ``score``: S/10 (the paper), or, against a baseline
+        (the unit's recent mean score), ``initial_value + (S − baseline)/10``: a score better
+        than usual lowers v below the untried places' value, a worse one raises it above."""
         _check_score(score)
+        if baseline is None:
+            return score / 10.0
+        if not 0.0 <= baseline <= 9.0:  # also refuses NaN
+            raise ValueError(f"FSVF baseline {baseline}: expected a mean score 0 … 9")
+        return self.params.initial_value + (score - baseline) / 10.0
+
+    def update_point(self, point: FloatArray, score: float, baseline: float | None = None) -> float:
+        """One eq. 9 step towards ``score`` (0–9) at one hand position; returns v before it."""
+        goal = self.learning_target(score, baseline)
         p = np.asarray(point, dtype=np.float64)
         if not np.all(np.isfinite(p)):  # a NaN would spread to every rule's weight
             raise ValueError(f"FSVF update at {p.tolist()}: expected a finite hand position (m)")
         phi = self.firing(p)
         v = float(np.sum(phi * self.weights))
-        self.weights += self.params.learning_rate * (score / 10.0 - v) * phi
+        self.weights += self.params.learning_rate * (goal - v) * phi
         return v
 
-    def update(self, hand_positions: FloatArray, score: float) -> None:
-        """Eq. 9 at every intermediate configuration's hand position (m, 3), in order."""
-        _check_score(score)
+    def update(
+        self, hand_positions: FloatArray, score: float, baseline: float | None = None
+    ) -> None:
+        """Eq. 9 at every intermediate configuration's hand position (m, 3), in order
+        (against ``baseline`` when given: :meth:`learning_target`)."""
+        self.learning_target(score, baseline)  # checked first, as the positions are
         points = np.asarray(hand_positions, dtype=np.float64).reshape(-1, 3)
         if not np.all(np.isfinite(points)):  # checked first: a path is learned whole or not at all
             raise ValueError("FSVF update along a hand path with a non-finite position (m)")
         for p in points:
-            self.update_point(p, score)
+            self.update_point(p, score, baseline)
 
 
 #: A per-axis membership sum below this is recomputed shifted: the product of three sums then

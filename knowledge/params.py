@@ -60,10 +60,15 @@ class SOMParams:
     # One SOM update per trial; the paper's run is 300 trials (§3), so ξ and σ reach their
     # final values at the end of a run of the paper's length and stay there (life-time learning).
     decay_updates: int = 300
-    # Neighbourhood width in grid steps: 1.5 reaches across the 4-unit axis at the start so the
-    # map unfolds as a whole; 0.5 at the end leaves neighbours exp(-2) ≈ 0.14 of the winner's step.
-    neighbourhood_start: float = 1.5
-    neighbourhood_end: float = 0.5
+    # Neighbourhood width in grid steps. 1.5 → 0.5 (the first choice) contracted the map: after
+    # 300 targets of the comfort-field person (5 seeds) the reference vectors spread 0.32 /
+    # 0.49 / 0.69 of the targets' standard deviation in x / y / z, every unit pulled towards
+    # the mean. 1.0 → 0.3 keeps 0.63 / 0.69 / 0.67 with the same 32-33 units in use and a lower
+    # quantization error (3.7 against 4.0 cm); 0.7 → 0.3 left units outside the targets
+    # (ratios up to 1.7, 26 units used). At 0.3 a direct neighbour gets exp(−1/0.18) ≈ 0.004 of
+    # the winner's step: late in a run each unit specialises (issue 15, docs/learning.md).
+    neighbourhood_start: float = 1.0
+    neighbourhood_end: float = 0.3
     init_box: WorkspaceBox = HANDOVER_TARGETS  # random initial reference vectors (Fig. 7)
 
     def __post_init__(self) -> None:
@@ -99,14 +104,25 @@ class FSVFParams:
     # neighbouring sets cross at μ = 0.5, the usual fuzzy partition (smooth interpolation, and
     # the per-axis Σμ stays >= 1 everywhere inside the box).
     width_factor: float = 1.0 / (4.0 * float(np.log(2.0)))
-    # v estimates S/10 with S in [0, 9] (eq. 9). Before any score every place is rated 0.9, the
-    # worst score: pessimistic, so space that was tried and scored is preferred to space never
-    # tried, and the GA refines what people liked instead of chasing unexplored (often
-    # unreachable) regions; at the middle of the scale (0.45) every tried place scored worse
-    # than 4.5 looked worse than the unknown, and the experiment's scores did not fall.
-    initial_value: float = 0.9
+    # What eq. 9 learns: "score" = S/10 (the paper); "baseline" = initial_value + (S − b)/10,
+    # b the mean of the unit's last baseline_window scores. Issue 15 found an exposure bias in
+    # the paper's target with a pessimistic start (0.9, the worst score): any score below 9 made
+    # a place look better than the untried, so v recorded where the robot had been, not what
+    # scored well (only 18 of 343 rules moved below 0.85, and the busiest units rated the
+    # person's preferred paths worse than the robot's own). Against the baseline a usual score
+    # teaches nothing, a better one lowers v, a worse one raises it; untried places stay at
+    # initial_value, the middle of the scale, which only shifts every v alike.
+    initial_value: float = 0.45
+    target: str = "baseline"
+    # 30 scores: about six trials of the unit (H = 5), long enough to average the person's
+    # noise (σ ≈ 0.6), short enough to follow the scores as they fall over a run.
+    baseline_window: int = 30
 
     def __post_init__(self) -> None:
+        if self.target not in ("score", "baseline"):
+            raise ValueError(f"FSVF target {self.target!r}: expected 'score' or 'baseline'")
+        if self.baseline_window < 1:
+            raise ValueError(f"FSVF baseline_window {self.baseline_window}: must be >= 1")
         if self.sets_per_axis < 2:
             raise ValueError(f"FSVF sets_per_axis {self.sets_per_axis}: must be >= 2")
         if not 0.0 < self.learning_rate < 1.0:
@@ -125,6 +141,10 @@ class TrialParams:
     # consistent), so "better" keeps a trajectory that once got a lucky score: in the 300-trial
     # experiment it halved the multi-FSVF advantage (docs/learning.md).
     stored_trajectory: str = "latest"
+    # A unit never trained starts from the FSVF, recent scores and stored trajectory of the
+    # trained unit whose SOM reference vector is nearest (issue 15: in 100 trials 29 units
+    # were used, 11 of them once, each starting from nothing). Not in the single-FSVF arm.
+    share_with_nearest: bool = True
     # s a candidate waits for its score before the trial is aborted: a person who walked away.
     score_timeout_s: float = 120.0
     # s for the arm to reach a displayed trajectory's end (or the start again) before the trial

@@ -1088,6 +1088,22 @@ class KnowledgeStore:
             updated=r["updated"],
         )
 
+    def recent_scores(self, unit: int, n: int) -> list[int]:
+        """The last ``n`` scores whose FSVF update went to ``unit``, oldest first."""
+        k = _check_index(unit, "unit", 0)
+        with self._locked(), self._read() as db:
+            rows = db.execute(
+                "SELECT score FROM evaluations WHERE fsvf_unit = ? ORDER BY id DESC LIMIT ?",
+                [k, int(n)],
+            ).fetchall()
+        return [int(r[0]) for r in reversed(rows)]
+
+    def trajectory_units(self) -> list[int]:
+        """The units that have a stored best trajectory, ascending."""
+        with self._locked(), self._read() as db:
+            rows = db.execute("SELECT unit FROM best_trajectories ORDER BY unit").fetchall()
+        return [int(r[0]) for r in rows]
+
     def trial(self, trial_id: int) -> TrialRecord | None:
         with self._locked(), self._read() as db:
             rows = list(db.query("SELECT * FROM trials WHERE id = ?", [trial_id]))

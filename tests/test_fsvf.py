@@ -158,3 +158,35 @@ def test_a_non_finite_hand_position_is_refused_and_leaves_the_weights() -> None:
     with pytest.raises(ValueError, match="finite"):
         fsvf.update_point(np.array([math.inf, 0.0, 1.0]), 3)
     np.testing.assert_array_equal(fsvf.weights, before)
+
+
+def test_against_a_baseline_eq_9_learns_better_or_worse_than_usual() -> None:
+    params = FSVFParams(target="baseline", initial_value=0.45)
+    fsvf = StateValueFunction(params)
+    assert fsvf.learning_target(3, baseline=5.0) == pytest.approx(0.25)
+    assert fsvf.learning_target(7, baseline=5.0) == pytest.approx(0.65)
+    assert fsvf.learning_target(3) == pytest.approx(0.3)  # no baseline: the paper's S/10
+    point = np.array([0.3, -0.2, 0.9])
+    for _ in range(400):
+        fsvf.update_point(point, 3, baseline=5.0)
+    assert fsvf.value(point) == pytest.approx(0.25, abs=0.01)
+    far = np.array([0.0, 0.2, 1.35])  # untried: still the initial value, not pulled below
+    assert fsvf.value(far) == pytest.approx(0.45, abs=0.01)
+    # A score as usual changes nothing where nothing was learned.
+    fresh = StateValueFunction(params)
+    fresh.update(np.array([point, far]), 5, baseline=5.0)
+    np.testing.assert_allclose(fresh.weights, 0.45)
+
+
+@pytest.mark.parametrize("baseline", [-0.1, 9.5, float("nan")])
+def test_a_baseline_outside_the_scores_is_refused(baseline: float) -> None:
+    fsvf = StateValueFunction(FSVFParams())
+    before = fsvf.weights.copy()
+    with pytest.raises(ValueError, match="baseline"):
+        fsvf.update(np.array([[0.3, -0.2, 0.9]]), 4, baseline=baseline)
+    np.testing.assert_array_equal(fsvf.weights, before)
+
+
+def test_an_unknown_learning_target_is_refused() -> None:
+    with pytest.raises(ValueError, match="target 'mean'"):
+        FSVFParams(target="mean")

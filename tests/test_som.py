@@ -48,7 +48,9 @@ def test_a_cluster_centre_selects_a_unit_lying_near_it() -> None:
     som.train(offered_hands(rng, 300))
     for centre in (STANDING, SEATED):
         k = som.winner(centre)
-        assert np.linalg.norm(som.reference[k] - centre) < 0.03
+        # Within the cluster's own spread (σ 4-5 cm): the map covers each cluster with several
+        # units rather than piling one on its centre (seeds 1-5: 1.0-3.1 cm).
+        assert np.linalg.norm(som.reference[k] - centre) < 0.04
     # The two postures are told apart: different units.
     assert som.winner(STANDING) != som.winner(SEATED)
 
@@ -62,7 +64,8 @@ def test_learning_rate_decays_from_0_3_to_0_02_then_stays() -> None:
     assert all(a > b for a, b in itertools.pairwise(rates[: params.decay_updates + 1]))
     assert rates[-1] == pytest.approx(0.02, abs=1e-15)
     widths = [som.neighbourhood_width(t) for t in (0, params.decay_updates, 10_000)]
-    assert widths == pytest.approx([1.5, 0.5, 0.5])
+    # σ 1.0 → 0.3 (issue 15: 1.5 contracted the map).
+    assert widths == pytest.approx([1.0, 0.3, 0.3])
     # The map uses the rate of its own update counter.
     som.train(offered_hands(np.random.default_rng(3), 10))
     assert som.learning_rate() == pytest.approx(rates[10])
@@ -77,7 +80,7 @@ def test_update_is_eq_5_on_the_vector_difference_for_two_units() -> None:
 
     assert k == 0  # nearer to (0, 0, 0): d = 0.245 against 0.812
     xi = 0.3  # first update
-    h_neighbour = math.exp(-1.0 / (2.0 * 1.5**2))  # grid distance 1, σ = 1.5
+    h_neighbour = math.exp(-1.0 / (2.0 * 1.0**2))  # grid distance 1, σ = 1.0 at the start
     expected_0 = [0.0 + xi * 1.0 * 0.2, 0.0 + xi * 1.0 * 0.1, 0.0 + xi * 1.0 * -0.1]
     expected_1 = [
         1.0 + xi * h_neighbour * (0.2 - 1.0),

@@ -23,9 +23,11 @@ after the score is committed to the database: an acknowledged score survives a c
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import queue
+import statistics
 import threading
 import time
 from collections.abc import Callable
@@ -183,10 +185,14 @@ class HandoverLoop:
             np.array([configs[n].safe_position for n in ARM_JOINTS]), self.limits[:, 0],
             self.limits[:, 1],
         )  # fmt: skip
+        self._check_fsvf_target()
         self.som = store.load_som(self.som_params) or SelfOrganizingMap.random(
             self.som_params, self.rng
         )
         self._fsvfs: dict[int, StateValueFunction] = {}
+        #: Per unit, its last scores (FSVFParams.baseline_window): the baseline eq. 9 learns
+        #: against when [learning.fsvf] target = "baseline".
+        self._recent: dict[int, collections.deque[int]] = {}
         self._targets: queue.Queue[np.ndarray] = queue.Queue(maxsize=8)
         self._scores: queue.Queue[_Pending] = queue.Queue(maxsize=8)
         self._lock = threading.Lock()
@@ -206,6 +212,25 @@ class HandoverLoop:
         #: such trial's id: how a caller that queued one learns that it is over.
         self.completed = 0
         self.last_trial: int | None = None
+
+    def _check_fsvf_target(self) -> None:
+        """An FSVF means what its target made it mean: S/10 (the paper) or relative to the
+        unit's usual score. A database keeps the one it was learned with (meta
+        ``fsvf_target``; one with evaluations and no such key predates the choice: "score"),
+        and a loop configured with the other is refused, naming both, before it learns."""
+        meta = self.store.meta()
+        known = meta.get("fsvf_target")
+        if known is None and self.store.evaluation_count() > 0:
+            known = "score"
+        wanted = self.fsvf_params.target
+        if known is not None and known != wanted:
+            raise ValueError(
+                f"{self.store.path}: its FSVFs were learned with [learning.fsvf] target = "
+                f"{known!r}, the configuration says {wanted!r}; set target = {known!r} to "
+                "continue this database, or start a new one"
+            )
+        if known is None and not self.store.readonly:
+            self.store.set_meta("fsvf_target", wanted)
 
     # ------------------------------------------------------------------ any thread
 
@@ -284,6 +309,44 @@ class HandoverLoop:
             self._fsvfs[unit] = stored or StateValueFunction(self.fsvf_params)
         return self._fsvfs[unit]
 
+    def _recent_scores(self, unit: int) -> collections.deque[int]:
+        if unit not in self._recent:
+            n = self.fsvf_params.baseline_window
+            self._recent[unit] = collections.deque(self.store.recent_scores(unit, n), maxlen=n)
+        return self._recent[unit]
+
+    def _donor(self, unit: int) -> int | None:
+        """The unit a fresh ``unit`` starts from: the trained one (a stored trajectory) whose
+        reference vector is nearest ``unit``'s, or None (no sharing, or nothing trained)."""
+        if self.single_fsvf or not self.trial_params.share_with_nearest:
+            return None
+        trained = [u for u in self.store.trajectory_units() if u != unit]
+        if not trained:
+            return None
+        ref = self.som.reference
+        gaps = np.linalg.norm(ref[trained] - ref[unit][None], axis=1)
+        return trained[int(np.argmin(gaps))]
+
+    def _start_from(self, unit: int) -> tuple[StateValueFunction, np.ndarray | None, int | None]:
+        """``unit``'s FSVF and the trajectory to seed the GA with; a unit never trained starts
+        from its nearest trained unit's FSVF, scores and trajectory (issue 15: most units
+        were used once or twice in 100 trials, each starting from nothing)."""
+        stored = self.store.best_trajectory(unit)
+        if stored is not None:
+            return self._fsvf(unit), np.asarray(stored.trajectory), None
+        donor = self._donor(unit)
+        if donor is None:
+            return self._fsvf(unit), None, None
+        given = self.store.best_trajectory(donor)
+        assert given is not None  # trajectory_units() listed it
+        if unit not in self._fsvfs and self.store.load_fsvf(unit, self.fsvf_params) is None:
+            self._fsvfs[unit] = StateValueFunction.from_arrays(
+                self.fsvf_params, self._fsvf(donor).to_arrays()
+            )
+            if not self._recent_scores(unit):
+                self._recent_scores(unit).extend(self._recent_scores(donor))
+        return self._fsvf(unit), np.asarray(given.trajectory), donor
+
     def _arm_now(self) -> np.ndarray:
         return np.array([self.daemon.positions.get(n, 0.0) for n in ARM_JOINTS])
 
@@ -320,9 +383,7 @@ class HandoverLoop:
     ) -> TrialResult:
         unit = 0 if self.single_fsvf else int(self.som.winner(target))
         self.current_unit = unit
-        fsvf = self._fsvf(unit)
-        stored = self.store.best_trajectory(unit)
-        seed = None if stored is None else np.asarray(stored.trajectory)
+        fsvf, seed, donor = self._start_from(unit)
         target_t = (float(target[0]), float(target[1]), float(target[2]))
         trial = self.store.start_trial(target_t, unit, label=label)
         self.current_trial = trial
@@ -343,13 +404,21 @@ class HandoverLoop:
             self.iga_params, self.chain.positions, planner_value, self.limits, self.rng
         )
         ga.start(q0, target, seed_trajectory=seed)
-        self.events({"event": "started", "trial": trial, "unit": unit, "target": target.tolist()})
+        started: dict[str, Any] = {"event": "started", "trial": trial, "unit": unit,
+                                   "target": target.tolist()}  # fmt: skip
+        if donor is not None:
+            started["from_unit"] = donor
+        self.events(started)
         best_score, best_traj, h_max = math.inf, None, self.iga_params.max_human_evaluations
+        shown: list[np.ndarray] = []  # this trial's displayed hand paths
         for h in range(1, h_max + 1):
             if self._stop.is_set():
                 break
             candidate, fitness = ga.evolve()
+            if shown:
+                candidate, fitness = ga.best_distinct(shown)
             hand_path = ga.hand_path(candidate)
+            shown.append(hand_path)
             why = self._arm_unavailable(trial)
             if why:  # a faulted arm would display nothing and be scored for it
                 log.warning("trial %d: %s; trial aborted", trial, why)
@@ -385,8 +454,13 @@ class HandoverLoop:
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
             weights = fsvf.weights.copy()
+            recent = self._recent_scores(unit)
             if not self.freeze_fsvf:
-                fsvf.update(hand_path, pending.score)  # eq. 9
+                baseline = None
+                if self.fsvf_params.target == "baseline":
+                    # A unit's first score has nothing to be better or worse than.
+                    baseline = statistics.fmean(recent) if recent else float(pending.score)
+                fsvf.update(hand_path, pending.score, baseline)  # eq. 9
             try:
                 self.store.record_evaluation(
                     trial, h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
@@ -404,6 +478,7 @@ class HandoverLoop:
             if pending.error:
                 raise RuntimeError(f"trial {trial} h {h}: {pending.error}")
             scores.append(pending.score)
+            recent.append(pending.score)
             self.events({"event": "scored", "trial": trial, "h": h, "score": pending.score})
             self._move_to(q0)  # back to the start for the next candidate
             if pending.score < best_score:

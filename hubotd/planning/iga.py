@@ -2,8 +2,9 @@
 
 A candidate is a trajectory of ``m = 6`` intermediate configurations of the ``n = 4`` arm joints
 (24 real genes, Table 1, Fig. 5); the last configuration should put the hand on the target.
-Between two human evaluations the GA runs ``T = 200`` internal evaluations against the
-fuzzy state-value function of the selected SOM unit, which stands in for the person::
+Between two human evaluations the GA runs ``T`` internal evaluations (Table 1: 200; 1,000 here,
+see ``IGAParams``) against the fuzzy state-value function of the selected SOM unit, which stands
+in for the person::
 
     begin Initialization
       repeat                     ← T internal evaluations (evolve())
@@ -16,12 +17,13 @@ fuzzy state-value function of the selected SOM unit, which stands in for the per
       Update the FSVF            ← the caller: fsvf.update(hand_path(best), S)
     until termination            ← the caller: S = 0 or H = 5 scores
 
-Fitness (minimised, eq. 11) is ``f = w1·fp + w2·fd + w3·fV``:
+Fitness (minimised, eq. 11) is ``f = w1·fp + w2·fd + w3·fV``, with fp's two parts weighted
+apart (``w_penalty`` on the reach, the much smaller ``w_zone`` on the zone; issue 15):
 
-- ``fp`` (m): for each configuration r = 1…m, how far the hand is outside a sphere centred at
-  ``P0 + (r/m)(g − P0)`` on the segment from the initial hand position ``P0`` to the target
-  ``g``, of radius ``ρ_r = ρ_floor + ρ_fraction·|g − P0|·(m − r)/m`` (Fig. 6: the zone tightens
-  as the hand approaches the target); plus the final reach error ``|P_m − g|``;
+- ``fp`` (m): the final reach error ``|P_m − g|``; plus, for each configuration r = 1…m, how far
+  the hand is outside a sphere centred at ``P0 + (r/m)(g − P0)`` on the segment from the initial
+  hand position ``P0`` to the target ``g``, of radius ``ρ_r = ρ_floor + ρ_fraction·|g − P0|·
+  (m − r)/m`` (Fig. 6: the zone tightens as the hand approaches the target);
 - ``fd`` (rad²): squared joint differences between successive configurations, starting from
   the initial configuration;
 - ``fV``: the FSVF's estimate S/10 summed over the m hand positions.
@@ -29,8 +31,14 @@ Fitness (minimised, eq. 11) is ``f = w1·fp + w2·fd + w3·fV``:
 Each steady-state step deletes the ``k`` least fit individuals (never the best), draws ``k``
 parents at random from the rest, takes each configuration from the best individual with the
 crossover rate (elite crossover), mutates by eq. 12 with the parent's fitness, and evaluates the
-``k`` children in one batch. Forward kinematics is injected (``fk``: (N, 4) joint angles → (N, 3)
-hand positions in the base frame), so this module is pure numpy and needs no robot.
+``k`` children in one batch. Beyond the paper (issue 15, docs/learning.md "Planner choices"): a
+stored trajectory is first retargeted onto the new target (IK on its last configuration, the
+correction spread over the waypoints), each round's best is refined onto the target the same way,
+and :meth:`InteractiveGA.best_distinct` gives a trial's later displays that differ from the
+earlier ones, so the person's scores carry contrasts to learn from; via-point paths
+(:meth:`InteractiveGA.via_paths`) bring other shapes into the population for the value model to
+choose among. Forward kinematics is injected (``fk``: (N, 4) joint angles → (N, 3) hand
+positions in the base frame), so this module is pure numpy and needs no robot.
 """
 
 from __future__ import annotations
@@ -70,7 +78,11 @@ class IGAParams:
     joints: int = 4  # Table 1: n DOF of the arm
     configurations: int = 6  # Table 1: m intermediate configurations (24 genes)
     population: int = 200  # Table 1: gn
-    internal_evaluations: int = 200  # Table 1: T (IG), evaluations between two human ones
+    # Table 1 gives T = 200 evaluations between two human ones. Issue 15: a person takes
+    # seconds to watch and score a display, an internal evaluation microseconds; 1,000 is a
+    # round of ~15-30 ms on this machine (≤ 50 ms), and with T = 200 the search, not the
+    # person, had set the ceiling (docs/learning.md, "Planner choices").
+    internal_evaluations: int = 1000
     max_human_evaluations: int = 5  # Table 1: H, human evaluations per trial (trial loop)
     # Table 1. Per intermediate configuration, the chance that the child takes the best's
     # (all n joints together: they place the hand jointly, and mixing single joints of two
@@ -79,10 +91,11 @@ class IGAParams:
     crossover_rate: float = 0.2
     mutation_rate: float = 1.0  # Table 1: per gene, the chance to be mutated by eq. 12
     # Children per steady-state step: a batch amortises the numpy call overhead of FK and the
-    # FSVF (a step of 4 cost ~150 µs, mostly per-call overhead); 10 of 200 still replaces only
-    # 5 % per step (the steady-state model) and T = 200 is 20 steps. Measured on this machine,
-    # 12 seeds × 5 rounds: best fitness 2.947 (k = 10) vs 2.950 (k = 4), round 4.1 vs 7.5 ms.
-    children_per_step: int = 10
+    # FSVF (a step costs ~0.5 ms, mostly per-call overhead). At T = 200, 12 seeds × 5 rounds:
+    # best fitness 2.947 (k = 10) vs 2.950 (k = 4), round 4.1 vs 7.5 ms. At T = 1,000 (8 seeds
+    # × 5 rounds, a rugged FSVF, a loaded machine): 2.425 (k = 10), 2.405 (20), 2.373 (40),
+    # rounds of 65, 36 and 23 ms; 40 of 200 replaces a fifth per step, still steady-state.
+    children_per_step: int = 40
     # γ_j of eq. 10 (rad): the stored trajectory reached another target of the same SOM unit,
     # some 5–15 cm away; 0.15 rad moves the hand ~4–7 cm per joint on a 0.5 m arm.
     init_noise: PerJoint = (0.15, 0.15, 0.15, 0.15)
@@ -91,15 +104,25 @@ class IGAParams:
     # β_j of eq. 12 (rad): the best parent's children still move ~0.01 rad (~5 mm at the hand),
     # enough to refine the reach to the target's centimetre.
     mutation_offset: PerJoint = (0.01, 0.01, 0.01, 0.01)
-    # w1 (per metre): above w3 × the steepest slope of v (0.9 across one set spacing of
-    # ~0.12 m, ~8 /m), so no gain in fV can pay for missing the target or leaving the zone;
-    # with fp linear in metres the optimum then reaches the target exactly.
+    # w1 (per metre) on the final reach error: above w3 × the steepest slope of v (0.9 across
+    # one set spacing of ~0.12 m, ~8 /m), so no gain in fV can pay for missing the target; with
+    # the error linear in metres the optimum then reaches the target exactly.
     w_penalty: float = 20.0
+    # The zone's own weight (per metre outside the spheres of Fig. 6), apart from and much
+    # smaller than the reach's (issue 15): the zone keeps the hand from wandering, but a
+    # person's preferred path may leave it by 10-20 cm in sum, and at w1 that cost 2-4 fitness
+    # units, more than any FSVF contrast along a path (~0.15-1): the learned preference could
+    # never be followed. Chosen by measurement (docs/learning.md, "Planner choices").
+    w_zone: float = 2.0
     # w2 (per rad²): small (§2.5): a smooth reach moving each joint ~1.5 rad costs ~1.5 rad²,
     # i.e. 0.075 here — a tie-breaker against jitter, a tenth of one configuration's fV range.
     w_motion: float = 0.05
-    # w3: fV in its own units (S/10 per configuration), the reference the others are set against.
-    w_value: float = 1.0
+    # w3 (the paper gives none). The FSVF learns slowly (η = 0.05 of Table 2 spread over the
+    # rules that fire: a place moves ~0.3 % of its error per update), so its contrasts along
+    # the displayed paths stay a few hundredths per position. Measured with the offline replica
+    # of the trial loop (300 trials, seeds 1-2, comfort-field person, block 3 avg best):
+    # 1.28 at w3 = 1, 1.14 at 3, 1.50 at 5 (the FSVF's early noise then steers the search).
+    w_value: float = 3.0
     # ρ_fraction: the r-th sphere's radius is 0.3 × the segment × (m − r)/m (+ ρ_floor): tight
     # enough that the r-th hand position stays near the r-th part of the way, as Fig. 6 intends.
     # It is NOT loose enough for the path-follower person's standing preference (rise along the
@@ -122,6 +145,33 @@ class IGAParams:
     # drawn uniformly within the limits: with the zone of Fig. 6, lines to arbitrary finals left
     # a first trial 3–5 cm short after H = 5 rounds; 20 × 200 draws cost one FK batch (~1 ms).
     cold_start_pool: int = 20
+    # A stored trajectory reached another target of the unit, 5-15 cm away: before seeding, its
+    # last configuration is moved onto the new target by damped least-squares IK and the
+    # correction spread over the waypoints (r/m of it at the r-th), so the seed starts on
+    # target and keeps its shape (issue 15). 0 turns it off.
+    retarget_iterations: int = 8
+    # After each round the best is refined the same way onto the target, kept only when its
+    # fitness improves: the GA's mutations refine the reach slowly (β ≈ 5 mm at the hand).
+    refine_iterations: int = 4
+    # λ of the damped least squares (m): well-conditioned near singular poses, a full
+    # Gauss-Newton step elsewhere.
+    ik_damping: float = 0.02
+    # A later display of a trial differs from every earlier one by at least this mean distance
+    # of the m hand positions (m): the best of those that do, else the best. Without it a round
+    # after a good score showed nearly the same path again, and the FSVF saw no contrast.
+    display_spacing: float = 0.04
+    # Via-point paths (issue 15: the planner set the ceiling). Eq. 10's population lies around
+    # one stored trajectory, and mutation refines it locally: given the person's own noiseless
+    # score (the oracle), 5 rounds from a cold start still ended at fitness 1.8 where the path
+    # along the preferred corridor has 0.3 (measured, docs/learning.md). So this share of the
+    # initial population, and this share of the least fit at the start of every round, are
+    # replaced by paths of another shape: joint-space lines from the start to a configuration
+    # whose hand is at a random via point, then on to one on the target, the via point drawn in
+    # the box spanning the start hand and the target grown by via_margin (m) on every side. The
+    # value model (FSVF, or the oracle) then chooses among shapes, not only among jitters.
+    via_fraction: float = 0.25
+    via_immigrants: float = 0.1
+    via_margin: float = 0.15
 
     def __post_init__(self) -> None:
         if self.joints < 1 or self.configurations < 1:
@@ -138,8 +188,18 @@ class IGAParams:
             values = getattr(self, name)
             if len(values) != self.joints or min(values) < 0.0:
                 raise ValueError(f"IGA {name} {values}: expected {self.joints} values >= 0")
-        if min(self.w_penalty, self.w_motion, self.w_value) < 0.0:
-            raise ValueError("IGA weights w1, w2, w3 must be >= 0")
+        if min(self.w_penalty, self.w_zone, self.w_motion, self.w_value) < 0.0:
+            raise ValueError("IGA weights w_penalty, w_zone, w_motion, w_value must be >= 0")
+        if min(self.retarget_iterations, self.refine_iterations) < 0:
+            raise ValueError("IGA retarget_iterations and refine_iterations must be >= 0")
+        if not self.ik_damping > 0.0 or self.display_spacing < 0.0:
+            raise ValueError("IGA ik_damping must be > 0 and display_spacing >= 0")
+        for name in ("via_fraction", "via_immigrants"):
+            share = getattr(self, name)
+            if not 0.0 <= share < 1.0:
+                raise ValueError(f"IGA {name} {share}: expected 0 <= share < 1")
+        if self.via_margin < 0.0:
+            raise ValueError(f"IGA via_margin {self.via_margin}: must be >= 0")
         if self.cold_start_pool < 1:
             raise ValueError(f"IGA cold_start_pool {self.cold_start_pool}: must be >= 1")
         if self.radius_fraction < 0.0 or self.radius_floor < 0.0:
@@ -152,6 +212,7 @@ class FitnessTerms:
 
     penalty: FloatArray  # fp (m): outside the zone, summed over r, plus the final reach error
     reach_error: FloatArray  # |P_m − g| (m), the part of fp at the last configuration
+    outside: FloatArray  # Σ_r outside the r-th sphere (m), the zone's part of fp
     motion: FloatArray  # fd (rad²)
     value: FloatArray  # fV: Σ_r v(P_r)
     fitness: FloatArray  # f = w1·fp + w2·fd + w3·fV
@@ -235,6 +296,8 @@ class InteractiveGA:
             seed = np.asarray(seed_trajectory, dtype=np.float64)
             if seed.shape != (m, n):
                 raise ValueError(f"seed trajectory shape {seed.shape}: expected ({m}, {n})")
+            if p.retarget_iterations:
+                seed = self.retarget(seed, goal, p.retarget_iterations)
             pop = seed[None] + noise
             if p.keep_seed:
                 pop[0] = seed
@@ -242,6 +305,9 @@ class InteractiveGA:
             finals = self._finals_near(goal, p.population)
             lines = q0[None, None, :] + frac[None, :, None] * (finals - q0)[:, None, :]
             pop = lines + noise
+        n_via = round(p.via_fraction * p.population)
+        if n_via:  # the last ones: index 0 keeps the stored trajectory itself
+            pop[p.population - n_via :] = self.via_paths(n_via)
         self.population = self._clip(pop)
         self.fitness = self.evaluate(self.population).fitness
         self.evaluations = 0
@@ -258,11 +324,114 @@ class InteractiveGA:
         if todo < 0:
             raise ValueError(f"n_evaluations {todo}: must be >= 0")
         self.fitness = self.evaluate(self.population).fitness
+        asked = todo > 0  # evolve(0) only re-scores
+        n_new = round(p.via_immigrants * p.population)
+        if n_new and todo > 0:  # fresh shapes for the value model to choose among, never the best
+            worst = np.argsort(self.fitness, kind="stable")[-n_new:]
+            fresh = self.via_paths(n_new)
+            self.population[worst] = fresh
+            self.fitness[worst] = self.evaluate(fresh).fitness
         while todo > 0:
             k = min(p.children_per_step, todo)
             self._step(k)
             todo -= k
+        if p.refine_iterations and asked:
+            self._refine(int(np.argmin(self.fitness)))
         return self.best()
+
+    def best_distinct(self, shown: list[FloatArray]) -> tuple[FloatArray, float]:
+        """The fittest trajectory whose hand path keeps ``display_spacing`` (mean distance over
+        the m positions) from every hand path in ``shown``; :meth:`best` if none does, or if
+        the spacing is 0. Refined onto the target like the round's best."""
+        self._check_started()
+        p = self.params
+        if not shown or p.display_spacing <= 0.0:
+            return self.best()
+        hands = self._hands(self.population)
+        far = np.ones(len(hands), dtype=bool)
+        for path in shown:
+            gap = np.linalg.norm(hands - np.asarray(path)[None], axis=2).mean(axis=1)
+            far &= gap >= p.display_spacing
+        if not far.any():
+            return self.best()
+        i = int(np.flatnonzero(far)[np.argmin(self.fitness[far])])
+        if p.refine_iterations:
+            self._refine(i)
+        return self.population[i].copy(), float(self.fitness[i])
+
+    # ------------------------------------------------------------------ reaching the target
+
+    def retarget(self, trajectory: FloatArray, target: FloatArray, iterations: int) -> FloatArray:
+        """``trajectory`` (m, n) with its last configuration moved onto ``target`` by damped
+        least-squares IK (``iterations`` steps), the correction spread over the waypoints: the
+        r-th configuration moves by r/m of it. Clipped to the limits."""
+        traj = np.asarray(trajectory, dtype=np.float64)
+        m = traj.shape[0]
+        last = self.solve_ik(traj[-1], np.asarray(target, dtype=np.float64), iterations)
+        frac = np.arange(1, m + 1, dtype=np.float64) / m
+        return self._clip(traj + frac[:, None] * (last - traj[-1])[None, :])
+
+    def via_paths(self, k: int) -> FloatArray:
+        """``k`` trajectories (k, m, n) of the current task through random via points: a joint
+        line from the start to a configuration whose hand is at the via point (IK from the
+        start), then a line to one whose hand is on the target (IK from the via configuration);
+        the via point is at a random waypoint 1 … m − 1."""
+        task = self.task
+        p = self.params
+        m, n = p.configurations, p.joints
+        lo = np.minimum(task.initial_hand, task.target) - p.via_margin
+        hi = np.maximum(task.initial_hand, task.target) + p.via_margin
+        via = self.rng.uniform(lo, hi, size=(k, 3))
+        start = np.broadcast_to(task.initial_q, (k, n))
+        q_via = self.solve_ik_batch(start, via, 8)
+        q_end = self.solve_ik_batch(q_via, np.broadcast_to(task.target, (k, 3)), 8)
+        at = self.rng.integers(1, m, size=k)  # the via configuration's index, 1-based
+        r = np.arange(1, m + 1, dtype=np.float64)[None, :]
+        a = at[:, None].astype(np.float64)
+        first = np.clip(r / a, 0.0, 1.0)  # along start → via up to waypoint `at`
+        second = np.clip((r - a) / (m - a), 0.0, 1.0)  # then via → end
+        traj = (
+            start[:, None, :]
+            + first[:, :, None] * (q_via - start)[:, None, :]
+            + second[:, :, None] * (q_end - q_via)[:, None, :]
+        )
+        return self._clip(traj)
+
+    def solve_ik_batch(self, q: FloatArray, targets: FloatArray, iterations: int) -> FloatArray:
+        """Damped least squares from configurations (k, n) towards hands at targets (k, 3):
+        each step one FK batch (each configuration and a central difference per joint), then
+        ``Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e``, clipped to the limits."""
+        n = self.params.joints
+        lam2 = self.params.ik_damping**2
+        eps = 1e-5
+        q = np.array(q, dtype=np.float64)
+        k = q.shape[0]
+        probe = np.concatenate([np.zeros((1, n)), eps * np.eye(n), -eps * np.eye(n)])
+        for _ in range(iterations):
+            hands = np.asarray(self.fk((q[:, None, :] + probe[None]).reshape(-1, n)))
+            hands = hands.reshape(k, 2 * n + 1, 3)
+            err = np.asarray(targets) - hands[:, 0]
+            jac = ((hands[:, 1 : n + 1] - hands[:, n + 1 :]) / (2 * eps)).transpose(0, 2, 1)
+            jjt = jac @ jac.transpose(0, 2, 1) + lam2 * np.eye(3)[None]
+            step = (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[:, :, None]))[:, :, 0]
+            q = np.clip(q + step, self.lower, self.upper)
+        return q
+
+    def solve_ik(self, q: FloatArray, target: FloatArray, iterations: int) -> FloatArray:
+        """Damped least squares from ``q`` (n,) towards a hand at ``target`` (3,)."""
+        n = self.params.joints
+        one = np.asarray(q, dtype=np.float64).reshape(1, n)
+        out: FloatArray = self.solve_ik_batch(one, np.asarray(target).reshape(1, 3), iterations)[0]
+        return out
+
+    def _refine(self, i: int) -> None:
+        """Individual ``i`` retargeted onto the trial's target, kept when fitter."""
+        task = self.task
+        better = self.retarget(self.population[i], task.target, self.params.refine_iterations)
+        f = float(self.evaluate(better[None]).fitness[0])
+        if f < self.fitness[i]:
+            self.population[i] = better
+            self.fitness[i] = f
 
     def best(self) -> tuple[FloatArray, float]:
         """The fittest trajectory (m, n) and its fitness."""
@@ -288,8 +457,8 @@ class InteractiveGA:
         steps = traj[:, 1:] - traj[:, :-1]
         motion = np.einsum("nj,nj->n", first, first) + np.einsum("nrj,nrj->n", steps, steps)
         value = self.fsvf.value(hands).sum(axis=1)
-        fitness = p.w_penalty * penalty + p.w_motion * motion + p.w_value * value
-        return FitnessTerms(penalty, reach, motion, value, fitness)
+        fitness = p.w_penalty * reach + p.w_zone * outside + p.w_motion * motion + p.w_value * value
+        return FitnessTerms(penalty, reach, outside, motion, value, fitness)
 
     def hand_path(self, trajectory: FloatArray) -> FloatArray:
         """(m, 3) hand positions of one trajectory (m, n): where eq. 9 learns a score."""

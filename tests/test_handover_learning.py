@@ -1,0 +1,157 @@
+"""What a unit learns from and starts with (issue 15): scores against the unit's usual score, a
+fresh unit started from its nearest trained one, and distinct displays within a trial. On the
+lockstep twin through the daemon, as ``test_handover_display`` drives it."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hubotd.behaviours.handover import HandoverLoop, LockstepWaiter
+from hubotd.config import load_config, sim_config_path
+from hubotd.config.buses import build_buses
+from hubotd.knowledge.params import FSVFParams, TrialParams
+from hubotd.knowledge.store import KnowledgeStore
+from hubotd.planning.iga import IGAParams
+from hubotd.service.daemon import Daemon
+from hubotd.sim_backend.robot import build_robot
+
+RATE_HZ = 50.0
+STANDING = np.array([0.36, -0.25, 1.0])
+SEATED = np.array([0.34, -0.25, 0.78])
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[Daemon, KnowledgeStore]]:
+    config = load_config(sim_config_path())
+    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
+    robot.start()
+    daemon = Daemon(
+        build_buses(config, robot),
+        rate_hz=RATE_HZ,
+        paced=False,
+        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
+    )
+    store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
+    try:
+        daemon.startup()
+        yield daemon, store
+    finally:
+        daemon.shutdown()
+        store.close()
+        robot.stop()
+
+
+def _loop(daemon: Daemon, store: KnowledgeStore, **kwargs: object) -> HandoverLoop:
+    params = {"iga": IGAParams(max_human_evaluations=2, internal_evaluations=100), **kwargs}
+    return HandoverLoop(daemon, store, seed=3, waiter=LockstepWaiter(daemon), **params)  # type: ignore[arg-type]
+
+
+def _scores(*values: int):  # type: ignore[no-untyped-def]
+    it = iter(values)
+    return lambda trial, h, candidate, hand_path: next(it)
+
+
+def test_a_fresh_unit_starts_from_its_nearest_trained_units_fsvf_and_trajectory(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    loop = _loop(daemon, store)
+    first = loop.run_trial(STANDING, scorer=_scores(2, 7))
+    trained = loop.fsvf_for(first.unit).weights.copy()
+    assert np.ptp(trained) > 0  # it learned something to pass on
+    events: list[dict[str, object]] = []
+    loop.events = events.append
+    other = int(loop.som.winner(SEATED))
+    assert other != first.unit and store.best_trajectory(other) is None
+    at_first_display: list[np.ndarray] = []
+
+    def scorer(trial: int, h: int, candidate: np.ndarray, hand_path: np.ndarray) -> int:
+        if h == 1:
+            at_first_display.append(loop.fsvf_for(other).weights.copy())
+        return 4
+
+    loop.run_trial(SEATED, scorer=scorer)
+    started = next(e for e in events if e["event"] == "started")
+    assert started["unit"] == other and started["from_unit"] == first.unit
+    np.testing.assert_array_equal(at_first_display[0], trained)  # planned with the copy
+    # The donor itself is untouched by what the new unit learns.
+    np.testing.assert_array_equal(loop.fsvf_for(first.unit).weights, trained)
+
+
+def test_without_sharing_a_fresh_unit_starts_from_nothing(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    trials = dataclasses.replace(TrialParams(), share_with_nearest=False)
+    loop = _loop(daemon, store, trials=trials)
+    loop.run_trial(STANDING, scorer=_scores(2, 7))
+    events: list[dict[str, object]] = []
+    loop.events = events.append
+    other = int(loop.som.winner(SEATED))
+    seen: list[np.ndarray] = []
+    loop.run_trial(
+        SEATED, scorer=lambda t, h, c, p: seen.append(loop.fsvf_for(other).weights.copy()) or 4
+    )
+    assert "from_unit" not in next(e for e in events if e["event"] == "started")
+    np.testing.assert_array_equal(seen[0], FSVFParams().initial_value)
+
+
+def test_against_the_baseline_the_units_score_history_survives_a_restart(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    fsvf = FSVFParams(target="baseline", initial_value=0.45)
+    first = _loop(daemon, store, fsvf=fsvf)
+    result = first.run_trial(STANDING, scorer=_scores(6, 6))
+    # Scores as usual (the first has nothing to compare with): nothing learned yet.
+    np.testing.assert_allclose(first.fsvf_for(result.unit).weights, 0.45)
+    # A new loop on the same database (a restarted daemon) knows the unit usually scores 6,
+    # so a 3 is better than usual and lowers v; without the history it would be its own
+    # baseline and change nothing.
+    again = _loop(daemon, store, fsvf=fsvf)
+    second = again.run_trial(STANDING, scorer=_scores(3, 3))
+    assert second.unit == result.unit
+    weights = again.fsvf_for(second.unit).weights
+    assert weights.min() < 0.45 - 1e-4 and weights.max() <= 0.45 + 1e-12
+
+
+def test_a_trials_displays_keep_the_spacing_from_each_other(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    iga = IGAParams(max_human_evaluations=3, internal_evaluations=200, display_spacing=0.04)
+    loop = _loop(daemon, store, iga=iga)
+    paths: list[np.ndarray] = []
+    loop.run_trial(STANDING, scorer=lambda t, h, c, p: paths.append(p) or 5)
+    assert len(paths) == 3
+    for i in range(3):
+        for j in range(i):
+            assert np.linalg.norm(paths[i] - paths[j], axis=1).mean() >= 0.04 - 1e-9
+
+
+def test_a_database_keeps_the_fsvf_target_it_was_learned_with(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    _loop(daemon, store, fsvf=FSVFParams(target="score", initial_value=0.9)).run_trial(
+        STANDING, scorer=_scores(5, 5)
+    )
+    assert store.meta()["fsvf_target"] == "score"
+    with pytest.raises(ValueError, match=r"target = 'score'.*says 'baseline'"):
+        _loop(daemon, store, fsvf=FSVFParams(target="baseline"))
+    assert store.trial_count() == 1  # nothing was written by the refused loop
+
+
+def test_a_database_from_before_the_choice_learned_s_over_10(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    daemon, store = rig
+    _loop(daemon, store).run_trial(STANDING, scorer=_scores(5, 5))
+    store.set_meta("fsvf_target", None)  # as a database written before the key existed
+    with pytest.raises(ValueError, match=r"learned with \[learning\.fsvf\] target = 'score'"):
+        _loop(daemon, store)
