@@ -3,9 +3,11 @@
 Measured in the same run, on the right arm, target (0.35, −0.25, 0.95) m, from q = 0, against an
 FSVF that has learned a few random scores (so its weights are not uniform):
 
-1. ``round_ms``: one :meth:`InteractiveGA.evolve` with Table 1's parameters — the population of
-   200 re-scored in one batch, then T = 200 internal evaluations (24 genes, FK + FSVF + eq. 11,
-   4 children per batch) — the robot's thinking time between two human scores. Baseline: the
+1. ``round_ms``: one :meth:`InteractiveGA.evolve` with the default ``IGAParams`` — the
+   population of 200 re-scored in one batch, then T internal evaluations (1,000 by default;
+   Table 1 gives 200) in batches of ``children_per_step`` (24 genes, FK + FSVF + eq. 11, with
+   the round's via-point immigrants and the final reach refinement) — the robot's thinking time
+   between two human scores (issue 15's bound: ≤ 50 ms). Baseline: the
    same steady-state GA written with DEAP's operators (``deap_*``): DEAP has no steady-state
    driver, so the loop is written here, as DEAP's maintainers advise, one child and one
    evaluation per step: ``selWorst`` deleted, ``selRandom`` parent, elite crossover with the

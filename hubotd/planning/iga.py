@@ -128,9 +128,9 @@ class IGAParams:
     # It is NOT loose enough for the path-follower person's standing preference (rise along the
     # body, then reach out, Fig. 13d): measured over 400 offered hands, that path sampled at the
     # m configurations lies 11.2 cm outside the zone in sum (up to 13.5 cm at one position), so
-    # it pays about 2.2 fitness units at w1 = 20; the seated one pays 1.0 cm (an earlier comment
-    # here said 0.6–1.5 cm for both, which was wrong). A softer zone is issue 15's work (its own
-    # weight, or wider spheres, chosen by measurement). With 1.0 the spheres
+    # it paid about 2.2 fitness units when the zone had w1 = 20 (0.22 at w_zone = 2); the seated
+    # one 1.0 cm (an earlier comment here said 0.6–1.5 cm for both, which was wrong). So the
+    # zone has its own, smaller weight (w_zone above) and these radii stay. With 1.0 the spheres
     # constrained nothing; the FSVF then drew every hand position into the well-scored region
     # near the target (all scores are learned there) and the learned preference was never
     # followed: in the 300-trial experiment multi-FSVF scores did not fall (docs/learning.md).
