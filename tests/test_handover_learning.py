@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hubotd.behaviours.handover import HandoverLoop, LockstepWaiter
+from hubotd.behaviours.handover import HandoverLoop, LockstepWaiter, fsvf_target_problem
 from hubotd.config import load_config, sim_config_path
 from hubotd.config.buses import build_buses
 from hubotd.knowledge.params import FSVFParams, TrialParams
@@ -155,3 +155,22 @@ def test_a_database_from_before_the_choice_learned_s_over_10(
     store.set_meta("fsvf_target", None)  # as a database written before the key existed
     with pytest.raises(ValueError, match=r"learned with \[learning\.fsvf\] target = 'score'"):
         _loop(daemon, store)
+
+
+def test_the_experiment_refuses_a_database_of_the_other_target(
+    tmp_path: Path,
+) -> None:
+    from test_experiment import FAST, hubotd  # the experiment's own runner
+
+    db = tmp_path / "old.db"
+    with KnowledgeStore(db, robot_id="hubot") as store:
+        store.set_meta("fsvf_target", "score")  # learned the paper's S/10 (before issue 15)
+        assert fsvf_target_problem(store, FSVFParams(target="score")) is None
+        problem = fsvf_target_problem(store, FSVFParams())
+        assert problem is not None and "set target = 'score'" in problem
+    done = hubotd("experiment", "handover", "--trials", "1", "--db", str(db), "--out",
+                  str(tmp_path / "out"), "--no-plots", *FAST)  # fmt: skip
+    assert done.returncode == 2
+    assert "learned with [learning.fsvf] target = 'score'" in done.stderr
+    with KnowledgeStore(db, robot_id="hubot") as store:
+        assert store.trial_count() == 0  # refused before anything was written

@@ -137,6 +137,26 @@ def show_target(target: object) -> str:
     return text if len(text) <= 60 else f"{text[:60]}…"
 
 
+def fsvf_target_problem(store: KnowledgeStore, params: FSVFParams) -> str | None:
+    """Why ``store``'s FSVFs cannot be learned on with ``params`` (None when they can).
+
+    An FSVF means what its eq. 9 target made it mean: S/10 (the paper) or relative to the unit's
+    usual score. A database keeps the one it was learned with (meta ``fsvf_target``; one with
+    evaluations and no such key predates the choice, and learned S/10), and a configuration
+    with the other is refused, naming both, before anything learns.
+    """
+    known = store.meta().get("fsvf_target")
+    if known is None and store.evaluation_count() > 0:
+        known = "score"
+    if known is None or known == params.target:
+        return None
+    return (
+        f"{store.path}: its FSVFs were learned with [learning.fsvf] target = {known!r}, the "
+        f"configuration says {params.target!r}; set target = {known!r} to continue this "
+        "database, or start a new one"
+    )
+
+
 class HandoverLoop:
     """Runs handover trials against ``daemon``, keeping what it learns in ``store``."""
 
@@ -214,23 +234,11 @@ class HandoverLoop:
         self.last_trial: int | None = None
 
     def _check_fsvf_target(self) -> None:
-        """An FSVF means what its target made it mean: S/10 (the paper) or relative to the
-        unit's usual score. A database keeps the one it was learned with (meta
-        ``fsvf_target``; one with evaluations and no such key predates the choice: "score"),
-        and a loop configured with the other is refused, naming both, before it learns."""
-        meta = self.store.meta()
-        known = meta.get("fsvf_target")
-        if known is None and self.store.evaluation_count() > 0:
-            known = "score"
-        wanted = self.fsvf_params.target
-        if known is not None and known != wanted:
-            raise ValueError(
-                f"{self.store.path}: its FSVFs were learned with [learning.fsvf] target = "
-                f"{known!r}, the configuration says {wanted!r}; set target = {known!r} to "
-                "continue this database, or start a new one"
-            )
-        if known is None and not self.store.readonly:
-            self.store.set_meta("fsvf_target", wanted)
+        problem = fsvf_target_problem(self.store, self.fsvf_params)
+        if problem is not None:
+            raise ValueError(problem)
+        if "fsvf_target" not in self.store.meta() and not self.store.readonly:
+            self.store.set_meta("fsvf_target", self.fsvf_params.target)
 
     # ------------------------------------------------------------------ any thread
 

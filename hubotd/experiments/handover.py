@@ -54,7 +54,13 @@ from typing import Any
 
 import numpy as np
 
-from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter, TrialResult
+from hubotd.behaviours.handover import (
+    ARM_JOINTS,
+    HandoverLoop,
+    LockstepWaiter,
+    TrialResult,
+    fsvf_target_problem,
+)
 from hubotd.config import load_config, sim_config_path
 from hubotd.config.schema import CONFIG_DIR
 from hubotd.drivers.errors import ConfigError
@@ -292,6 +298,10 @@ def run_handover(args: argparse.Namespace) -> int:
                 f"continue it so, or give another --db",
                 file=sys.stderr,
             )
+            return EXIT_USAGE
+        problem = fsvf_target_problem(store, config.fsvf_params())
+        if problem is not None:
+            print(f"hubotd experiment handover: {problem}", file=sys.stderr)
             return EXIT_USAGE
         store.set_meta("learning_mode", mode)
         store.set_meta("arm", args.arm)

@@ -40,7 +40,7 @@ import numpy as np
 
 from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
-from hubotd.behaviours.handover import HandoverLoop
+from hubotd.behaviours.handover import HandoverLoop, fsvf_target_problem
 from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
 from hubotd.config.buses import build_buses
 from hubotd.drivers.base import MotorBus
@@ -356,12 +356,18 @@ def _database_error(db: Path, exc: BaseException) -> str:
 
 def _open_store(config: HubotConfig) -> KnowledgeStore | None:
     """The knowledge store (created, or migrated, and opened for writing), or None after saying
-    on stderr why it cannot be."""
+    on stderr why it cannot be (also when its FSVFs were learned with another eq. 9 target)."""
     try:
-        return KnowledgeStore(config.database_path, robot_id=config.robot_id)
+        store = KnowledgeStore(config.database_path, robot_id=config.robot_id)
     except (OSError, KnowledgeStoreError) as exc:
         print(_database_error(config.database_path, exc), file=sys.stderr)
         return None
+    problem = fsvf_target_problem(store, config.fsvf_params())
+    if problem is not None:
+        store.close()
+        print(_database_error(config.database_path, KnowledgeStoreError(problem)), file=sys.stderr)
+        return None
+    return store
 
 
 @contextlib.contextmanager
