@@ -229,6 +229,11 @@ class HandoverTask:
     zone_radii: FloatArray  # (m,) m, their radii, shrinking along the trajectory
 
 
+#: IK steps to a via point and on to the target: damped least squares gets within 0.1 mm of a
+#: reachable point in 4-8, and an unreachable via point only needs a configuration towards it.
+_VIA_IK_STEPS = 8
+
+
 class InteractiveGA:
     """Steady-state GA over joint trajectories, its fitness estimated by one FSVF (§2.5)."""
 
@@ -383,8 +388,8 @@ class InteractiveGA:
         hi = np.maximum(task.initial_hand, task.target) + p.via_margin
         via = self.rng.uniform(lo, hi, size=(k, 3))
         start = np.broadcast_to(task.initial_q, (k, n))
-        q_via = self.solve_ik_batch(start, via, 8)
-        q_end = self.solve_ik_batch(q_via, np.broadcast_to(task.target, (k, 3)), 8)
+        q_via = self.solve_ik_batch(start, via, _VIA_IK_STEPS)
+        q_end = self.solve_ik_batch(q_via, np.broadcast_to(task.target, (k, 3)), _VIA_IK_STEPS)
         at = self.rng.integers(1, m, size=k)  # the via configuration's index, 1-based
         r = np.arange(1, m + 1, dtype=np.float64)[None, :]
         a = at[:, None].astype(np.float64)
