@@ -66,7 +66,10 @@ def test_last_display_is_the_measured_motion_from_the_start_pose_to_the_candidat
         # Cycle by cycle: many more samples than the plan has waypoints.
         assert len(shown) > 3 * len(candidate)
         np.testing.assert_allclose(shown[0], loop.rest, atol=0.03)  # from the rest pose
-        np.testing.assert_allclose(shown[-1], candidate[-1], atol=0.03)  # to its arrival
+        # To where the arm came to rest: on the candidate's last configuration, not merely
+        # within the arrival tolerance (0.03 rad), and still over the last looks.
+        np.testing.assert_allclose(shown[-1], candidate[-1], atol=2e-3)
+        assert np.abs(np.diff(shown[-3:], axis=0)).max() < 1e-4
         steps = np.abs(np.diff(shown, axis=0)).max(axis=1)
         # A motion, not a jump: the goals move at most at the joints' speed limit (1.5 rad/s in
         # config/sim.toml) and the servo follows them with a lag it makes up a little faster.

@@ -157,6 +157,14 @@ def fsvf_target_problem(store: KnowledgeStore, params: FSVFParams) -> str | None
     )
 
 
+#: The arm has come to rest when no arm joint moves more than this between two looks of the
+#: waiter (rad; 0.1 mrad, ~0.05 mm at the hand) for _SETTLED_CYCLES looks in a row, or after
+#: _SETTLE_TIMEOUT_S s whatever it does (a servo that hunts).
+_SETTLED_RAD = 1e-4
+_SETTLED_CYCLES = 3
+_SETTLE_TIMEOUT_S = 1.0
+
+
 class HandoverLoop:
     """Runs handover trials against ``daemon``, keeping what it learns in ``store``."""
 
@@ -577,6 +585,25 @@ class HandoverLoop:
         self._displayed = []
         self.daemon.submit(MoveJoints(waypoints))
         self._wait_arrival(trajectory[-1], record=self._displayed)
+        self._wait_settled(self._displayed)
+
+    def _wait_settled(self, record: list[list[float]]) -> None:
+        """Go on recording until the arm has come to rest: the display a person sees ends where
+        the hand stops, not where it first came within the arrival tolerance (0.03 rad, ~1.5 cm
+        at the hand: scored there, every display missed the target by ~8 mm it does not miss)."""
+        positions = self.daemon.positions
+        still = [0]
+
+        def settled() -> bool:  # once per cycle in lockstep
+            if self.daemon.state is not DaemonState.RUNNING:
+                return True
+            now = [positions.get(n, 0.0) for n in ARM_JOINTS]
+            moved = max(abs(a - b) for a, b in zip(now, record[-1], strict=True)) if record else 1
+            record.append(now)
+            still[0] = still[0] + 1 if moved < _SETTLED_RAD else 0
+            return still[0] >= _SETTLED_CYCLES
+
+        self.waiter.wait_until(settled, _SETTLE_TIMEOUT_S)
 
     def _move_to(self, q: np.ndarray) -> None:
         self.daemon.submit(MoveJoints((dict(zip(ARM_JOINTS, map(float, q), strict=True)),)))
