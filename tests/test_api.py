@@ -315,6 +315,9 @@ def _malformed(rng: random.Random) -> bytes:
     return json.dumps({"goals": {"r_elbow": rng.uniform(-10, 10)}, "extra": 1}).encode()
 
 
+# 80,000 sequential round trips: the timeout only catches a hang. Beside two busy processes
+# (a study's runs) they took more than the default 120 s.
+@pytest.mark.timeout(480)
 def test_ten_thousand_malformed_payloads_to_each_queryable(client: zenoh.Session) -> None:
     """Every one gets exactly one reply that is a valid schema-1 JSON object, and the daemon
     keeps running. Runs last in this module: it leaves the robot e-stopped."""

@@ -285,13 +285,21 @@ def check_after_kill(db: Path, acked: Acked, before: Knowledge) -> Knowledge:
         # every daemon: each restarted one went on from the FSVF the killed one had stored.
         units = {e.fsvf_unit for e in evaluations}
         assert None not in units
+        # Eq. 9 learns against the unit's baseline (the default [learning.fsvf] target): the
+        # mean of its last baseline_window stored scores before each one (the score itself for
+        # its first), which a restarted daemon reads back from the file.
+        params = FSVFParams()
         for unit in units:
             assert unit is not None
-            replay = StateValueFunction(FSVFParams())
+            replay = StateValueFunction(params)
+            seen: list[int] = []
             for e in evaluations:
                 if e.fsvf_unit == unit:
                     assert e.hand_path is not None
-                    replay.update(e.hand_path, e.score)
+                    recent = seen[-params.baseline_window :]
+                    baseline = sum(recent) / len(recent) if recent else float(e.score)
+                    replay.update(e.hand_path, e.score, baseline)
+                    seen.append(e.score)
             loaded = store.load_fsvf(unit, FSVFParams())
             assert loaded is not None, f"no FSVF stored for unit {unit}"
             np.testing.assert_allclose(loaded.weights, replay.weights, rtol=0, atol=1e-12)
