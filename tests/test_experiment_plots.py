@@ -456,7 +456,9 @@ def synthetic_run(
         snapshots.units.append(unit)
         snapshots.references.append(som.reference.copy())
         snapshots.weights.append(fsvf.weights.copy())
-    loop = SimpleNamespace(som=som, som_params=params, fsvf_for=lambda unit: fsvf)
+    loop = SimpleNamespace(
+        som=som, som_params=params, fsvf_params=FSVFParams(), fsvf_for=lambda unit: fsvf
+    )
     args = argparse.Namespace(out=tmp_path / "out", single_fsvf=single, compare=None, quiet=True)
     return args, store, loop, som_before, snapshots
 
@@ -535,3 +537,13 @@ def test_a_figure_that_fails_is_reported_and_the_others_are_drawn(
     assert not_drawn == {"fig14_15_blocks.png": "failed: RuntimeError: no ink"}
     assert set(written) == MULTI_FIGURES - {"fig14_15_blocks.png"}
     assert not (tmp_path / "out" / "fig14_15_blocks.png").exists()  # no half-written file
+
+
+def test_goodness_relative_to_the_usual_score_stretches_the_learned_contrast() -> None:
+    w = np.array([0.45, 0.41, 0.47, 0.45])  # learned against the baseline: a few hundredths
+    np.testing.assert_allclose(goodness(w), 1.0 - w / 0.9)  # the S/10 scale: all ~0.5
+    rel = goodness(w, relative_to=0.45)
+    np.testing.assert_allclose(rel, [0.5, 1.0, 0.25, 0.5])  # the best learned is 1
+    # A shared stretch (the snapshots of one figure): the same weights, a wider span.
+    np.testing.assert_allclose(goodness(w, relative_to=0.45, span=0.08), [0.5, 0.75, 0.375, 0.5])
+    assert np.all(goodness(np.full(3, 0.45), relative_to=0.45) == 0.5)  # nothing learned yet

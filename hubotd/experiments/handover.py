@@ -669,6 +669,10 @@ def _plots(
     stored_trial = None if stored is None else store.trial(stored.trial_id)
     target = stored_trial.target if stored_trial is not None else trials[-1].target
     fsvf = loop.fsvf_for(unit)
+    # An FSVF learned against the unit's usual score is drawn relative to it (its contrasts are
+    # a few hundredths, invisible on the S/10 scale).
+    params = loop.fsvf_params
+    relative = params.initial_value if params.target == "baseline" else None
     draw(
         "fig13_fsvf.png",
         plots.plot_fsvf_boxes,
@@ -678,6 +682,7 @@ def _plots(
         start,
         np.asarray(target),
         unit,
+        relative_to=relative,
     )
     # Fig. 13d: the same unit's FSVF over this run's trials that used it.
     own = [
@@ -699,6 +704,7 @@ def _plots(
             [t for t, _ in own],
             [w for _, w in own],
             unit,
+            relative_to=relative,
         )
     runs: dict[str, Any] = {
         "single FSVF" if args.single_fsvf else "multiple FSVFs": summary["blocks"]
@@ -733,5 +739,6 @@ def _plots(
                 np.array([t.target for t in last]),
                 start,
                 [by_trial[t.id] for t in last],
+                relative_to=relative,
             )
     return written, not_drawn

@@ -170,11 +170,36 @@ def snapshot_indices(n: int, fractions: Sequence[float] = (0.1, 0.4, 0.7, 1.0)) 
     return sorted(picked)
 
 
-def goodness(weights: np.ndarray) -> FloatArray:
-    """Goodness of rule singletons ≈ S/10: 1 at score 0 (excellent), 0 at score 9 or worse."""
+def goodness(
+    weights: np.ndarray, relative_to: float | None = None, span: float | None = None
+) -> FloatArray:
+    """Goodness of rule singletons, 0 … 1.
+
+    Without ``relative_to`` (an FSVF learned towards S/10, the paper): 1 at score 0
+    (excellent), 0 at score 9 or worse, ``clip(1 − w / 0.9)``. With it (an FSVF learned against
+    the unit's baseline, whose weights are ``relative_to + (S − b)/10``): 0.5 is "as usual",
+    and the scale is stretched to the largest learned difference (``span``, by default that of
+    ``weights``): 1 the best, 0 the worst place learned. Its contrasts are a few hundredths,
+    invisible on the absolute scale.
+    """
     w = np.asarray(weights, dtype=np.float64)
-    g: FloatArray = np.clip(1.0 - w / (MAX_SCORE / 10.0), 0.0, 1.0)
-    return g
+    if relative_to is None:
+        g: FloatArray = np.clip(1.0 - w / (MAX_SCORE / 10.0), 0.0, 1.0)
+        return g
+    d = w - relative_to
+    half = span if span is not None else float(np.max(np.abs(d), initial=0.0))
+    rel: FloatArray = np.clip(0.5 - d / (2.0 * max(half, 1e-9)), 0.0, 1.0)
+    return rel
+
+
+def goodness_label(relative_to: float | None, span: float | None = None) -> str:
+    """The colour bar's words for :func:`goodness` on that scale."""
+    if relative_to is None:
+        return "goodness 1 − w/0.9 (box side ∝ goodness)"
+    return (
+        "goodness vs the usual score: 0.5 as usual, 1 / 0 best / worst "
+        f"(w {relative_to:g} ∓ {span or 0:.3f})"
+    )
 
 
 def running_mean(values: Sequence[float], window: int = 10) -> FloatArray:
@@ -584,11 +609,13 @@ def plot_fsvf_boxes(
     *,
     keep_fraction: float = 0.25,
     min_goodness: float = 0.1,
+    relative_to: float | None = None,
 ) -> None:
     """Fig. 13: one unit's FSVF at its rule centres as boxes sized by goodness, and a hand path.
 
     ``centres`` (3, k) are the per-axis set centres and ``weights`` (k, k, k) the rule
-    singletons (≈ score / 10); goodness is ``clip(1 − w / 0.9, 0, 1)``. Only the rules above
+    singletons (≈ score / 10); goodness is ``clip(1 − w / 0.9, 0, 1)``, or relative to the
+    unit's usual score with ``relative_to`` (:func:`goodness`). Only the rules above
     ``min_goodness`` and within the best ``keep_fraction`` are drawn (ties at the cut are all
     kept, so an untrained FSVF shows every rule at the same size). Panel a is 3-D (square
     markers sized and coloured by goodness); b–d are the x–z, y–z and x–y projections, each
@@ -603,7 +630,8 @@ def plot_fsvf_boxes(
     if hand_path is not None:
         route = np.vstack([route, _points(hand_path, "hand path")])
 
-    g = goodness(w)
+    span = None if relative_to is None else float(np.max(np.abs(w - relative_to), initial=0.0))
+    g = goodness(w, relative_to, span)
     keep, cut = _kept_rules(g, keep_fraction, min_goodness)
     ia, ib, ic = np.nonzero(keep)
     # Size is goodness itself (comparable across units); colour spans the drawn range so that
@@ -655,7 +683,7 @@ def plot_fsvf_boxes(
                 fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=9)
 
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=fig.axes, shrink=0.6, label="goodness 1 − w/0.9 (box side ∝ goodness)")
+        fig.colorbar(sm, ax=fig.axes, shrink=0.6, label=goodness_label(relative_to, span))
         fig.suptitle(
             f"FSVF of unit {unit + 1}: {int(keep.sum())} of {g.size} rules with goodness "
             f"≥ {cut:.2f} (best {keep_fraction:.0%}, > {min_goodness:g})"
@@ -700,6 +728,7 @@ def plot_fsvf_over_time(
     *,
     fractions: Sequence[float] = (0.1, 0.4, 0.7, 1.0),
     min_goodness: float = 0.1,
+    relative_to: float | None = None,
 ) -> None:
     """Fig. 13d here: ``unit``'s FSVF after about 10, 40, 70 and 100 % of its trials.
 
@@ -718,6 +747,9 @@ def plot_fsvf_over_time(
         raise ValueError("FSVF history: no snapshot to draw")
     arrays = [_fsvf_arrays(centres, weights[i]) for i in picks]
     c = arrays[0][0]
+    span = None  # relative to the usual score: one stretch for every column
+    if relative_to is not None:
+        span = max(float(np.max(np.abs(w - relative_to), initial=0.0)) for _, w in arrays)
     norm = Normalize(0.0, 1.0)
     cmap = plt.get_cmap("viridis_r")
     n = len(picks)
@@ -726,7 +758,7 @@ def plot_fsvf_over_time(
     )
     try:
         for col, (i, (_, w)) in enumerate(zip(picks, arrays, strict=True)):
-            g = goodness(w)
+            g = goodness(w, relative_to, span)
             keep = g > min_goodness
             for row, view in enumerate((_TOP, _SIDE)):
                 ax = axes[row][col]
@@ -740,7 +772,7 @@ def plot_fsvf_over_time(
                 fontsize=9,
             )
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="goodness 1 − w/0.9 (box side ∝ goodness)")
+        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label=goodness_label(relative_to, span))
         fig.suptitle(
             f"FSVF of unit {unit + 1} (counted from 1) over its {len(trials)} trials: the largest "
             "goodness along the hidden axis"
@@ -762,6 +794,7 @@ def plot_single_fsvf(
     *,
     keep_fraction: float = 0.25,
     min_goodness: float = 0.1,
+    relative_to: float | None = None,
 ) -> None:
     """Fig. 16: the single-FSVF comparison's one FSVF with the best hand paths of its last trials.
 
@@ -788,7 +821,8 @@ def plot_single_fsvf(
     p0 = _points(start, "start").reshape(1, 3)
     routes = [np.vstack([p0, _points(h, "hand path")]) for h in hand_paths]
     bests = [min(s) for s in scores]
-    g = goodness(w)
+    span = None if relative_to is None else float(np.max(np.abs(w - relative_to), initial=0.0))
+    g = goodness(w, relative_to, span)
     keep, cut = _kept_rules(g, keep_fraction, min_goodness)
     g_top = float(np.max(g[keep])) if keep.any() else cut
     box_norm = Normalize(cut, max(g_top, cut + 0.01))
