@@ -3,6 +3,7 @@ as its encoders measured it, cycle by cycle, not the plan (the experiment's pers
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,8 +21,11 @@ from hubotd.sim_backend.robot import EmulatedRobot, build_robot
 RATE_HZ = 50.0
 
 
-@pytest.fixture
-def rig(tmp_path: Path) -> Iterator[tuple[EmulatedRobot, HandoverLoop]]:
+@contextlib.contextmanager
+def lockstep_daemon(
+    tmp_path: Path,
+) -> Iterator[tuple[EmulatedRobot, Daemon, KnowledgeStore]]:
+    """The in-process lockstep twin (physics none) under a started daemon, and a store."""
     config = load_config(sim_config_path())
     robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
     robot.start()
@@ -34,19 +38,25 @@ def rig(tmp_path: Path) -> Iterator[tuple[EmulatedRobot, HandoverLoop]]:
     store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
     try:
         daemon.startup()
-        loop = HandoverLoop(
-            daemon,
-            store,
-            iga=IGAParams(max_human_evaluations=2),
-            trials=config.trial_params(),
-            seed=3,
-            waiter=LockstepWaiter(daemon),
-        )
-        yield robot, loop
+        yield robot, daemon, store
     finally:
         daemon.shutdown()
         store.close()
         robot.stop()
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[EmulatedRobot, HandoverLoop]]:
+    with lockstep_daemon(tmp_path) as (robot, daemon, store):
+        loop = HandoverLoop(
+            daemon,
+            store,
+            iga=IGAParams(max_human_evaluations=2),
+            trials=load_config(sim_config_path()).trial_params(),
+            seed=3,
+            waiter=LockstepWaiter(daemon),
+        )
+        yield robot, loop
 
 
 def test_last_display_is_the_measured_motion_from_the_start_pose_to_the_candidate(

@@ -10,40 +10,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_handover_display import lockstep_daemon
 
 from hubotd.behaviours.handover import HandoverLoop, LockstepWaiter, fsvf_target_problem
-from hubotd.config import load_config, sim_config_path
-from hubotd.config.buses import build_buses
 from hubotd.knowledge.params import FSVFParams, TrialParams
 from hubotd.knowledge.store import KnowledgeStore
 from hubotd.planning.iga import IGAParams
 from hubotd.service.daemon import Daemon
-from hubotd.sim_backend.robot import build_robot
 
-RATE_HZ = 50.0
 STANDING = np.array([0.36, -0.25, 1.0])
 SEATED = np.array([0.34, -0.25, 0.78])
 
 
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[tuple[Daemon, KnowledgeStore]]:
-    config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
-    robot.start()
-    daemon = Daemon(
-        build_buses(config, robot),
-        rate_hz=RATE_HZ,
-        paced=False,
-        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-    )
-    store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
-    try:
-        daemon.startup()
+    with lockstep_daemon(tmp_path) as (_robot, daemon, store):
         yield daemon, store
-    finally:
-        daemon.shutdown()
-        store.close()
-        robot.stop()
 
 
 def _loop(daemon: Daemon, store: KnowledgeStore, **kwargs: object) -> HandoverLoop:
