@@ -369,6 +369,10 @@ class ODriveBus(MotorBus):
         self._last_telemetry = -math.inf
         self._supervisor = BusSupervisor(name, self._rebuild, backoff=backoff)
         self._reset_cache()
+        #: Called with ("tx", frame) for every frame sent and ("rx", frame) for every frame
+        #: received, on the sending thread and on the reader's (the recorder's raw/<bus>
+        #: channel and candump log, hubotd.recording). It must not block.
+        self.wire_tap: Callable[[str, can.Message], None] | None = None
 
     # ------------------------------------------------------------------ introspection
 
@@ -513,8 +517,9 @@ class ODriveBus(MotorBus):
             bus = self._bus
             if bus is None:
                 return False
+            msg = frame_to_message(frame)
             try:
-                bus.send(frame_to_message(frame), timeout=self.send_timeout)
+                bus.send(msg, timeout=self.send_timeout)
             except (can.CanError, OSError) as exc:
                 # OSError too: python-can's slcan reconfigures the serial port when the write
                 # timeout changes, and pyserial's SerialException (an OSError) escapes unwrapped.
@@ -522,6 +527,8 @@ class ODriveBus(MotorBus):
                     self._counts["tx_errors"] += 1
                 self._supervisor.mark_dead(f"send failed: {type(exc).__name__}: {exc}")
                 return False
+        if self.wire_tap is not None:
+            self.wire_tap("tx", msg)
         with self._cache_lock:
             self._counts["tx_frames"] += 1
         log.log(_TRACE, "bus %s: tx %s", self.name, frame)
@@ -533,6 +540,8 @@ class ODriveBus(MotorBus):
     def _on_frame(self, listener: _CanSimpleListener, msg: can.Message) -> None:
         if listener is not self._listener:
             return  # a frame that an old bus's reader delivered while being stopped
+        if self.wire_tap is not None:
+            self.wire_tap("rx", msg)
         now = self._clock()
         kind = ""
         if msg.is_error_frame:

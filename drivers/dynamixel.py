@@ -33,7 +33,7 @@ import math
 import os
 import struct
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Protocol
@@ -240,6 +240,10 @@ class DynamixelBus(MotorBus):
         self._device_fault: dict[int, str] = {}
         # A port that dies (USB adapter unplugged) is reopened from read() with back-off.
         self.supervisor = BusSupervisor(name, self._rebuild, backoff=backoff)
+        #: Called with ("tx", bytes) for every write to the port and ("rx", bytes) for every
+        #: read that returned bytes, on the caller's thread (the recorder's raw/<bus> channel,
+        #: hubotd.recording). It must not block: the recorder only appends to its queue.
+        self.wire_tap: Callable[[str, bytes], None] | None = None
 
     # ------------------------------------------------------------------ introspection
 
@@ -297,6 +301,8 @@ class DynamixelBus(MotorBus):
                 port.reset_input_buffer()
             self._parser.clear()
             port.write(data)
+            if self.wire_tap is not None:
+                self.wire_tap("tx", data)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
 
@@ -321,6 +327,8 @@ class DynamixelBus(MotorBus):
                 chunk = port.read(want)
                 if not chunk:
                     continue
+                if self.wire_tap is not None:
+                    self.wire_tap("rx", chunk)
                 want = max(1, want - len(chunk))
                 for packet in self._parser.feed(chunk):
                     if isinstance(packet, dx.StatusPacket):
@@ -708,6 +716,8 @@ class DynamixelBus(MotorBus):
             raw = port.read(size)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
+        if raw and self.wire_tap is not None:
+            self.wire_tap("rx", raw)
         if (
             len(raw) == size
             and raw[:4] == dx.HEADER

@@ -117,6 +117,12 @@ class ZenohApi:
         self.query_rate = query_rate
         #: Queries refused by the rate limit or the size cap, per key (``state/health``).
         self.refused: dict[str, int] = {}
+        #: The session recorder (hubotd.recording.recorder.Recorder), when the daemon records:
+        #: every publication, and every query answered (not the ones refused unread by the
+        #: rate limit or the size cap, which a flood would crowd the state out of the queue
+        #: with; state/health counts those).
+        self.recorder: Any = None
+        self._users: dict[str, str | None] = {}  # zid -> the link's certificate name
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -202,21 +208,72 @@ class ZenohApi:
                     refuse(query, f"payload of {size} bytes: the limit is {max_bytes} bytes")
                     return
                 raw = payload.to_bytes() if payload is not None else b""
+                request: Any = None
                 try:
-                    reply = handler(decode(raw, allowed=fields, max_bytes=max_bytes))
+                    request = decode(raw, allowed=fields, max_bytes=max_bytes)
+                    reply = handler(request)
                 except ValueError as exc:  # PayloadError, and the loop's own refusals
+                    self._record_query(name, query, request, raw, str(exc))
                     refuse(query, str(exc))
                     return
                 except queue.Full:
+                    self._record_query(name, query, request, raw, "busy, retry")
                     refuse(query, "busy, retry")
                     return
                 except Exception as exc:  # a bug must still answer, and never kill the thread
                     log.exception("%s: %s", name, exc)
+                    self._record_query(name, query, request, raw, f"internal error: {exc}")
                     refuse(query, f"internal error ({type(exc).__name__}); see the daemon's log")
                     return
                 query.reply(key, encode({"ok": True, **reply}))
+                self._record_query(name, query, request, raw, None)
 
         return on_query
+
+    def _record_query(
+        self, name: str, query: zenoh.Query, request: Any, raw: bytes, error: str | None
+    ) -> None:
+        """One query received, what it asked and what it got, on the recording's ``name``."""
+        recorder = self.recorder
+        if recorder is None:
+            return
+        zid, user = self._sender(query)
+        recorder.record_object(
+            name,
+            {
+                "t": time.monotonic(),
+                "key": name,
+                "user": user,
+                "zid": zid,
+                # A payload that did not decode is kept as its text: what was sent, exactly.
+                "request": request if request is not None else raw.decode("utf-8", "replace"),
+                "ok": error is None,
+                "error": error,
+            },
+        )
+
+    def _sender(self, query: zenoh.Query) -> tuple[str | None, str | None]:
+        """(Zenoh id, user) of a query's sender, as far as the session can tell.
+
+        The id is the one the query carries (``hubot`` sends it; a query without it has none).
+        The user is the certificate name (mutual TLS) of the link to that id: Zenoh's Python
+        API does not tell a usrpwd user (docs/remote.md), so with passwords alone it is null.
+        """
+        info = query.source_info
+        if info is None:
+            return None, None
+        zid = str(info.source_id.zid)
+        if zid not in self._users and self._session is not None:
+            users: dict[str, str | None] = {}
+            try:
+                for link in self._session.info.links():
+                    users[str(link.zid)] = link.auth_identifier or users.get(str(link.zid))
+            except zenoh.ZError as exc:
+                log.debug("links: %s", exc)
+            if len(self._users) > 1000:  # clients come and go for months: stay bounded
+                self._users.clear()
+            self._users.update(users)
+        return zid, self._users.get(zid)
 
     def _on_estop(self, _obj: dict[str, Any]) -> dict[str, Any]:
         # Never queued behind motion and never refused: a flag the loop reads every cycle.
@@ -339,10 +396,13 @@ class ZenohApi:
 
     def trial_event(self, event: Mapping[str, Any]) -> None:
         """Publish one trial event (from the learning loop's thread)."""
+        data = encode({"t": time.monotonic(), **event})
+        if self.recorder is not None:
+            self.recorder.record("trial/events", data)
         publisher = self._publishers.get("trial/events")
         if publisher is not None:
             try:
-                publisher.put(encode({"t": time.monotonic(), **event}))
+                publisher.put(data)
             except zenoh.ZError as exc:
                 log.debug("trial event not published: %s", exc)
 
@@ -364,33 +424,42 @@ class ZenohApi:
             return
         now = time.monotonic()
         self._cycle += 1
+        put = self._put
         try:
             if self._cycle % self.joints_every == 0:
-                self._publishers["state/joints"].put(encode(self._joints(daemon, now)))
+                put("state/joints", encode(self._joints(daemon, now)))
                 o = daemon.odometry
-                self._publishers["state/base"].put(
-                    encode({"t": now, "x": o.x, "y": o.y, "yaw": o.yaw, "v": o.v, "w": o.w})
+                put(
+                    "state/base",
+                    encode({"t": now, "x": o.x, "y": o.y, "yaw": o.yaw, "v": o.v, "w": o.w}),
                 )
             heartbeat = now - self._last_health >= self.health_period
             if heartbeat:
                 self._last_health = now
-                self._publishers["state/health"].put(encode(self._health(daemon)))
+                put("state/health", encode(self._health(daemon)))
             # On change, and with the health once a second for subscribers that join later.
             if heartbeat or self.mode != self._last_mode or daemon.state.value != self._last_state:
                 self._last_mode = self.mode
                 self._last_state = daemon.state.value
                 loop = self.handover
-                self._publishers["state/mode"].put(
+                put(
+                    "state/mode",
                     encode(
                         {
                             "mode": self.mode,
                             "state": daemon.state.value,
                             "trial": None if loop is None else loop.current_trial,
                         }
-                    )
+                    ),
                 )
         except zenoh.ZError as exc:  # closing: the loop goes on without the network
             log.debug("publish: %s", exc)
+
+    def _put(self, name: str, data: bytes) -> None:
+        """Publish one state message, and record it first (a closing session still records)."""
+        if self.recorder is not None:
+            self.recorder.record(name, data)
+        self._publishers[name].put(data)
 
     def _joints(self, daemon: Daemon, now: float) -> dict[str, Any]:
         joints = {}
@@ -404,7 +473,7 @@ class ZenohApi:
                     "stale": s.stale,
                     "fault": s.fault,
                 }
-        return {"t": now, "joints": joints}
+        return {"t": now, "cycle": daemon.cycles, "joints": joints}
 
     def _health(self, daemon: Daemon) -> dict[str, Any]:
         h = daemon.health
@@ -423,6 +492,7 @@ class ZenohApi:
             "stopped_parts": h.stopped_parts,
             "refused": dict(self.refused),
             "joints": self._joint_health(daemon),
+            **({"recording": self.recorder.stats()} if self.recorder is not None else {}),
         }
 
     @staticmethod

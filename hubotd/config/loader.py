@@ -81,6 +81,7 @@ from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
 from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import MODELS, model_by_name
+from hubotd.recording.recorder import RecordSettings
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
 
@@ -259,6 +260,59 @@ def _database(top: Table, base_dir: Path) -> Path:
     text = t.string("path", None, "a file path (relative to the config file's directory)", bool)
     t.finish()
     return default_database_path() if text is None else resolve_path(base_dir, text)
+
+
+def _record(top: Table, base_dir: Path) -> RecordSettings | None:
+    """``[record]``: None when absent (nothing recorded unless ``--record`` asks)."""
+    t = top.table("record")
+    if t is None:
+        return None
+    d = RecordSettings(directory=None)
+    text = t.string(
+        "directory", REQUIRED, "a directory path (relative to the config file's directory)", bool
+    )
+    mib = t.number(
+        "max_file_mib",
+        d.max_file_bytes / 2**20,
+        "a file size in MiB, 1..65536",
+        lambda v: 1 <= v <= 65536,
+    )
+    age = t.number(
+        "max_file_s", d.max_file_s, "a file age in s, 10..604800", lambda v: 10 <= v <= 604800
+    )
+    size = t.integer(
+        "queue_size", d.queue_size, "messages, 100..10000000", lambda v: 100 <= v <= 10_000_000
+    )
+    flush = t.number("flush_s", d.flush_s, "a time in s, 0.05..60", lambda v: 0.05 <= v <= 60)
+
+    def flag(name: str, default: bool) -> bool:
+        value = t.value(name, default, lambda v: isinstance(v, bool), bool, "true or false")
+        return default if value is None else value
+
+    raw = flag("raw", d.raw)
+    candump = flag("candump", d.candump)
+    live = flag("live", d.live)
+    host = t.string("live_host", d.live_host, "an IP address, e.g. 127.0.0.1", bool)
+    port = t.integer("live_port", d.live_port, "a TCP port, 1..65535", lambda v: 1 <= v <= 65535)
+    t.finish()
+    if host is not None and not is_loopback(f"tcp/{host}:1"):
+        t.report.note(
+            t.dotted("live_host"),
+            f"{host!r} is not loopback: the live view has no authentication, so it binds "
+            "127.0.0.1 only; reach it from elsewhere through an SSH tunnel (docs/recording.md)",
+        )
+    return RecordSettings(
+        directory=None if text is None else resolve_path(base_dir, text),
+        max_file_bytes=int((mib if mib is not None else d.max_file_bytes / 2**20) * 2**20),
+        max_file_s=age if age is not None else d.max_file_s,
+        queue_size=size if size is not None else d.queue_size,
+        flush_s=flush if flush is not None else d.flush_s,
+        raw=raw,
+        candump=candump,
+        live=live,
+        live_host=host if host is not None else d.live_host,
+        live_port=port if port is not None else d.live_port,
+    )
 
 
 def _is_loopback(endpoint: str) -> bool:
@@ -1006,6 +1060,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     joints = _joints(top, kinds, parse_joints(urdf))
     learning = _learning(top)
     imitation = _imitation(top)
+    record = _record(top, base_dir)
     top.finish()
     _check_watchdogs(report, control, buses)
     _raise_if_any(report, source)
@@ -1020,4 +1075,5 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         joints=_frozen_map(joints),
         learning=learning,
         imitation=imitation,
+        record=record,
     )

@@ -52,6 +52,7 @@ from hubotd.perception.motion import MotionParams
 from hubotd.perception.ssga1 import SSGA1Params
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
+from hubotd.recording.recorder import RecordSettings
 
 __all__ = [
     "BUS_NAME_PATTERN",
@@ -317,6 +318,8 @@ class HubotConfig:
     joints: Mapping[str, JointSettings]  # in file order
     learning: LearningSettings = field(default_factory=LearningSettings)
     imitation: ImitationSettings = field(default_factory=ImitationSettings)
+    #: ``[record]``: the session recording (``docs/recording.md``), None when not recorded.
+    record: RecordSettings | None = None
 
     # -------------------------------------------------------------- for the drivers
 
@@ -395,8 +398,11 @@ class HubotConfig:
         robot_id: str | None = None,
         database_path: str | os.PathLike[str] | None = None,
         zenoh_listen: Sequence[str] | None = None,
+        record: str | os.PathLike[str] | None = None,
+        live: bool = False,
     ) -> HubotConfig:
-        """A copy with ``hubotd run``'s ``--robot-id``, ``--db`` and ``--zenoh-listen`` applied."""
+        """A copy with ``hubotd run``'s ``--robot-id``, ``--db``, ``--zenoh-listen``, ``--record``
+        and ``--live`` applied (``--live`` without a recording directory is a live view alone)."""
         problems = []
         if robot_id is not None and not ROBOT_ID_PATTERN.fullmatch(robot_id):
             problems.append(f"--robot-id {robot_id!r}: expected letters, digits, '_' or '-'")
@@ -421,6 +427,11 @@ class HubotConfig:
             config = replace(config, database_path=Path(database_path).expanduser())
         if zenoh_listen is not None:
             config = replace(config, zenoh=replace(config.zenoh, listen=tuple(zenoh_listen)))
+        if record is not None or live:
+            rec = config.record or RecordSettings(directory=None)
+            if record is not None:
+                rec = replace(rec, directory=Path(record).expanduser())
+            config = replace(config, record=replace(rec, live=rec.live or live))
         return config
 
     # -------------------------------------------------------------- for people

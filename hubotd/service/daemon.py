@@ -105,6 +105,12 @@ Command = Estop | Reset | MoveJoints | SetTwist | Brake | Recover
 
 
 @dataclass(frozen=True, slots=True)
+class Park:
+    """Not a command anyone submits: the loop's own start of the park after a stop request,
+    as :attr:`Daemon.on_command` reports it (a recording's ``daemon/commands``)."""
+
+
+@dataclass(frozen=True, slots=True)
 class BaseGeometry:
     """Differential drive from the URDF: wheel radius and the distance between the wheels."""
 
@@ -160,6 +166,7 @@ class Daemon:
         paced: bool = True,
         on_cycle: Callable[[Daemon], None] | None = None,
         watchdog_ping: Callable[[], object] | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         if stop_policy not in ("hold", "park_then_torque_off"):
             raise ValueError(f"stop policy {stop_policy!r}: expected hold or park_then_torque_off")
@@ -182,6 +189,13 @@ class Daemon:
         self.paced = paced
         self.on_cycle = on_cycle
         self.watchdog_ping = watchdog_ping
+        #: Called on the loop's thread with (cycle, command) for every command the loop takes:
+        #: the e-stops and resets it applies, each queued command (also one it then ignores).
+        #: The recorder's daemon/commands channel, which ``hubotd replay`` re-drives.
+        self.on_command: Callable[[int, Command | Park], None] | None = None
+        #: The loop's time, when given (``hubotd replay`` replays a recording's clock);
+        #: otherwise see :meth:`now`.
+        self._clock = clock
         self.state = DaemonState.STARTING
         self.health = Health()
         self.odometry = Odometry()
@@ -222,7 +236,14 @@ class Daemon:
     def now(self) -> float:
         """The control loop's time: the monotonic clock when paced; when unpaced (lockstep
         experiments, faster than real time), one period per cycle."""
+        if self._clock is not None:
+            return self._clock()
         return time.monotonic() if self.paced else self._cycles * self.period
+
+    @property
+    def cycles(self) -> int:
+        """Cycles completed: during a cycle, that cycle's index (0 for the first)."""
+        return self._cycles
 
     def submit(self, command: Command) -> None:
         """Queue a command for the control loop; raises queue.Full when 64 are waiting.
@@ -401,6 +422,10 @@ class Daemon:
             self._pending_estop = self._pending_reset = False
         if not (estop or reset):
             return
+        if self.on_command is not None:
+            for wanted, command in ((estop, Estop()), (reset, Reset())):
+                if wanted:
+                    self.on_command(self._cycles, command)
         if estop:
             self._estop()
         if reset:
@@ -415,6 +440,8 @@ class Daemon:
                 command = self._commands.get_nowait()
             except queue.Empty:
                 return
+            if self.on_command is not None:
+                self.on_command(self._cycles, command)
             if isinstance(command, Recover) and self.state is not DaemonState.STOPPING:
                 # A faulted device is not moving: clearing it is allowed in an e-stop too.
                 bus = self._joint_bus.get(command.joint)
@@ -616,6 +643,26 @@ class Daemon:
         h.stopped_parts = sorted(stopped)
         h.buses = {b.name: {"state": b.state.value, **b.counters()} for b in self.buses}
 
+    def begin_park(self) -> dict[str, float]:
+        """Enter ``stopping`` and start the motion to the safe pose; the joints it moves.
+
+        :meth:`run` calls it (through the park) after a stop request; ``hubotd replay`` calls
+        it at the cycle a recording's ``Park`` entry names. Loop thread only."""
+        self.state = DaemonState.STOPPING
+        self._twist = (0.0, 0.0)
+        safe = {
+            n: c.safe_position
+            for n, c in self._configs.items()
+            if c.mode is ControlMode.POSITION and n in self._joint_bus
+        }
+        if not safe:
+            return safe
+        if self.on_command is not None:
+            self.on_command(self._cycles, Park())
+        start = {n: self._hold.get(n, self.positions.get(n, 0.0)) for n in safe}
+        self._begin_motion(start, [safe])
+        return safe
+
     def _park(self) -> None:
         """Go to the safe pose within ``park_timeout`` (unless told to stop at once)."""
         if self._force_off.is_set() or self.state is DaemonState.FAILED:
@@ -626,17 +673,9 @@ class Daemon:
             # park: the joints stay as the e-stop left them (see shutdown()).
             log.warning("e-stopped: not parking; the joints stay where the e-stop left them")
             return
-        self.state = DaemonState.STOPPING
-        self._twist = (0.0, 0.0)
-        safe = {
-            n: c.safe_position
-            for n, c in self._configs.items()
-            if c.mode is ControlMode.POSITION and n in self._joint_bus
-        }
+        safe = self.begin_park()
         if not safe:
             return
-        start = {n: self._hold.get(n, self.positions.get(n, 0.0)) for n in safe}
-        self._begin_motion(start, [safe])
         deadline = time.monotonic() + self.park_timeout
         timer = FixedRateTimer(self.rate_hz)
         self.timer = timer

@@ -132,6 +132,17 @@ def decode(raw: bytes, what: str) -> dict[str, Any]:
 # --------------------------------------------------------------------------- queries
 
 
+def get_as_self(session: zenoh.Session, key: str, data: bytes, timeout: float) -> Any:
+    """``session.get`` that says who asks: the query carries this session's id (its source
+    info), so a recording daemon can name the sender, and with mutual TLS its certificate's
+    name (docs/recording.md). Zenoh only sends it when told to."""
+    querier = session.declare_querier(key, timeout=timeout)
+    try:
+        return list(querier.get(payload=data, source_info=zenoh.SourceInfo(querier.id, 0)))
+    finally:
+        querier.undeclare()
+
+
 def ask(
     session: zenoh.Session,
     args: argparse.Namespace,
@@ -143,7 +154,7 @@ def ask(
     or :class:`NoDaemon` when nobody serves the key or no reply comes within the timeout."""
     wait = args.timeout if timeout is None else timeout
     data = encode(payload)  # the daemon's own encoding: compact JSON with the schema
-    reply = next(iter(session.get(robot_key(args, name), payload=data, timeout=wait)), None)
+    reply = next(iter(get_as_self(session, robot_key(args, name), data, wait)), None)
     if reply is None:  # no queryable on that key (or the ACL denies it): nobody is this robot
         raise NoDaemon(f"nobody serves {robot_key(args, name)}")
     if reply.ok is not None:

@@ -47,6 +47,7 @@ from hubotd.cli.hubot.connection import (
     UsageError,
     _zenoh_config,
     endpoints,
+    get_as_self,
     robot_key,
 )
 
@@ -303,7 +304,7 @@ class Bridge:
         """One query with this session's credentials: the daemon's answer as the page gets it."""
         key = robot_key(self.args, name)
         try:
-            replies = list(self.session.get(key, payload=encode(payload), timeout=QUERY_TIMEOUT_S))
+            replies = get_as_self(self.session, key, encode(payload), QUERY_TIMEOUT_S)
         except zenoh.ZError as exc:
             return {"ok": False, "error": f"{name}: {exc}"}
         if not replies:

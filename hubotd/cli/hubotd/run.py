@@ -204,6 +204,21 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "towards the hand the head camera sees, scored with 'hubot eval'",
     )
     p.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="record the session into DIR: one MCAP file per session (rotated), with the state, "
+        "every command and score received, the applied commands and each bus's raw traffic, and "
+        "each CAN bus as a candump .log (overrides [record] directory; docs/recording.md)",
+    )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="serve the same channels live to Foxglove on ws://127.0.0.1:8765 ([record] "
+        "live_port), with the URDF and the transforms (needs the live extra: "
+        "pip install 'hubotd[live]')",
+    )
+    p.add_argument(
         "--log-level",
         default="INFO",
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),
@@ -310,10 +325,18 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         config = load_config(path).override(
-            robot_id=args.robot_id, database_path=args.db, zenoh_listen=args.zenoh_listen
+            robot_id=args.robot_id,
+            database_path=args.db,
+            zenoh_listen=args.zenoh_listen,
+            record=args.record,
+            live=args.live,
         )
     except ConfigError as exc:
         print(f"hubotd run: {exc}", file=sys.stderr)
+        return 2
+    problem = _record_problem(config)
+    if problem is not None:
+        print(f"hubotd run: {problem}", file=sys.stderr)
         return 2
     # One daemon per database: the lock is taken before the file is opened for writing, and
     # held until the daemon exits (the kernel drops it however the process ends).
@@ -342,6 +365,76 @@ def run(args: argparse.Namespace) -> int:
         for signum in (*_STOP_SIGNALS, *_LOGGED_SIGNALS):
             with contextlib.suppress(OSError, ValueError):
                 signal.signal(signum, signal.SIG_IGN)
+
+
+def _record_problem(config: HubotConfig) -> str | None:
+    """Why the recording asked for cannot be made, before anything starts (exit 2), or None."""
+    rec = config.record
+    if rec is None:
+        return None
+    if rec.live:
+        try:
+            import foxglove  # noqa: F401 - only whether the live extra is installed
+        except ImportError:
+            return "--live needs the live extra: pip install 'hubotd[live]' (foxglove-sdk)"
+    if rec.directory is not None:
+        try:
+            rec.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f"--record {rec.directory}: cannot create the directory ({exc.strerror})"
+        if not os.access(rec.directory, os.W_OK):
+            return f"--record {rec.directory}: the directory is not writable"
+    return None
+
+
+def _start_recorder(
+    config: HubotConfig, daemon: Daemon, args: argparse.Namespace, path: Path
+) -> Any:
+    """The session recorder wired to the buses and the loop (the API gets it too), or None."""
+    rec = config.record
+    if rec is None:
+        return None
+    from dataclasses import fields
+
+    from hubotd import __version__
+    from hubotd.drivers.cansimple import ODriveBus
+    from hubotd.drivers.dynamixel import DynamixelBus
+    from hubotd.recording.recorder import Output, Recorder
+
+    outputs: list[Output] = []
+    if rec.live:
+        from hubotd.recording.live import LiveView
+
+        outputs.append(LiveView(host=rec.live_host, port=rec.live_port).start())
+    # What hubotd replay needs to rebuild this session's twin, and what a reader wants to know.
+    metadata = {
+        "hubotd": __version__,
+        "robot_id": config.robot_id,
+        "config_path": str(Path(path).resolve()),
+        "config": Path(path).read_text(encoding="utf-8"),
+        "sim": "true" if args.sim else "false",
+        "person": args.person or "none",
+        "offer": args.offer or "",
+        "rate_hz": repr(config.control.rate_hz),
+        "started": datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+    recorder = Recorder(rec, outputs=outputs, prefix=f"hubotd-{config.robot_id}", metadata=metadata)
+    if rec.raw:
+        for bus in daemon.buses:
+            if isinstance(bus, DynamixelBus):
+                bus.wire_tap = recorder.dynamixel_tap(bus.name)
+            elif isinstance(bus, ODriveBus):
+                bus.wire_tap = recorder.can_tap(bus.name)
+
+    def on_command(cycle: int, command: Any) -> None:
+        body = {f.name: getattr(command, f.name) for f in fields(command)}
+        recorder.record_object(
+            "daemon/commands",
+            {"cycle": cycle, "t": daemon.now(), "command": type(command).__name__, **body},
+        )
+
+    daemon.on_command = on_command
+    return recorder.start()
 
 
 def _database_error(db: Path, exc: BaseException) -> str:
@@ -433,6 +526,13 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
         return 2
 
     api: ZenohApi | None = None
+    try:
+        recorder = _start_recorder(config, daemon, args, path)
+    except (OSError, RuntimeError) as exc:  # the live view's port taken, say
+        if robot is not None:
+            robot.stop()
+        print(f"hubotd run: recording: {exc}", file=sys.stderr)
+        return 1
 
     def on_stop(signum: int, _frame: FrameType | None) -> None:
         # Only a flag: the control loop does the work on its own thread. The first parks and
@@ -526,6 +626,7 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
             events=api.trial_event,
         )
         api.handover = handover
+        api.recorder = recorder
         api.start()
         handover.start()
         last_state = [daemon.state]
@@ -564,3 +665,5 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
             store.close()
         if robot is not None:
             robot.stop()
+        if recorder is not None:
+            recorder.close()  # last: the park and the shutdown's traffic are in the file

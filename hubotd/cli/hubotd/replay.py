@@ -1,0 +1,323 @@
+"""``hubotd replay F.mcap``: re-drive the twin with a recording's commands, and say how far the
+replayed joints are from the recorded ones.
+
+A recording (``hubotd run --record``) holds every command the control loop applied, with the
+cycle that applied it (``daemon/commands``), and the joint states it read (``state/joints``,
+with their cycle). The replay builds the twin the session ran on (its configuration and
+simulated person are in the file's metadata; a recording made on hardware is replayed on the
+twin of ``config/sim.toml``, or of ``--config``), starts a daemon on it in lockstep, and runs
+the recorded number of cycles: each command goes in at the start of its cycle, the loop's clock
+reads the recorded time of that cycle (interpolated between the times the file has), and each
+recorded joint sample is compared with the replayed joint's position in the same cycle.
+
+It reports, per joint, the largest and the RMS difference (rad; m for a wheel's travel) as a
+table and as one JSON line (also to ``--json FILE``): a regression tool for the twin (a change
+that moves the replay of an old session shows here) and for a fault seen on hardware (the same
+commands on the twin, next to what the robot did).
+
+Exit codes: 0 after a replay (whatever the differences); 1 when the file has nothing to replay
+or the twin does not come up; 2 for a bad command line or an unreadable file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
+from hubotd.config.buses import build_buses
+from hubotd.drivers.errors import ConfigError
+from hubotd.recording.reader import Message, Recording, read_recording
+from hubotd.service.daemon import (
+    Brake,
+    Command,
+    Daemon,
+    Estop,
+    MoveJoints,
+    Park,
+    Recover,
+    Reset,
+    SetTwist,
+)
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="re-drive the twin with a recording's commands; recorded vs replayed joints",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    p.add_argument("file", type=Path, metavar="F.mcap", help="a recording of hubotd run --record")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        metavar="X",
+        help="X times the recorded pace (1: as recorded); 0, the default: as fast as the twin "
+        "cycles (the comparison is the same: the twin runs in lockstep either way)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="the twin's configuration (default: the one recorded in the file for a --sim "
+        "session, config/sim.toml for a recording made on hardware)",
+    )
+    p.add_argument("--json", type=Path, metavar="FILE", help="also write the report there")
+    p.set_defaults(handler=replay)
+
+
+# --------------------------------------------------------------------------- the recording
+
+
+def command_of(obj: Mapping[str, Any]) -> Command | Park:
+    """A ``daemon/commands`` message as the command the loop applied; ValueError if unknown."""
+    kind = obj.get("command")
+    if kind == "Estop":
+        return Estop()
+    if kind == "Reset":
+        return Reset()
+    if kind == "Brake":
+        return Brake()
+    if kind == "MoveJoints":
+        points = obj.get("waypoints")
+        if not isinstance(points, list) or not all(isinstance(p, dict) for p in points):
+            raise ValueError(f"MoveJoints: waypoints {points!r}: expected a list of objects")
+        return MoveJoints(tuple({str(k): float(v) for k, v in p.items()} for p in points))
+    if kind == "SetTwist":
+        return SetTwist(float(obj["v"]), float(obj["w"]))
+    if kind == "Recover":
+        return Recover(str(obj["joint"]))
+    if kind == "Park":
+        return Park()
+    raise ValueError(
+        f"command {kind!r}: expected Estop, Reset, Brake, MoveJoints, SetTwist, Recover, Park"
+    )
+
+
+class RecordedClock:
+    """The loop's time at each cycle, from the (cycle, t) pairs a recording has: exact where the
+    file has that cycle, linear in between, one period a cycle beyond the ends."""
+
+    def __init__(self, pairs: Sequence[tuple[int, float]], period: float) -> None:
+        merged: dict[int, float] = {}
+        for cycle, t in pairs:
+            merged.setdefault(cycle, t)
+        self.cycles = sorted(merged)
+        self.times = [merged[c] for c in self.cycles]
+        self.period = period
+
+    def at(self, cycle: int) -> float:
+        cs, ts = self.cycles, self.times
+        if not cs:
+            return cycle * self.period
+        i = bisect.bisect_left(cs, cycle)
+        if i < len(cs) and cs[i] == cycle:
+            return ts[i]
+        if i == 0:
+            return ts[0] - (cs[0] - cycle) * self.period
+        if i == len(cs):
+            return ts[-1] + (cycle - cs[-1]) * self.period
+        c0, c1, t0, t1 = cs[i - 1], cs[i], ts[i - 1], ts[i]
+        return t0 + (t1 - t0) * (cycle - c0) / (c1 - c0)
+
+
+def _joint_samples(messages: Sequence[Message]) -> dict[int, dict[str, float]]:
+    """cycle -> {joint: recorded position} of the samples that carry their cycle."""
+    out: dict[int, dict[str, float]] = {}
+    for m in messages:
+        obj = m.json()
+        cycle = obj.get("cycle")
+        joints = obj.get("joints")
+        if not isinstance(cycle, int) or not isinstance(joints, dict):
+            continue
+        out[cycle] = {
+            name: float(s["position"])
+            for name, s in joints.items()
+            if isinstance(s, dict) and isinstance(s.get("position"), int | float)
+        }
+    return out
+
+
+def _config_for(rec: Recording, override: Path | None, keep: list[Any]) -> tuple[HubotConfig, str]:
+    """The twin's configuration for this recording and a line saying where it came from."""
+    meta = rec.metadata.get("hubotd", {})
+    if override is not None:
+        return load_config(override), f"{override} (--config)"
+    if meta.get("sim") == "true" and meta.get("config"):
+        recorded = Path(meta.get("config_path", ""))
+        if recorded.is_file() and recorded.read_text(encoding="utf-8") == meta["config"]:
+            return load_config(recorded), f"{recorded} (as recorded)"
+        # The file changed or is elsewhere: the recorded text, beside nothing it could refer to.
+        tmp = tempfile.TemporaryDirectory(prefix="hubotd-replay-")
+        keep.append(tmp)
+        path = Path(tmp.name) / "recorded.toml"
+        path.write_text(meta["config"], encoding="utf-8")
+        return load_config(path), "the configuration recorded in the file"
+    return load_config(sim_config_path()), f"{sim_config_path()} (a recording made on hardware)"
+
+
+# --------------------------------------------------------------------------- the replay
+
+
+def run_replay(
+    rec: Recording,
+    config: HubotConfig,
+    *,
+    speed: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Replay ``rec`` on a lockstep twin built from ``config``; the report as a dict."""
+    from hubotd.cli.hubotd.run import _place_person
+    from hubotd.sim_backend.robot import build_robot
+
+    meta = rec.metadata.get("hubotd", {})
+    commands: dict[int, list[Command | Park]] = {}
+    pairs: list[tuple[int, float]] = []
+    for m in rec.of("daemon/commands"):
+        obj = m.json()
+        cycle = int(obj["cycle"])
+        commands.setdefault(cycle, []).append(command_of(obj))
+        pairs.append((cycle, float(obj["t"])))
+    joints_msgs = rec.of("state/joints")
+    recorded = _joint_samples(joints_msgs)
+    for m in joints_msgs:
+        obj = m.json()
+        if isinstance(obj.get("cycle"), int) and isinstance(obj.get("t"), int | float):
+            pairs.append((obj["cycle"], float(obj["t"])))
+    if not recorded:
+        raise ValueError(
+            "no state/joints sample with its cycle: nothing to compare (a recording of hubotd run "
+            "--record has them)"
+        )
+    last = max(max(recorded), max(commands, default=0))
+    period = config.control.period_s
+    clock = RecordedClock(pairs, period)
+    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=period).start()
+    try:
+        if robot.world is not None:
+            person = meta.get("person", "none")
+            offer = meta.get("offer") or None
+            _place_person(robot, argparse.Namespace(person=person, offer=offer))
+        buses = build_buses(config, robot)
+        cycle_of: list[int] = [0]
+        daemon = Daemon(
+            buses,
+            rate_hz=config.control.rate_hz,
+            stop_policy=(
+                "hold" if config.control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
+            ),
+            park_timeout=config.control.park_timeout_s,
+            estop_policy=config.control.estop_policy,
+            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
+            paced=False,
+            clock=lambda: clock.at(cycle_of[0]),
+        )
+        daemon.startup()
+        diffs: dict[str, list[float]] = {}
+        start_wall = time.monotonic()
+        t0 = clock.at(0)
+        for cycle in range(last + 1):
+            cycle_of[0] = cycle
+            for command in commands.get(cycle, ()):
+                if isinstance(command, Park):
+                    daemon.begin_park()
+                else:
+                    daemon.submit(command)
+            if speed > 0:
+                ahead = (clock.at(cycle) - t0) / speed - (time.monotonic() - start_wall)
+                if ahead > 0:
+                    time.sleep(ahead)
+            daemon.cycle()
+            want = recorded.get(cycle)
+            if want is not None:
+                states = {n: s for b in daemon.buses for n, s in b.states().items()}
+                for name, position in want.items():
+                    s = states.get(name)
+                    if s is not None and not s.stale:
+                        diffs.setdefault(name, []).append(s.position - position)
+            if progress is not None and cycle % 500 == 0:
+                progress(cycle, last)
+        daemon.shutdown()
+    finally:
+        robot.stop()
+    per_joint = {
+        name: {
+            "samples": len(d),
+            "max_abs": max(abs(x) for x in d),
+            "rms": math.sqrt(sum(x * x for x in d) / len(d)),
+        }
+        for name, d in sorted(diffs.items())
+        if d
+    }
+    return {
+        "file": str(rec.path),
+        "truncated": rec.truncated,
+        "cycles": last + 1,
+        "commands": sum(len(c) for c in commands.values()),
+        "samples": len(recorded),
+        "rate_hz": config.control.rate_hz,
+        "joints": per_joint,
+        "max_abs": max((j["max_abs"] for j in per_joint.values()), default=0.0),
+        "wall_s": round(time.monotonic() - start_wall, 3),
+    }
+
+
+def format_table(report: Mapping[str, Any]) -> str:
+    """The per-joint differences as a plain-text table."""
+    lines = [f"{'joint':<18} {'samples':>8} {'max |diff|':>12} {'rms':>12}"]
+    for name, j in report["joints"].items():
+        lines.append(f"{name:<18} {j['samples']:>8} {j['max_abs']:>12.3e} {j['rms']:>12.3e}")
+    return "\n".join(lines)
+
+
+def replay(args: argparse.Namespace) -> int:
+    if not math.isfinite(args.speed) or args.speed < 0:
+        print(f"hubotd replay: --speed {args.speed}: expected a number >= 0", file=sys.stderr)
+        return 2
+    if not args.file.is_file():
+        print(f"hubotd replay: {args.file}: no such file: expected an MCAP file", file=sys.stderr)
+        return 2
+    try:
+        rec = read_recording(args.file)
+    except Exception as exc:  # not an MCAP file at all
+        print(f"hubotd replay: {args.file}: not a readable MCAP file ({exc})", file=sys.stderr)
+        return 2
+    keep: list[Any] = []
+    try:
+        config, where = _config_for(rec, args.config, keep)
+    except ConfigError as exc:
+        print(f"hubotd replay: {exc}", file=sys.stderr)
+        return 2
+    note = " (cut short: replayed up to its last whole chunk)" if rec.truncated else ""
+    print(f"hubotd replay: {args.file}{note} on the twin of {where}", file=sys.stderr)
+    try:
+        report = run_replay(
+            rec,
+            config,
+            speed=args.speed,
+            progress=lambda c, n: print(f"  cycle {c}/{n}", file=sys.stderr),
+        )
+    except (ValueError, KeyError) as exc:
+        print(f"hubotd replay: {args.file}: {exc}", file=sys.stderr)
+        return 1
+    except RuntimeError as exc:  # no bus came up
+        print(f"hubotd replay: the twin did not come up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for tmp in keep:
+            tmp.cleanup()
+    print(format_table(report))
+    line = json.dumps(report, sort_keys=True)
+    if args.json is not None:
+        args.json.write_text(line + "\n", encoding="utf-8")
+    print(line)
+    return 0

@@ -1,0 +1,3 @@
+"""Recording: every session to MCAP (state, commands, scores, raw bus traffic), CAN traffic as
+candump logs, the reader that opens a recording (also one cut short by ``kill -9``), and the
+optional live view for Foxglove (``docs/recording.md``)."""

@@ -1,0 +1,196 @@
+"""The recording's channels and their JSON schemas (the encoding Foxglove and the MCAP tools read).
+
+A channel's topic is the Zenoh key under ``hubot/<robot_id>/`` where there is one
+(``state/joints``, ``state/base``, ``state/health``, ``state/mode``, ``trial/events``, and each
+query key received: ``cmd/estop`` … ``eval``), ``daemon/commands`` for the motion commands as the
+control loop applied them (what ``hubotd replay`` re-drives), and ``raw/<bus>`` for the wire
+traffic of one bus (``raw/dxl``, ``raw/can``). Every message is one UTF-8 JSON object.
+
+The schemas describe the fields a reader can rely on; they allow more (``additionalProperties``
+is left open) so that an additive change of a payload (``docs/api.md``) does not invalidate old
+files. :func:`schema_for` names each topic's schema.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+#: The JSON Schema dialect every schema declares.
+_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+_NUMBER_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
+
+_JOINT_STATE = {
+    "type": "object",
+    "properties": {
+        "position": {"type": "number", "description": "rad (m for a wheel's travel)"},
+        "velocity": {"type": "number", "description": "rad/s"},
+        "effort": {"type": "number"},
+        "temperature": _NUMBER_OR_NULL,
+        "stale": {"type": "boolean"},
+        "fault": {"type": ["string", "null"]},
+    },
+}
+
+#: topic (or topic family, ending in "/") -> (schema name, JSON schema)
+_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
+    "state/joints": (
+        "hubot.JointStates",
+        {
+            "title": "state/joints: every joint's state, decimated from the control loop",
+            "type": "object",
+            "properties": {
+                "t": {"type": "number", "description": "the daemon's monotonic clock, s"},
+                "cycle": {"type": "integer", "description": "the control cycle it was read in"},
+                "joints": {"type": "object", "additionalProperties": _JOINT_STATE},
+            },
+            "required": ["t", "joints"],
+        },
+    ),
+    "state/base": (
+        "hubot.BaseState",
+        {
+            "title": "state/base: odometry of the differential-drive base",
+            "type": "object",
+            "properties": {k: {"type": "number"} for k in ("t", "x", "y", "yaw", "v", "w")},
+            "required": ["t"],
+        },
+    ),
+    "state/health": (
+        "hubot.Health",
+        {
+            "title": "state/health: the loop, the buses, faults, refusals, the recording",
+            "type": "object",
+            "properties": {
+                "state": {"type": "string"},
+                "mode": {"type": "string"},
+                "loop": {"type": "object"},
+                "buses": {"type": "object"},
+                "faults": {"type": "object"},
+                "recording": {"type": "object"},
+            },
+            "required": ["state"],
+        },
+    ),
+    "state/mode": (
+        "hubot.Mode",
+        {
+            "title": "state/mode: the behaviour mode and the daemon's state",
+            "type": "object",
+            "properties": {
+                "mode": {"type": "string"},
+                "state": {"type": "string"},
+                "trial": {"type": ["integer", "null"]},
+            },
+            "required": ["mode", "state"],
+        },
+    ),
+    "trial/events": (
+        "hubot.TrialEvent",
+        {
+            "title": "trial/events: a hand-to-hand trial started, displayed, scored, finished",
+            "type": "object",
+            "properties": {"t": {"type": "number"}, "event": {"type": "string"}},
+            "required": ["event"],
+        },
+    ),
+    "daemon/commands": (
+        "hubot.AppliedCommand",
+        {
+            "title": "daemon/commands: a command as the control loop applied it",
+            "type": "object",
+            "properties": {
+                "cycle": {"type": "integer", "description": "the control cycle that applied it"},
+                "t": {"type": "number", "description": "the loop's clock then, s"},
+                "command": {
+                    "enum": ["Estop", "Reset", "MoveJoints", "Brake", "SetTwist", "Recover", "Park"]
+                },
+                "waypoints": {"type": "array", "items": {"type": "object"}},
+                "v": {"type": "number"},
+                "w": {"type": "number"},
+                "joint": {"type": "string"},
+            },
+            "required": ["cycle", "t", "command"],
+        },
+    ),
+    # Families: one channel per query key, one per bus.
+    "cmd/": (
+        "hubot.Request",
+        {
+            "title": "a query the API received, with what it answered",
+            "type": "object",
+            "properties": {
+                "t": {"type": "number"},
+                "key": {"type": "string"},
+                "user": {
+                    "type": ["string", "null"],
+                    "description": "the sender's certificate name (mutual TLS), else null",
+                },
+                "zid": {"type": ["string", "null"], "description": "the sender's Zenoh id"},
+                "request": {"description": "the decoded payload, or the raw text if it was bad"},
+                "ok": {"type": "boolean"},
+                "error": {"type": ["string", "null"]},
+            },
+            "required": ["key", "ok"],
+        },
+    ),
+    "raw/dxl": (
+        "hubot.DynamixelTraffic",
+        {
+            "title": "bytes on a Dynamixel Protocol 2.0 bus, as written and as read",
+            "type": "object",
+            "properties": {
+                "t": {"type": "number"},
+                "dir": {"enum": ["tx", "rx"]},
+                "data": {"type": "string", "description": "the bytes, hex"},
+                "packets": {
+                    "type": "array",
+                    "description": "the packets these bytes completed (id, instruction/error)",
+                    "items": {"type": "object"},
+                },
+            },
+            "required": ["t", "dir", "data"],
+        },
+    ),
+    "raw/can": (
+        "hubot.CanFrame",
+        {
+            "title": "a CAN frame sent or received by a CANSimple bus",
+            "type": "object",
+            "properties": {
+                "t": {"type": "number"},
+                "dir": {"enum": ["tx", "rx"]},
+                "id": {"type": "integer"},
+                "node": {"type": "integer"},
+                "cmd": {"type": ["string", "integer"]},
+                "rtr": {"type": "boolean"},
+                "data": {"type": "string", "description": "the payload, hex"},
+            },
+            "required": ["t", "dir", "id", "data"],
+        },
+    ),
+    "": (
+        "hubot.Any",
+        {"title": "a JSON message", "type": "object"},
+    ),
+}
+
+#: Which family each raw bus kind belongs to (the bus's name is free: raw/<name>).
+RAW_KINDS = ("dxl", "can")
+
+
+def schema_for(topic: str, kind: str | None = None) -> tuple[str, dict[str, Any]]:
+    """(schema name, JSON schema) of a topic; ``kind`` is the bus kind of a ``raw/`` topic."""
+    if topic in _SCHEMAS:
+        return _SCHEMAS[topic]
+    if topic.startswith("raw/") and kind in RAW_KINDS:
+        return _SCHEMAS[f"raw/{kind}"]
+    if topic.startswith("cmd/") or topic in ("eval", "knowledge/stats"):
+        return _SCHEMAS["cmd/"]
+    return _SCHEMAS[""]
+
+
+def schema_bytes(schema: dict[str, Any]) -> bytes:
+    """A schema as the MCAP Schema record's data: JSON with the dialect named."""
+    return json.dumps({"$schema": _DIALECT, **schema}, sort_keys=True).encode()

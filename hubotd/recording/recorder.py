@@ -1,0 +1,441 @@
+"""The session recorder: a bounded queue that never blocks its producers, drained by one writer
+thread into MCAP files (and candump logs, and any other :class:`Output` such as the live view).
+
+Producers are the control loop (state publications, the applied commands, every byte of the
+Dynamixel bus, every CAN frame sent), the CAN reader thread (frames received), the Zenoh
+callbacks (each query received) and the trial thread (trial events). Each ``record*`` call
+stamps the message and appends one tuple to a deque: no lock, no encoding, no I/O on the
+producer's thread. A full queue drops the message and counts it (``stats()["dropped"]``, which
+the daemon publishes in ``state/health``); nothing is dropped silently.
+
+The writer thread turns each item into a JSON message and hands it to every output. The MCAP
+output (:class:`McapOutput`) writes one file per session, rotated by size and by age, with
+zstd chunks finished at least every ``flush_s`` (1 s): a ``kill -9`` loses at most that much,
+and :func:`hubotd.recording.reader.read_messages` opens the file up to its last whole chunk.
+
+Timestamps (``log_time`` and ``publish_time``, ns) are the wall clock at the recorder's start
+plus the monotonic clock since, so they never go backwards within a session; the writer also
+keeps each channel's times non-decreasing when two producer threads race.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+import can
+
+from hubotd import __version__
+from hubotd.protocol import dynamixel as dx
+from hubotd.recording.channels import schema_bytes, schema_for
+
+log = logging.getLogger(__name__)
+
+#: Item kinds in the queue: JSON bytes ready to write; a Python object to encode; a Dynamixel
+#: chunk; a CAN frame.
+_JSON, _OBJECT, _DXL, _CAN = range(4)
+
+
+@dataclass(frozen=True, slots=True)
+class RecordSettings:
+    """Where and how a session is recorded (``[record]``, ``docs/config.md``)."""
+
+    #: The directory the files go to (created if missing); None: no files (a live view alone).
+    directory: Path | None
+    #: A file is closed and the next one begun when it reaches this many bytes: 512 MiB keeps a
+    #: file small enough to copy off a robot and open on a laptop.
+    max_file_bytes: int = 512 * 1024 * 1024
+    #: ... or this age: one file per hour makes "the recording of 14:00" easy to find.
+    max_file_s: float = 3600.0
+    #: Messages waiting for the writer before new ones are dropped (and counted): 20,000 is
+    #: about 20 s of a 100 Hz session's traffic, so a slow disk's stall is absorbed.
+    queue_size: int = 20_000
+    #: The longest a message waits in memory before its chunk is on disk (what kill -9 loses).
+    flush_s: float = 1.0
+    #: Each bus's raw traffic (raw/<bus>): every Dynamixel packet, every CAN frame.
+    raw: bool = True
+    #: Each CAN bus's frames also as a candump .log beside the MCAP (python-can's writer).
+    candump: bool = True
+    #: The live view for Foxglove (hubotd.recording.live, the ``live`` extra): off unless
+    #: asked for, since it is a server; loopback only unless the host is changed on purpose.
+    live: bool = False
+    live_host: str = "127.0.0.1"
+    live_port: int = 8765
+
+
+class Output(Protocol):
+    """What the writer thread hands every message to (the MCAP file, the live view)."""
+
+    def write(self, topic: str, log_time_ns: int, data: bytes, schema: tuple[str, Any]) -> None:
+        """One JSON message on ``topic``; ``schema`` is (name, JSON schema) from channels.py."""
+
+    def tick(self, now_ns: int) -> None:
+        """Called about every 20 ms when idle, and after each batch: time-based work."""
+
+    def close(self) -> None:
+        """Finish: the recorder is closing."""
+
+
+def _stamp(moment: datetime) -> str:
+    return moment.astimezone(UTC).strftime("%Y%m%dT%H%M%SZ")
+
+
+class McapOutput:
+    """MCAP files in one directory: ``<prefix>-<UTC start>-<seq>.mcap``, rotated by size and
+    age; each CAN bus's frames also in ``<same stem>-<bus>.log`` (candump format, written by
+    python-can's own :class:`can.CanutilsLogWriter`), rotated with it."""
+
+    def __init__(
+        self,
+        settings: RecordSettings,
+        *,
+        prefix: str = "hubotd",
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        self.settings = settings
+        self.prefix = prefix
+        self.metadata = dict(metadata or {})
+        assert settings.directory is not None
+        self.directory = Path(settings.directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.files: list[Path] = []
+        self.candump_files: list[Path] = []
+        self.bytes_written = 0  # of the closed files
+        self._session = _stamp(datetime.now(UTC))
+        self._seq = 0
+        self._stream: IO[bytes] | None = None
+        self._writer: Any = None
+        self._opened_ns = 0
+        self._last_flush_ns = 0
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._candump: dict[str, can.CanutilsLogWriter] = {}
+
+    # -- files
+
+    def _open(self, now_ns: int) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self._seq += 1
+        path = self.directory / f"{self.prefix}-{self._session}-{self._seq:03d}.mcap"
+        self._stream = open(path, "wb")  # noqa: SIM115 - closed by _close_file
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"hubotd {__version__}")
+        if self.metadata:
+            self._writer.add_metadata("hubotd", {**self.metadata, "file_seq": str(self._seq)})
+        self._schemas.clear()
+        self._channels.clear()
+        self._sequence.clear()
+        self._opened_ns = self._last_flush_ns = now_ns
+        self.files.append(path)
+        log.info("recording to %s", path)
+
+    def _close_file(self) -> None:
+        if self._writer is None:
+            return
+        assert self._stream is not None
+        self._writer.finish()
+        self.bytes_written += self._stream.tell()
+        self._stream.close()
+        self._writer = self._stream = None
+        for writer in self._candump.values():
+            writer.stop()
+        self._candump.clear()
+
+    def _channel(self, topic: str, schema: tuple[str, Any]) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            name, body = schema
+            schema_id = self._schemas.get(name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    name=name, encoding="jsonschema", data=schema_bytes(body)
+                )
+                self._schemas[name] = schema_id
+            channel = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id
+            )
+            self._channels[topic] = channel
+            self._sequence[channel] = 0
+        return channel
+
+    @property
+    def current_bytes(self) -> int:
+        return self._stream.tell() if self._stream is not None else 0
+
+    # -- Output
+
+    def write(self, topic: str, log_time_ns: int, data: bytes, schema: tuple[str, Any]) -> None:
+        if self._writer is None:
+            self._open(log_time_ns)
+        channel = self._channel(topic, schema)
+        seq = self._sequence[channel] = self._sequence[channel] + 1
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns,
+            sequence=seq,
+        )
+
+    def write_can(self, bus: str, msg: can.Message) -> None:
+        """One frame into the bus's candump log (opened with the current MCAP file)."""
+        if self._writer is None:
+            self._open(time.time_ns())
+        writer = self._candump.get(bus)
+        if writer is None:
+            stem = self.files[-1].stem
+            path = self.directory / f"{stem}-{bus}.log"
+            writer = can.CanutilsLogWriter(path, channel=bus)
+            self._candump[bus] = writer
+            self.candump_files.append(path)
+        writer.on_message_received(msg)
+
+    def tick(self, now_ns: int) -> None:
+        if self._writer is None:
+            return
+        s = self.settings
+        too_big = self._stream is not None and self._stream.tell() >= s.max_file_bytes
+        if too_big or now_ns - self._opened_ns >= s.max_file_s * 1e9:
+            self._close_file()  # the next message opens the next file
+            return
+        if now_ns - self._last_flush_ns >= s.flush_s * 1e9:
+            self._last_flush_ns = now_ns
+            self._writer.flush()  # the chunk so far is on disk: kill -9 loses no more
+            for writer in self._candump.values():
+                writer.file.flush()
+
+    def close(self) -> None:
+        self._close_file()
+
+
+class Recorder:
+    """The bounded queue, the writer thread and its outputs. :meth:`start`, ``record*``,
+    :meth:`stats`, :meth:`close`."""
+
+    def __init__(
+        self,
+        settings: RecordSettings,
+        *,
+        outputs: Iterable[Output] = (),
+        prefix: str = "hubotd",
+        metadata: Mapping[str, str] | None = None,
+        files: bool = True,
+    ) -> None:
+        self.settings = settings
+        files = files and settings.directory is not None
+        self.mcap = McapOutput(settings, prefix=prefix, metadata=metadata) if files else None
+        self.outputs: list[Output] = ([self.mcap] if self.mcap is not None else []) + list(outputs)
+        self._queue: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._max = settings.queue_size
+        self._epoch_ns = time.time_ns() - time.monotonic_ns()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.dropped = 0
+        self.written = 0
+        self.failed: str | None = None  # why the writer stopped, if it did
+        self._last: dict[str, int] = {}
+        self._parsers: dict[str, dx.PacketParser] = {}
+        self._kinds: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ producers, any thread
+
+    def now_ns(self) -> int:
+        """The recording's clock: wall time at the start plus the monotonic time since."""
+        return self._epoch_ns + time.monotonic_ns()
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        # A deque's append is atomic under the GIL; the length test may let a racing producer
+        # past the bound by one, which is harmless. Never a lock, never a wait.
+        if len(self._queue) >= self._max:
+            self.dropped += 1
+            return
+        self._queue.append(item)
+
+    def record(self, topic: str, data: bytes) -> None:
+        """A JSON message, already encoded (the API's publications)."""
+        self._put((_JSON, topic, self._epoch_ns + time.monotonic_ns(), data))
+
+    def record_object(self, topic: str, obj: Any) -> None:
+        """A JSON-able object (dicts, lists, dataclasses), encoded on the writer thread."""
+        self._put((_OBJECT, topic, self._epoch_ns + time.monotonic_ns(), obj))
+
+    def dynamixel_tap(self, bus: str) -> Callable[[str, bytes], None]:
+        """The callable a Dynamixel driver calls with ("tx"|"rx", bytes) for every write and
+        every read of its port (``DynamixelBus.wire_tap``)."""
+        topic = f"raw/{bus}"
+        self._kinds[topic] = "dxl"
+        put = self._put
+        epoch = self._epoch_ns
+        mono = time.monotonic_ns
+
+        def tap(direction: str, data: bytes) -> None:
+            put((_DXL, topic, epoch + mono(), (direction, bytes(data))))
+
+        return tap
+
+    def can_tap(self, bus: str) -> Callable[[str, can.Message], None]:
+        """The callable an ODrive driver calls with ("tx"|"rx", frame) for every frame it sends
+        and receives (``ODriveBus.wire_tap``)."""
+        topic = f"raw/{bus}"
+        self._kinds[topic] = "can"
+        put = self._put
+        epoch = self._epoch_ns
+        mono = time.monotonic_ns
+
+        def tap(direction: str, msg: can.Message) -> None:
+            put((_CAN, topic, epoch + mono(), (direction, msg)))
+
+        return tap
+
+    def stats(self) -> dict[str, Any]:
+        """What ``state/health`` reports under ``recording``."""
+        m = self.mcap
+        return {
+            "queued": len(self._queue),
+            "written": self.written,
+            "dropped": self.dropped,
+            "files": len(m.files) if m is not None else 0,
+            "file": str(m.files[-1]) if m is not None and m.files else None,
+            "bytes": (m.bytes_written + m.current_bytes) if m is not None else 0,
+            "failed": self.failed,
+        }
+
+    # ------------------------------------------------------------------ the writer thread
+
+    def start(self) -> Recorder:
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Write what is queued, finish the files. Safe to call twice."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _run(self) -> None:
+        queue = self._queue
+        try:
+            while True:
+                n = 0
+                while queue and n < 5000:
+                    self._write(queue.popleft())
+                    n += 1
+                now = self.now_ns()
+                for out in self.outputs:
+                    out.tick(now)
+                if not queue:
+                    if self._stop.is_set():
+                        break
+                    self._stop.wait(0.02)
+        except Exception as exc:  # a full disk must not take the daemon down: say it, stop
+            self.failed = f"{type(exc).__name__}: {exc}"
+            log.exception("recording stopped: %s", exc)
+            # Everything produced from now on is counted as dropped, never silently lost.
+            self._max = 0
+            self.dropped += len(queue)
+            queue.clear()
+        finally:
+            for out in self.outputs:
+                try:
+                    out.close()
+                except Exception as exc:
+                    log.error("recording: closing %s: %s", type(out).__name__, exc)
+
+    def _write(self, item: tuple[Any, ...]) -> None:
+        kind, topic, t_ns, payload = item
+        # One producer per channel keeps order; two racing threads (Zenoh callbacks) may not.
+        last = self._last.get(topic, 0)
+        if t_ns < last:
+            t_ns = last
+        self._last[topic] = t_ns
+        if kind == _JSON:
+            data = payload
+        elif kind == _OBJECT:
+            data = json.dumps(payload, default=_plain, allow_nan=False).encode()
+        elif kind == _DXL:
+            data = self._dynamixel(topic, t_ns, *payload)
+        else:
+            data = self._can(topic, t_ns, *payload)
+        schema = schema_for(topic, self._kinds.get(topic))
+        for out in self.outputs:
+            out.write(topic, t_ns, data, schema)
+        self.written += 1
+
+    def _dynamixel(self, topic: str, t_ns: int, direction: str, data: bytes) -> bytes:
+        # The packets are told apart here, off the control loop: one parser per direction.
+        parser = self._parsers.get(f"{topic}/{direction}")
+        if parser is None:
+            parser = self._parsers[f"{topic}/{direction}"] = dx.PacketParser()
+        packets = []
+        for p in parser.feed(data):
+            if isinstance(p, dx.StatusPacket):
+                packets.append({"id": p.id, "status": True, "error": p.error})
+            else:
+                packets.append({"id": p.id, "instruction": int(p.instruction)})
+        return json.dumps(
+            {"t": t_ns / 1e9, "dir": direction, "data": data.hex(), "packets": packets}
+        ).encode()
+
+    def _can(self, topic: str, t_ns: int, direction: str, msg: can.Message) -> bytes:
+        from hubotd.protocol import cansimple as cs
+
+        node, cmd = cs.split_arbitration_id(msg.arbitration_id)
+        try:
+            cmd_name: str | int = cs.Command(cmd).name
+        except ValueError:
+            cmd_name = cmd
+        if self.mcap is not None and self.settings.candump:
+            frame = can.Message(
+                timestamp=t_ns / 1e9,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                is_rx=direction == "rx",
+                dlc=msg.dlc,
+                data=msg.data,
+                channel=topic[4:],
+            )
+            self.mcap.write_can(topic[4:], frame)
+        return json.dumps(
+            {
+                "t": t_ns / 1e9,
+                "dir": direction,
+                "id": msg.arbitration_id,
+                "node": node,
+                "cmd": cmd_name,
+                "rtr": bool(msg.is_remote_frame),
+                "data": bytes(msg.data).hex(),
+            }
+        ).encode()
+
+
+def _plain(obj: Any) -> Any:
+    """JSON for what ``json`` does not know: dataclasses, mappings, tuples, enums, paths."""
+    import dataclasses
+    import enum
+
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    if isinstance(obj, enum.Enum):
+        return obj.value
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, set | frozenset):
+        return sorted(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON-serialisable")
