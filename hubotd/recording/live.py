@@ -16,20 +16,22 @@ The robot in the 3-D panel:
   log time. Computed at most at 50 Hz so the writer is never slowed: see :class:`LiveView`.
 - ``/robot_description``: the URDF, served as a read-only *parameter* through the server's
   Parameters capability. This is what ROS tools and Foxglove's 3-D panel already look for: the
-  panel lists a ``/robot_description`` parameter on its own, and a URDF custom layer with source
-  "Parameter" (what ``docs/foxglove-layout.json`` sets up) loads it. A parameter is pulled by the
-  client whenever it asks (Foxglove asks for all parameters on connecting, then every 15 s), so
-  a client that connects late still gets the model; a topic would need a latched message, which
-  the WebSocket protocol does not have. Hubot's URDF has primitive shapes only (no meshes), so no
-  asset server is needed.
+  panel lists a ``/robot_description`` parameter on its own (hidden until switched on), and a
+  URDF custom layer with source "Parameter" (what ``docs/foxglove-layout.json`` sets up) loads
+  it. A parameter is pulled by the client whenever it asks (the WebSocket player of Foxglove
+  Studio and Lichtblick asks for all parameters on connecting, then every 15 s), so a client
+  that connects late still gets the model; a topic would need a latched message, which the
+  Foxglove WebSocket protocol does not have. Hubot's URDF has primitive shapes only (no
+  meshes), so no asset server is needed.
 
 Network rule: the server binds 127.0.0.1 unless told otherwise, and a host that is not a
 loopback address is refused unless ``allow_remote=True`` is passed (reach it from a laptop over
 an SSH tunnel: ``ssh -L 8765:127.0.0.1:8765 robot``).
 
-Foxglove SDK 0.30 speaks the WebSocket subprotocol ``foxglove.sdk.v1`` (the same messages as the
-older ``foxglove.websocket.v1``, under a new name); clients that only offer the old name are
-refused at the handshake. The Foxglove app offers both.
+Foxglove SDK 0.30 speaks the WebSocket subprotocol ``foxglove.sdk.v1`` only (the messages of
+the older ``foxglove.websocket.v1``, under a new name): the current Foxglove app, which the SDK
+is made for, connects; a client that offers only the old name (Foxglove Studio 1.x, Lichtblick
+before its PR 819 of December 2025) is refused at the handshake with HTTP 400.
 """
 
 from __future__ import annotations
@@ -191,15 +193,17 @@ class LiveView:
     """A Foxglove WebSocket server fed by the recorder's writer thread (an ``Output``).
 
     ``LiveView(host, port, urdf_path)``, then :meth:`start`; hand it to
-    ``Recorder(settings, outputs=[view])``; the recorder's :meth:`close` closes it (or call
+    ``Recorder(settings, outputs=[view])``, whose ``close()`` closes it (so does
     :meth:`close`). ``port=0`` takes a free port; :attr:`port` is the real one once started.
 
-    The transforms are computed at most ``1 / tf_period_s`` times a second (50 Hz) *on average*:
-    each computation is due ``tf_period_s`` after the previous one was due, and never sooner
-    than half a period after the last one. A plain "skip anything closer than 20 ms" would halve
-    a 50 Hz ``state/joints`` stream, whose stamps come about 20 ms apart with a little jitter
-    either way; this keeps every message of such a stream and still caps a faster one at 50 Hz.
-    The rule runs on the messages' log times, not on the clock the writer reads them at.
+    The transforms are computed at most ``1 / tf_period_s`` times a second (50 Hz) on average:
+    each computation is due ``tf_period_s`` after the previous one was due, and never comes
+    sooner than half a period after the last one (so a stream's first two, or the first two
+    after a pause, may be 10 ms apart: at most one more than 50 in any second). A plain "skip
+    anything closer than 20 ms" would halve a 50 Hz ``state/joints`` stream, whose stamps come
+    about 20 ms apart with a little jitter either way; this keeps every message of such a stream
+    and still caps a faster one at 50 Hz. The rule runs on the messages' log times, not on the
+    clock the writer reads them at.
 
     A failure here (a client gone mid-send, a malformed message) is logged and counted in
     :attr:`errors`, never raised: the writer thread stops the whole recording, files included,

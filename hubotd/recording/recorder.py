@@ -100,9 +100,13 @@ class McapOutput:
         *,
         prefix: str = "hubotd",
         metadata: Mapping[str, str] | None = None,
+        path: Path | None = None,
     ) -> None:
         self.settings = settings
         self.prefix = prefix
+        #: The first file's exact path (``hubot record --out F.mcap``); the files a rotation
+        #: begins are F-002.mcap, F-003.mcap ...
+        self.path = path
         self.metadata = dict(metadata or {})
         assert settings.directory is not None
         self.directory = Path(settings.directory)
@@ -127,7 +131,11 @@ class McapOutput:
         from mcap.writer import CompressionType, Writer
 
         self._seq += 1
-        path = self.directory / f"{self.prefix}-{self._session}-{self._seq:03d}.mcap"
+        if self.path is not None:
+            stem = self.path.stem if self._seq == 1 else f"{self.path.stem}-{self._seq:03d}"
+            path = self.path.with_name(f"{stem}.mcap")
+        else:
+            path = self.directory / f"{self.prefix}-{self._session}-{self._seq:03d}.mcap"
         self._stream = open(path, "wb")  # noqa: SIM115 - closed by _close_file
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"hubotd {__version__}")
@@ -231,10 +239,13 @@ class Recorder:
         prefix: str = "hubotd",
         metadata: Mapping[str, str] | None = None,
         files: bool = True,
+        path: Path | None = None,
     ) -> None:
         self.settings = settings
         files = files and settings.directory is not None
-        self.mcap = McapOutput(settings, prefix=prefix, metadata=metadata) if files else None
+        self.mcap = (
+            McapOutput(settings, prefix=prefix, metadata=metadata, path=path) if files else None
+        )
         self.outputs: list[Output] = ([self.mcap] if self.mcap is not None else []) + list(outputs)
         self._queue: collections.deque[tuple[Any, ...]] = collections.deque()
         self._max = settings.queue_size

@@ -241,6 +241,10 @@ class Daemon:
         return time.monotonic() if self.paced else self._cycles * self.period
 
     @property
+    def estopped(self) -> bool:
+        return self.state is DaemonState.ESTOPPED
+
+    @property
     def cycles(self) -> int:
         """Cycles completed: during a cycle, that cycle's index (0 for the first)."""
         return self._cycles
@@ -681,7 +685,7 @@ class Daemon:
         self.timer = timer
         while time.monotonic() < deadline and not self._force_off.is_set():
             self.cycle()
-            if self.state is DaemonState.ESTOPPED:
+            if self.estopped:  # (a property: mypy must not take the state as narrowed here)
                 log.warning("park stopped by an e-stop")
                 return
             if not self._executor.active and all(

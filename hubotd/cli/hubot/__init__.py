@@ -33,7 +33,7 @@ from hubotd import __version__
 from hubotd.api.payloads import MODES
 from hubotd.api.session import DEFAULT_ENDPOINT
 from hubotd.cli import broken_pipe
-from hubotd.cli.hubot import commands, evaluate, status, web
+from hubotd.cli.hubot import commands, evaluate, record, status, web
 from hubotd.cli.hubot.connection import (
     EXIT_ERROR,
     EXIT_NO_DAEMON,
@@ -242,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=evaluate.cmd_eval)
 
     web.add_parser(sub)
+    record.add_parser(sub)
 
     p = sub.add_parser("joints", help="joint goals (manual mode only)")
     p.add_argument("goals", type=_goal, nargs="+", metavar="NAME=VALUE", help="goal in rad")

@@ -132,11 +132,11 @@ def decode(raw: bytes, what: str) -> dict[str, Any]:
 # --------------------------------------------------------------------------- queries
 
 
-def get_as_self(session: zenoh.Session, key: str, data: bytes, timeout: float) -> Any:
+def get_as_self(session: zenoh.Session, key: str, data: bytes, timeout: float) -> list[zenoh.Reply]:
     """``session.get`` that says who asks: the query carries this session's id (its source
     info), so a recording daemon can name the sender, and with mutual TLS its certificate's
     name (docs/recording.md). Zenoh only sends it when told to."""
-    querier = session.declare_querier(key, timeout=timeout)
+    querier: Any = session.declare_querier(key, timeout=timeout)  # untyped in zenoh's stubs
     try:
         return list(querier.get(payload=data, source_info=zenoh.SourceInfo(querier.id, 0)))
     finally:

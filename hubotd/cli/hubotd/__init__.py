@@ -1,9 +1,9 @@
 """The ``hubotd`` command: the robot side (daemon, twin, experiments, knowledge and motor tools).
 
 One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``,
-``experiment``, ``motors``, ``odrive``, ``replay``), each registering its subparser in :func:`build_parser`;
-``motors setup`` and ``motors calibrate`` (``motor_setup``, ``calibration``) join the ``motors``
-group there.
+``experiment``, ``motors``, ``odrive``, ``record``, ``replay``), each registering its subparser
+in :func:`build_parser`; ``motors setup`` and ``motors calibrate`` (``motor_setup``,
+``calibration``) join the ``motors`` group there.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from hubotd.cli.hubotd import (
     motor_setup,
     motors,
     odrive,
+    record,
     replay,
     run,
     twin,
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     motor_setup.add_setup(motor_commands)
     calibration.add_calibrate(motor_commands)
     odrive.add_parser(commands)
+    record.add_parser(commands)
     replay.add_parser(commands)
     return parser
 

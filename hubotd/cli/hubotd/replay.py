@@ -174,8 +174,12 @@ def run_replay(
     *,
     speed: float = 0.0,
     progress: Callable[[int, int], None] | None = None,
+    physics: str = "pybullet",
 ) -> dict[str, Any]:
-    """Replay ``rec`` on a lockstep twin built from ``config``; the report as a dict."""
+    """Replay ``rec`` on a lockstep twin built from ``config``; the report as a dict.
+
+    ``physics`` is the twin's (``hubotd run --sim`` records on pybullet; a test's lockstep
+    session may be recorded on the emulated servos' own motor model, ``none``)."""
     from hubotd.cli.hubotd.run import _place_person
     from hubotd.sim_backend.robot import build_robot
 
@@ -201,7 +205,7 @@ def run_replay(
     last = max(max(recorded), max(commands, default=0))
     period = config.control.period_s
     clock = RecordedClock(pairs, period)
-    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=period).start()
+    robot = build_robot(link="memory", physics=physics, clock="lockstep", period=period).start()
     try:
         if robot.world is not None:
             person = meta.get("person", "none")

@@ -528,7 +528,7 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
     api: ZenohApi | None = None
     try:
         recorder = _start_recorder(config, daemon, args, path)
-    except (OSError, RuntimeError) as exc:  # the live view's port taken, say
+    except (OSError, RuntimeError, ValueError) as exc:  # the live view's port taken, say
         if robot is not None:
             robot.stop()
         print(f"hubotd run: recording: {exc}", file=sys.stderr)
