@@ -52,8 +52,9 @@ browser:
 	fi
 
 # The daemon against the in-process twin; Ctrl-C parks the arms and stops it.
+# `make run ARGS="--record rec"` records the session (docs/recording.md); ARGS go to hubotd run.
 run: $(RUNTIME_STAMP)
-	$(BIN)/hubotd run --sim
+	$(BIN)/hubotd run --sim $(ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/protocol.py
@@ -65,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/planning.py
 	$(BIN)/python benchmarks/perception.py
 	$(BIN)/python benchmarks/api_flood.py
+	$(BIN)/python benchmarks/recording.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
