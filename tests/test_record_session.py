@@ -93,6 +93,14 @@ def test_run_sim_record_reads_back_matches_a_client_recording_and_replays(
             _ask(session, "hubot/hubot/cmd/base", {"v": 0.1, "w": 0.0})
             bad = list(session.get("hubot/hubot/cmd/joints", payload=b"{not json", timeout=5.0))
             assert bad and bad[0].err is not None  # refused, and recorded with its text
+            # hubot says who asks (its source info): the recording names the sender's id.
+            done = subprocess.run(
+                [HUBOT, "--connect", endpoint, "mode", "manual"],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert done.returncode == 0, done.stderr
             _ask(session, "hubot/hubot/cmd/handover", {"target": [0.36, -0.25, 1.0]})
             time.sleep(3.0)
             _ask(session, "hubot/hubot/cmd/base", {"v": 0.0, "w": 0.0})
@@ -126,7 +134,8 @@ def test_run_sim_record_reads_back_matches_a_client_recording_and_replays(
     assert set(encodings.values()) == {"json"}
     for topic in (
         "state/joints", "state/base", "state/health", "state/mode", "trial/events",
-        "cmd/joints", "cmd/base", "cmd/handover", "daemon/commands", "raw/dxl", "raw/can",
+        "cmd/joints", "cmd/base", "cmd/handover", "cmd/mode", "daemon/commands", "raw/dxl",
+        "raw/can",
     ):  # fmt: skip
         assert by_channel.get(topic), f"no {topic} in {sorted(by_channel)}"
     for topic, times in by_channel.items():
@@ -140,6 +149,8 @@ def test_run_sim_record_reads_back_matches_a_client_recording_and_replays(
     assert [j.json()["ok"] for j in joints] == [True, False]
     assert joints[1].json()["request"] == "{not json"
     assert joints[0].json()["zid"] is None  # this test's client did not say who it is
+    (mode,) = [m.json() for m in rec.of("cmd/mode")]
+    assert mode["ok"] and len(mode["zid"]) == 32 and mode["user"] is None  # tcp: no certificate
     applied = [m.json()["command"] for m in rec.of("daemon/commands")]
     assert applied[:2] == ["MoveJoints", "SetTwist"] and "Park" in applied
     health = rec.of("state/health")[-1].json()

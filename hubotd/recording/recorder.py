@@ -253,6 +253,7 @@ class Recorder:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.dropped = 0
+        self._drop_lock = threading.Lock()  # only taken on the drop path: exact counts
         self.written = 0
         self.failed: str | None = None  # why the writer stopped, if it did
         self._last: dict[str, int] = {}
@@ -269,7 +270,8 @@ class Recorder:
         # A deque's append is atomic under the GIL; the length test may let a racing producer
         # past the bound by one, which is harmless. Never a lock, never a wait.
         if len(self._queue) >= self._max:
-            self.dropped += 1
+            with self._drop_lock:  # two producers may drop at once; += alone could lose one
+                self.dropped += 1
             return
         self._queue.append(item)
 
@@ -356,7 +358,8 @@ class Recorder:
             log.exception("recording stopped: %s", exc)
             # Everything produced from now on is counted as dropped, never silently lost.
             self._max = 0
-            self.dropped += len(queue)
+            with self._drop_lock:
+                self.dropped += len(queue)
             queue.clear()
         finally:
             for out in self.outputs:

@@ -73,16 +73,18 @@ def cmd_record(args: argparse.Namespace) -> int:
     skipped: dict[str, int] = {}
     counts: dict[str, int] = {}
     stop = threading.Event()
+    lock = threading.Lock()  # Zenoh may call back from more than one thread
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         topic = key[len(prefix) :] if key.startswith(prefix) else key
         data = sample.payload.to_bytes()
-        if not data.startswith(b"{"):  # a camera frame, say: not a JSON message
-            skipped[topic] = skipped.get(topic, 0) + 1
-            return
-        counts[topic] = counts.get(topic, 0) + 1
-        recorder.record(topic, data)
+        binary = not data.startswith(b"{")  # a camera frame, say: not a JSON message
+        with lock:
+            tally = skipped if binary else counts
+            tally[topic] = tally.get(topic, 0) + 1
+        if not binary:
+            recorder.record(topic, data)
 
     def on_signal(_signum: int, _frame: Any) -> None:
         stop.set()
@@ -114,8 +116,8 @@ def cmd_record(args: argparse.Namespace) -> int:
             {
                 "file": str(out),
                 "files": stats["files"],
-                "messages": counts,
-                "skipped_binary": skipped,
+                "messages": dict(sorted(counts.items())),
+                "skipped_binary": dict(sorted(skipped.items())),
                 "dropped": stats["dropped"],
             },
             sort_keys=True,
