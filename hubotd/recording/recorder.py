@@ -137,7 +137,10 @@ class McapOutput:
         else:
             path = self.directory / f"{self.prefix}-{self._session}-{self._seq:03d}.mcap"
         self._stream = open(path, "wb")  # noqa: SIM115 - closed by _close_file
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        # Chunks no bigger than an eighth of a file: a chunk reaches the file only when it is
+        # finished, so a file rotates within about that much of its limit.
+        chunk = max(4096, min(1 << 20, self.settings.max_file_bytes // 8))
+        self._writer = Writer(self._stream, chunk_size=chunk, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"hubotd {__version__}")
         if self.metadata:
             self._writer.add_metadata("hubotd", {**self.metadata, "file_seq": str(self._seq)})
@@ -152,10 +155,12 @@ class McapOutput:
         if self._writer is None:
             return
         assert self._stream is not None
-        self._writer.finish()
-        self.bytes_written += self._stream.tell()
-        self._stream.close()
+        stream, writer = self._stream, self._writer
+        # Forgotten first: stats() on another thread must never tell() a closed file.
         self._writer = self._stream = None
+        writer.finish()
+        self.bytes_written += stream.tell()
+        stream.close()
         for writer in self._candump.values():
             writer.stop()
         self._candump.clear()
@@ -179,7 +184,11 @@ class McapOutput:
 
     @property
     def current_bytes(self) -> int:
-        return self._stream.tell() if self._stream is not None else 0
+        stream = self._stream
+        try:
+            return stream.tell() if stream is not None else 0
+        except ValueError:  # closed by the writer between the read and the call
+            return 0
 
     # -- Output
 
@@ -196,10 +205,10 @@ class McapOutput:
             sequence=seq,
         )
 
-    def write_can(self, bus: str, msg: can.Message) -> None:
+    def write_can(self, bus: str, msg: can.Message, now_ns: int) -> None:
         """One frame into the bus's candump log (opened with the current MCAP file)."""
         if self._writer is None:
-            self._open(time.time_ns())
+            self._open(now_ns)
         writer = self._candump.get(bus)
         if writer is None:
             stem = self.files[-1].stem
@@ -252,10 +261,12 @@ class Recorder:
         self._epoch_ns = time.time_ns() - time.monotonic_ns()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._closed = False
         self.dropped = 0
         self._drop_lock = threading.Lock()  # only taken on the drop path: exact counts
         self.written = 0
-        self.failed: str | None = None  # why the writer stopped, if it did
+        self.bad = 0  # messages that could not be encoded (counted, logged, skipped)
+        self.failed: str | None = None  # why an output failed, if one did
         self._last: dict[str, int] = {}
         self._parsers: dict[str, dx.PacketParser] = {}
         self._kinds: dict[str, str] = {}
@@ -318,6 +329,7 @@ class Recorder:
             "queued": len(self._queue),
             "written": self.written,
             "dropped": self.dropped,
+            "bad": self.bad,
             "files": len(m.files) if m is not None else 0,
             "file": str(m.files[-1]) if m is not None and m.files else None,
             "bytes": (m.bytes_written + m.current_bytes) if m is not None else 0,
@@ -337,36 +349,74 @@ class Recorder:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+        elif not self._closed:  # never started: what was queued is still written
+            self._run()
+        self._closed = True
 
     def _run(self) -> None:
         queue = self._queue
         try:
             while True:
                 n = 0
-                while queue and n < 5000:
+                while queue and n < 5000 and not self._file_failed:
                     self._write(queue.popleft())
                     n += 1
+                    if n % 64 == 0:
+                        # Hand the GIL back: a long batch would otherwise hold the control
+                        # loop's thread for up to the interpreter's switch interval (5 ms).
+                        time.sleep(0)
+                if self._file_failed:
+                    self._drain_as_dropped()
                 now = self.now_ns()
-                for out in self.outputs:
-                    out.tick(now)
+                for out in list(self.outputs):
+                    self._call(out, out.tick, now)
                 if not queue:
                     if self._stop.is_set():
                         break
                     self._stop.wait(0.02)
-        except Exception as exc:  # a full disk must not take the daemon down: say it, stop
-            self.failed = f"{type(exc).__name__}: {exc}"
-            log.exception("recording stopped: %s", exc)
-            # Everything produced from now on is counted as dropped, never silently lost.
-            self._max = 0
-            with self._drop_lock:
-                self.dropped += len(queue)
-            queue.clear()
         finally:
             for out in self.outputs:
                 try:
                     out.close()
                 except Exception as exc:
                     log.error("recording: closing %s: %s", type(out).__name__, exc)
+
+    #: The MCAP output failed (a full disk): the queue is then only counted as dropped.
+    _file_failed = False
+
+    def _drain_as_dropped(self) -> None:
+        """Count everything queued as dropped (the file is gone), one item at a time so that
+        nothing a producer appends meanwhile escapes the count."""
+        n = 0
+        while True:
+            try:
+                self._queue.popleft()
+            except IndexError:
+                break
+            n += 1
+        with self._drop_lock:
+            self.dropped += n
+
+    def _call(self, out: Output, method: Callable[..., None], *args: Any) -> bool:
+        """Call an output; one that raises is taken out (the others go on) and said so. The
+        MCAP file failing (a full disk), or the last output, stops the recording: from then on
+        every message is counted as dropped, never silently lost, and the robot goes on."""
+        try:
+            method(*args)
+            return True
+        except Exception as exc:
+            name = "the MCAP file" if out is self.mcap else type(out).__name__
+            self.failed = f"{name}: {type(exc).__name__}: {exc}"
+            log.error("recording: %s failed, taken out: %s", name, exc)
+            self.outputs.remove(out)
+            if out is self.mcap or not self.outputs:  # nowhere left to write to
+                self._file_failed = True
+                self._max = 0
+            try:
+                out.close()
+            except Exception as close_exc:
+                log.debug("recording: closing a failed %s: %s", name, close_exc)
+            return False
 
     def _write(self, item: tuple[Any, ...]) -> None:
         kind, topic, t_ns, payload = item
@@ -375,18 +425,30 @@ class Recorder:
         if t_ns < last:
             t_ns = last
         self._last[topic] = t_ns
-        if kind == _JSON:
-            data = payload
-        elif kind == _OBJECT:
-            data = json.dumps(payload, default=_plain, allow_nan=False).encode()
-        elif kind == _DXL:
-            data = self._dynamixel(topic, t_ns, *payload)
-        else:
-            data = self._can(topic, t_ns, *payload)
+        try:
+            if kind == _JSON:
+                data = payload
+            elif kind == _OBJECT:
+                data = json.dumps(payload, default=_plain, allow_nan=False).encode()
+            elif kind == _DXL:
+                data = self._dynamixel(topic, t_ns, *payload)
+            else:
+                data = self._can(topic, t_ns, *payload)
+        except (TypeError, ValueError) as exc:  # a NaN, an object JSON cannot hold
+            self.bad += 1
+            if self.bad == 1 or self.bad % 1000 == 0:
+                log.warning("recording: a %s message could not be encoded (%s)", topic, exc)
+            return
         schema = schema_for(topic, self._kinds.get(topic))
-        for out in self.outputs:
-            out.write(topic, t_ns, data, schema)
-        self.written += 1
+        written = False
+        for out in list(self.outputs):
+            if self._call(out, out.write, topic, t_ns, data, schema) and out is self.mcap:
+                written = True
+        if written or (self.mcap is None and self.outputs):
+            self.written += 1
+        else:  # the file failed on this very message: it is counted, as every later one
+            with self._drop_lock:
+                self.dropped += 1
 
     def _dynamixel(self, topic: str, t_ns: int, direction: str, data: bytes) -> bytes:
         # The packets are told apart here, off the control loop: one parser per direction.
@@ -406,11 +468,14 @@ class Recorder:
     def _can(self, topic: str, t_ns: int, direction: str, msg: can.Message) -> bytes:
         from hubotd.protocol import cansimple as cs
 
-        node, cmd = cs.split_arbitration_id(msg.arbitration_id)
-        try:
-            cmd_name: str | int = cs.Command(cmd).name
-        except ValueError:
-            cmd_name = cmd
+        node: int | None = None
+        cmd_name: str | int | None = None
+        if not msg.is_extended_id and not msg.is_error_frame and msg.arbitration_id < 0x800:
+            node, cmd = cs.split_arbitration_id(msg.arbitration_id)
+            try:
+                cmd_name = cs.Command(cmd).name
+            except ValueError:
+                cmd_name = cmd  # not a CANSimple command: the number
         if self.mcap is not None and self.settings.candump:
             frame = can.Message(
                 timestamp=t_ns / 1e9,
@@ -423,7 +488,7 @@ class Recorder:
                 data=msg.data,
                 channel=topic[4:],
             )
-            self.mcap.write_can(topic[4:], frame)
+            self.mcap.write_can(topic[4:], frame, t_ns)
         return json.dumps(
             {
                 "t": t_ns / 1e9,
@@ -432,6 +497,8 @@ class Recorder:
                 "node": node,
                 "cmd": cmd_name,
                 "rtr": bool(msg.is_remote_frame),
+                "extended": bool(msg.is_extended_id),
+                "error_frame": bool(msg.is_error_frame),
                 "data": bytes(msg.data).hex(),
             }
         ).encode()
