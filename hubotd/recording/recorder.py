@@ -35,6 +35,7 @@ from typing import IO, Any, Protocol
 import can
 
 from hubotd import __version__
+from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
 from hubotd.recording.channels import schema_bytes, schema_for
 
@@ -268,7 +269,7 @@ class Recorder:
         self.bad = 0  # messages that could not be encoded (counted, logged, skipped)
         self.failed: str | None = None  # why an output failed, if one did
         self._last: dict[str, int] = {}
-        self._parsers: dict[str, dx.PacketParser] = {}
+        self._carry: dict[str, bytes] = {}  # per bus and direction: a packet's first part
         self._kinds: dict[str, str] = {}
 
     # ------------------------------------------------------------------ producers, any thread
@@ -451,57 +452,79 @@ class Recorder:
                 self.dropped += 1
 
     def _dynamixel(self, topic: str, t_ns: int, direction: str, data: bytes) -> bytes:
-        # The packets are told apart here, off the control loop: one parser per direction.
-        parser = self._parsers.get(f"{topic}/{direction}")
-        if parser is None:
-            parser = self._parsers[f"{topic}/{direction}"] = dx.PacketParser()
+        # The packets are told apart here, off the control loop, by their framing alone
+        # (header, id, LEN, instruction): the driver has checked their CRCs, and the bytes are
+        # in the message whatever they are. A packet split over two reads is named when its
+        # end arrives; bytes that are no packet are skipped to the next header.
+        key = f"{topic}/{direction}"
+        buf = self._carry.pop(key, b"") + data
         packets = []
-        for p in parser.feed(data):
-            if isinstance(p, dx.StatusPacket):
-                packets.append({"id": p.id, "status": True, "error": p.error})
+        pos = 0
+        header = dx.HEADER
+        while True:
+            start = buf.find(header, pos)
+            if start < 0:
+                # Keep a possible header's beginning for the next read.
+                tail = next((k for k in (3, 2, 1) if buf.endswith(header[:k])), 0)
+                rest = buf[len(buf) - tail :] if tail else b""
+                break
+            if len(buf) < start + 8:
+                rest = buf[start:]
+                break
+            end = start + 7 + (buf[start + 5] | buf[start + 6] << 8)
+            if end > len(buf):
+                rest = buf[start:]
+                break
+            ident, instruction = buf[start + 4], buf[start + 7]
+            if instruction == dx.Instruction.STATUS:
+                error = buf[start + 8] if end > start + 8 else 0
+                packets.append(f'{{"id":{ident},"status":true,"error":{error}}}')
             else:
-                packets.append({"id": p.id, "instruction": int(p.instruction)})
-        return json.dumps(
-            {"t": t_ns / 1e9, "dir": direction, "data": data.hex(), "packets": packets}
+                packets.append(f'{{"id":{ident},"instruction":{instruction}}}')
+            pos = end
+        if rest and len(rest) < 4096:  # a runaway length field cannot hold memory
+            self._carry[key] = rest
+        # Written out by hand: every field is a number, a fixed word or hex (json.dumps costs
+        # twice as much, and the writer thread shares the control loop's GIL).
+        return (
+            f'{{"t":{t_ns / 1e9!r},"dir":"{direction}","data":"{data.hex()}",'
+            f'"packets":[{",".join(packets)}]}}'
         ).encode()
 
     def _can(self, topic: str, t_ns: int, direction: str, msg: can.Message) -> bytes:
-        from hubotd.protocol import cansimple as cs
-
-        node: int | None = None
-        cmd_name: str | int | None = None
-        if not msg.is_extended_id and not msg.is_error_frame and msg.arbitration_id < 0x800:
-            node, cmd = cs.split_arbitration_id(msg.arbitration_id)
-            try:
-                cmd_name = cs.Command(cmd).name
-            except ValueError:
-                cmd_name = cmd  # not a CANSimple command: the number
+        node = cmd_name = "null"
+        extended, error_frame, remote = msg.is_extended_id, msg.is_error_frame, msg.is_remote_frame
+        if not extended and not error_frame and msg.arbitration_id < 0x800:
+            node_id, cmd = cs.split_arbitration_id(msg.arbitration_id)
+            node = str(node_id)
+            name = _COMMAND_NAMES.get(cmd)
+            cmd_name = f'"{name}"' if name is not None else str(cmd)  # not CANSimple: the number
         if self.mcap is not None and self.settings.candump:
             frame = can.Message(
                 timestamp=t_ns / 1e9,
                 arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
+                is_extended_id=extended,
+                is_remote_frame=remote,
+                is_error_frame=error_frame,
                 is_rx=direction == "rx",
                 dlc=msg.dlc,
                 data=msg.data,
                 channel=topic[4:],
             )
             self.mcap.write_can(topic[4:], frame, t_ns)
-        return json.dumps(
-            {
-                "t": t_ns / 1e9,
-                "dir": direction,
-                "id": msg.arbitration_id,
-                "node": node,
-                "cmd": cmd_name,
-                "rtr": bool(msg.is_remote_frame),
-                "extended": bool(msg.is_extended_id),
-                "error_frame": bool(msg.is_error_frame),
-                "data": bytes(msg.data).hex(),
-            }
+        flags = f'"rtr":{_BOOL[bool(remote)]},"extended":{_BOOL[bool(extended)]}'
+        return (
+            f'{{"t":{t_ns / 1e9!r},"dir":"{direction}","id":{msg.arbitration_id},'
+            f'"node":{node},"cmd":{cmd_name},{flags},'
+            f'"error_frame":{_BOOL[bool(error_frame)]},"data":"{bytes(msg.data).hex()}"}}'
         ).encode()
+
+
+_BOOL = ("false", "true")
+
+
+#: CANSimple command id -> name (the enum's lookup is dearer than a dict's).
+_COMMAND_NAMES = {int(c): c.name for c in cs.Command}
 
 
 def _plain(obj: Any) -> Any:
