@@ -301,10 +301,10 @@ class DynamixelBus(MotorBus):
                 port.reset_input_buffer()
             self._parser.clear()
             port.write(data)
-            if self.wire_tap is not None:
-                self.wire_tap("tx", data)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
+        if self.wire_tap is not None:  # after the write: nothing it does is the port's failure
+            self.wire_tap("tx", data)
 
     def _receive(
         self, count: int, expect_bytes: int, timeout: float | None = None

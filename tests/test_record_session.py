@@ -326,3 +326,28 @@ def test_replay_refuses_what_is_not_a_recording(tmp_path: Path) -> None:
     )
     assert done.returncode in (1, 2)
     assert "bogus.mcap" in done.stderr
+
+
+def test_a_failing_recording_hook_never_holds_back_an_estop() -> None:
+    """The safety path does not depend on the recorder: on_command raising is logged."""
+    config = load_config(sim_config_path())
+    robot = build_robot(link="memory", physics="none", clock="lockstep", period=0.01).start()
+    try:
+        daemon = Daemon(build_buses(config, robot), rate_hz=100.0, paced=False)
+        calls: list[str] = []
+
+        def broken(cycle: int, command: object) -> None:
+            calls.append(type(command).__name__)
+            raise RuntimeError("the recorder is broken")
+
+        daemon.on_command = broken
+        daemon.startup()
+        daemon.submit(MoveJoints(({"r_elbow": 0.5},)))
+        daemon.cycle()
+        daemon.request_estop()
+        daemon.cycle()
+        assert daemon.estopped
+        assert calls == ["MoveJoints", "Estop"]
+        daemon.shutdown()
+    finally:
+        robot.stop()

@@ -426,14 +426,15 @@ class Daemon:
             self._pending_estop = self._pending_reset = False
         if not (estop or reset):
             return
-        if self.on_command is not None:
-            for wanted, command in ((estop, Estop()), (reset, Reset())):
-                if wanted:
-                    self.on_command(self._cycles, command)
         if estop:
             self._estop()
         if reset:
             self._reset()
+        # Told after they are applied, and never able to stop them (the recorder's hook).
+        if estop:
+            self._tell(Estop())
+        if reset:
+            self._tell(Reset())
         with self._safety:
             self._applied_ticket = max(self._applied_ticket, ticket)
             self._safety.notify_all()
@@ -444,8 +445,7 @@ class Daemon:
                 command = self._commands.get_nowait()
             except queue.Empty:
                 return
-            if self.on_command is not None:
-                self.on_command(self._cycles, command)
+            self._tell(command)
             if isinstance(command, Recover) and self.state is not DaemonState.STOPPING:
                 # A faulted device is not moving: clearing it is allowed in an e-stop too.
                 bus = self._joint_bus.get(command.joint)
@@ -467,6 +467,16 @@ class Daemon:
                 v = max(-b.max_linear, min(b.max_linear, command.v))
                 w = max(-b.max_angular, min(b.max_angular, command.w))
                 self._twist = (v, w)
+
+    def _tell(self, command: Command | Park) -> None:
+        """:attr:`on_command`, if set; whatever it does, the loop goes on (the safety path
+        never depends on a recording)."""
+        if self.on_command is None:
+            return
+        try:
+            self.on_command(self._cycles, command)
+        except Exception as exc:
+            log.error("on_command (%s): %s", type(command).__name__, exc)
 
     def _estop(self) -> None:
         if self.state is DaemonState.ESTOPPED:
@@ -661,8 +671,7 @@ class Daemon:
         }
         if not safe:
             return safe
-        if self.on_command is not None:
-            self.on_command(self._cycles, Park())
+        self._tell(Park())
         start = {n: self._hold.get(n, self.positions.get(n, 0.0)) for n in safe}
         self._begin_motion(start, [safe])
         return safe
