@@ -302,7 +302,19 @@ def test_slcan_garbage_lines_are_survived(slcan_rig: Rig) -> None:
     # A bad hex id (ValueError in python-can), a truncated line (IndexError), short data.
     for garbage in (b"tXYZ8GARBAGE", b"t12", b"t0298AABB"):
         slcan_rig.slcan.inject_garbage(garbage)
-    states = cycle(bus, 0.2, {"wheel": 1.0, "shoulder": 0.0})
+    goals = {"wheel": 1.0, "shoulder": 0.0}
+    states = cycle(bus, 0.2, goals)
+    # On a loaded machine the pty may deliver late: wait (a bounded time) for fresh states and
+    # more frames, which a reader that the garbage had stopped would never give.
+    states = cycle_until(
+        bus,
+        lambda st: (
+            all(s.ok for s in st.values())
+            and bus.counters()["rx_frames"] > before["rx_frames"] + 20
+        ),
+        timeout=10.0,
+        goals=goals,
+    )
     after = bus.counters()
     assert after["listener_errors.ValueError"] >= 1
     assert after["listener_errors.IndexError"] >= 1

@@ -477,8 +477,13 @@ def test_the_message_in_flight_at_a_failure_is_counted() -> None:
         recorder.record("state/mode", b"{}")
     recorder.start()
     wait_for(lambda: recorder.stats()["failed"] is not None, what="the failure")
+    # Told only once the message that failed is counted: at most the one being moved from the
+    # queue to the drop count is in neither.
     stats = recorder.stats()
-    assert stats["written"] + stats["dropped"] + stats["queued"] == 10
+    assert 9 <= stats["written"] + stats["dropped"] + stats["queued"] <= 10, stats
+    wait_for(lambda: recorder.stats()["queued"] == 0, what="the queue counted as dropped")
+    wait_for(lambda: recorder.stats()["dropped"] == 10, what="every message counted")
+    assert recorder.stats()["written"] == 0
 
 
 def test_an_extended_id_frame_does_not_stop_the_recording(tmp_path: Path) -> None:

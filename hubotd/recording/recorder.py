@@ -371,6 +371,7 @@ class Recorder:
                 now = self.now_ns()
                 for out in list(self.outputs):
                     self._call(out, out.tick, now)
+                self._publish_failure()
                 if not queue:
                     if self._stop.is_set():
                         break
@@ -387,27 +388,35 @@ class Recorder:
 
     def _drain_as_dropped(self) -> None:
         """Count everything queued as dropped (the file is gone), one item at a time so that
-        nothing a producer appends meanwhile escapes the count."""
-        n = 0
+        nothing a producer appends meanwhile escapes the count, and so that ``stats()`` between
+        two items is short by one message at most (the one being moved)."""
         while True:
             try:
                 self._queue.popleft()
             except IndexError:
                 break
-            n += 1
-        with self._drop_lock:
-            self.dropped += n
+            with self._drop_lock:
+                self.dropped += 1
+
+    #: Why an output failed, told in ``failed`` once the message in flight is counted.
+    _new_failure: str | None = None
+
+    def _publish_failure(self) -> None:
+        if self._new_failure is not None:
+            self.failed, self._new_failure = self._new_failure, None
 
     def _call(self, out: Output, method: Callable[..., None], *args: Any) -> bool:
         """Call an output; one that raises is taken out (the others go on) and said so. The
         MCAP file failing (a full disk), or the last output, stops the recording: from then on
-        every message is counted as dropped, never silently lost, and the robot goes on."""
+        every message is counted as dropped, never silently lost, and the robot goes on. The
+        caller publishes the failure (``_publish_failure``) after counting its message, so that
+        ``stats()`` never tells a failure whose message is in no count."""
         try:
             method(*args)
             return True
         except Exception as exc:
             name = "the MCAP file" if out is self.mcap else type(out).__name__
-            self.failed = f"{name}: {type(exc).__name__}: {exc}"
+            self._new_failure = f"{name}: {type(exc).__name__}: {exc}"
             log.error("recording: %s failed, taken out: %s", name, exc)
             self.outputs.remove(out)
             if out is self.mcap or not self.outputs:  # nowhere left to write to
@@ -450,6 +459,7 @@ class Recorder:
         else:  # the file failed on this very message: it is counted, as every later one
             with self._drop_lock:
                 self.dropped += 1
+        self._publish_failure()
 
     def _dynamixel(self, topic: str, t_ns: int, direction: str, data: bytes) -> bytes:
         # The packets are told apart here, off the control loop, by their framing alone
