@@ -324,8 +324,9 @@ def test_replay_refuses_what_is_not_a_recording(tmp_path: Path) -> None:
         text=True,
         timeout=120,
     )
-    assert done.returncode in (1, 2)
-    assert "bogus.mcap" in done.stderr
+    assert done.returncode == 2, done.stderr
+    assert "bogus.mcap: not a readable MCAP file" in done.stderr
+    assert "cut short" not in done.stderr  # not taken for a recording cut short
 
 
 def test_a_failing_recording_hook_never_holds_back_an_estop() -> None:

@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+#: The eight bytes every MCAP file starts with (the MCAP specification).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 
 @dataclass(frozen=True, slots=True)
 class Message:
@@ -37,6 +40,8 @@ class Recording:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     schemas: dict[str, str] = field(default_factory=dict)  # topic -> schema name
     truncated: bool = False
+    #: Where a truncated file stopped being readable (the MCAP library's error), or "".
+    cut: str = ""
 
     def topics(self) -> dict[str, int]:
         """Message count per topic."""
@@ -75,6 +80,10 @@ def _read_stream(path: Path) -> Recording:
     from mcap.records import Message as McapMessage
     from mcap.stream_reader import StreamReader, breakup_chunk
 
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:  # not a recording cut short: not a recording at all
+        raise ValueError(f"{path}: not an MCAP file (it does not start with the MCAP magic)")
     rec = Recording(path, truncated=True)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
@@ -101,8 +110,8 @@ def _read_stream(path: Path) -> Recording:
                         take(inner)
                 else:
                     take(record)
-        except Exception:  # the cut: a record or chunk that ends early, or fails its CRC
-            pass
+        except Exception as exc:  # the cut: a record or chunk that ends early, or fails its CRC
+            rec.cut = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     return rec
 
 

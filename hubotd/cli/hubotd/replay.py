@@ -301,7 +301,13 @@ def replay(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd replay: {exc}", file=sys.stderr)
         return 2
-    note = " (cut short: replayed up to its last whole chunk)" if rec.truncated else ""
+    note = (
+        f" (cut short: replayed up to its last whole chunk; the file stops with {rec.cut})"
+        if rec.truncated and rec.cut
+        else " (cut short: replayed up to its last whole chunk)"
+        if rec.truncated
+        else ""
+    )
     print(f"hubotd replay: {args.file}{note} on the twin of {where}", file=sys.stderr)
     try:
         report = run_replay(
