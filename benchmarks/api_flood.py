@@ -494,6 +494,39 @@ def stop_daemon(proc: subprocess.Popen[bytes]) -> None:
         proc.wait(10)
 
 
+def attach(
+    endpoint: str,
+    prefix: str,
+    proc: subprocess.Popen[bytes],
+    log_path: Path,
+    watch: Watch,
+    subs: list[Any],
+    health_wait_s: float,
+) -> Any:
+    """A loopback client session on a daemon just started: retried until it opens (60 s, or
+    the daemon exits), ``watch`` subscribed to state/mode, joints and health (appended to
+    ``subs``), the daemon seen running and put in manual mode. Exits with its log otherwise."""
+    session: Any = None
+    deadline = time.monotonic() + 60
+    while session is None:
+        try:
+            session = zenoh.open(loopback_config("client", connect=[endpoint]))
+        except zenoh.ZError:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise SystemExit(log_path.read_text()) from None
+            time.sleep(0.2)
+    subs.append(session.declare_subscriber(f"{prefix}/state/mode", watch.on_mode))
+    subs.append(session.declare_subscriber(f"{prefix}/state/joints", watch.on_joints))
+    subs.append(session.declare_subscriber(f"{prefix}/state/health", watch.on_health))
+    first = watch.wait_health(health_wait_s)
+    if first is None or first.get("state") != "running":
+        raise SystemExit(f"daemon not running: {first}\n{log_path.read_text()}")
+    outcome, text, _ms = query(session, f"{prefix}/cmd/mode", b'{"mode":"manual"}', 3.0)
+    if outcome != "ok":
+        raise SystemExit(f"cmd/mode manual: {outcome} {text}")
+    return session
+
+
 @dataclass
 class Run:
     """What one run recorded, for :func:`report`."""
@@ -574,23 +607,7 @@ def run(args: argparse.Namespace, source: Path) -> Run:
         subs: list[Any] = []
         watch = Watch()
         try:
-            deadline = time.monotonic() + 60
-            while session is None:
-                try:
-                    session = zenoh.open(loopback_config("client", connect=[endpoint]))
-                except zenoh.ZError:
-                    if time.monotonic() > deadline or proc.poll() is not None:
-                        raise SystemExit(log_path.read_text()) from None
-                    time.sleep(0.2)
-            subs.append(session.declare_subscriber(f"{prefix}/state/mode", watch.on_mode))
-            subs.append(session.declare_subscriber(f"{prefix}/state/joints", watch.on_joints))
-            subs.append(session.declare_subscriber(f"{prefix}/state/health", watch.on_health))
-            first = watch.wait_health(30.0)
-            if first is None or first.get("state") != "running":
-                raise SystemExit(f"daemon not running: {first}\n{log_path.read_text()}")
-            outcome, text, _ms = query(session, f"{prefix}/cmd/mode", b'{"mode":"manual"}', 3.0)
-            if outcome != "ok":
-                raise SystemExit(f"cmd/mode manual: {outcome} {text}")
+            session = attach(endpoint, prefix, proc, log_path, watch, subs, health_wait_s=30.0)
             for i in range(args.procs):
                 w = ctx.Process(
                     target=flood_worker,

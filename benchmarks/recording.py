@@ -75,8 +75,6 @@ import time
 from collections import Counter
 from typing import Any
 
-import zenoh
-
 from benchmarks import api_flood
 from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
@@ -280,23 +278,7 @@ def flood_session(args: argparse.Namespace, tmp: Path, record: bool) -> dict[str
     watch = api_flood.Watch()
     exit_code: int | None = None
     try:
-        deadline = time.monotonic() + 60
-        while session is None:
-            try:
-                session = zenoh.open(loopback_config("client", connect=[endpoint]))
-            except zenoh.ZError:
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise SystemExit(log_path.read_text()) from None
-                time.sleep(0.2)
-        subs.append(session.declare_subscriber(f"{prefix}/state/mode", watch.on_mode))
-        subs.append(session.declare_subscriber(f"{prefix}/state/joints", watch.on_joints))
-        subs.append(session.declare_subscriber(f"{prefix}/state/health", watch.on_health))
-        first = watch.wait_health(60.0)
-        if first is None or first.get("state") != "running":
-            raise SystemExit(f"daemon not running: {first}\n{log_path.read_text()}")
-        outcome, text, _ms = api_flood.query(session, f"{prefix}/cmd/mode", b'{"mode":"manual"}', 3)
-        if outcome != "ok":
-            raise SystemExit(f"cmd/mode manual: {outcome} {text}")
+        session = api_flood.attach(endpoint, prefix, proc, log_path, watch, subs, 60.0)
         for i in range(args.procs):
             w = ctx.Process(
                 target=api_flood.flood_worker,
