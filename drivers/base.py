@@ -35,13 +35,18 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from types import MappingProxyType
+from typing import Any, NamedTuple
 
 from hubotd.drivers.errors import ConfigError, DriverError, HubotError, LifecycleError
 
 log = logging.getLogger(__name__)
+
+#: Builds a JointState from a tuple of all its fields, skipping NamedTuple's keyword handling
+#: (the cyclic read's constructor: every field is given, in order).
+_new_state = tuple.__new__
 
 
 class LifecycleState(Enum):
@@ -152,8 +157,14 @@ class MotorReading:
     details: Mapping[str, Any] = field(default_factory=dict)
 
 
-@dataclass(frozen=True, slots=True)
-class JointState:
+#: An empty, read-only ``details`` (the default of a state that has none).
+_NO_DETAILS: Mapping[str, Any] = MappingProxyType({})
+
+
+# A NamedTuple, not a frozen dataclass: every bus makes one per joint per cycle, and a frozen
+# dataclass's __init__ (object.__setattr__ per field) costs ~1.7 µs against ~0.2 µs for a tuple
+# (docs/twin.md, "The master's own cost"). Immutable all the same; ``_replace`` for changes.
+class JointState(NamedTuple):
     """A joint's state by name, joint-side SI units; ``timestamp`` is time.monotonic()."""
 
     name: str
@@ -164,7 +175,7 @@ class JointState:
     timestamp: float
     stale: bool = False  # this cycle's read failed: values are the last good ones
     fault: str = ""  # "" when healthy; else what is wrong, in words
-    details: Mapping[str, Any] = field(default_factory=dict)  # MotorReading.details, last read
+    details: Mapping[str, Any] = _NO_DETAILS  # MotorReading.details, last read
 
     @property
     def ok(self) -> bool:
@@ -187,6 +198,24 @@ class _JointTrack:
     misses: int = 0
     good_reads: int = 0
     goal: float | None = None
+    # The config's numbers the cyclic read and write use, looked up once (a JointConfig never
+    # changes for the bus's life): direction, the motor-side offset of a goal (the offset for a
+    # position, 0 for a velocity), and the goal's allowed range.
+    direction: float = 1.0
+    offset: float = 0.0
+    goal_offset: float = 0.0
+    low: float = 0.0
+    high: float = 0.0
+
+    def __post_init__(self) -> None:
+        cfg = self.config
+        lim = cfg.limits
+        self.direction = float(cfg.direction)
+        self.offset = cfg.offset
+        if cfg.mode is ControlMode.POSITION:
+            self.goal_offset, self.low, self.high = cfg.offset, lim.position_min, lim.position_max
+        else:
+            self.goal_offset, self.low, self.high = 0.0, -lim.velocity_max, lim.velocity_max
 
 
 class MotorBus(ABC):
@@ -351,7 +380,7 @@ class MotorBus(ABC):
         for t in self._joints.values():
             t.misses = t.good_reads = 0
             t.goal = None
-            t.state = replace(t.state, timestamp=now, stale=True, fault="")
+            t.state = t.state._replace(timestamp=now, stale=True, fault="")
 
     def _activate(self) -> None:
         # Nothing is written before one good read: the goal starts where the joint is.
@@ -388,31 +417,35 @@ class MotorBus(ABC):
     def _read(self) -> None:
         readings = self._do_read()
         now = time.monotonic()
+        get = readings.get
         for name, t in self._joints.items():
-            reading = readings.get(name)
-            cfg = t.config
+            reading = get(name)
             if reading is None:
                 t.misses += 1
                 fault = t.state.fault
                 if t.misses >= self.fault_after and not fault:
                     fault = f"no response for {t.misses} consecutive reads"
                     log.warning("bus %s: joint %s: %s", self.name, name, fault)
-                t.state = replace(t.state, timestamp=now, stale=True, fault=fault)
+                t.state = t.state._replace(timestamp=now, stale=True, fault=fault)
                 continue
             # A motor that answers again clears its communication fault; a device fault is what
             # the device itself reports (a Dynamixel keeps its hardware error until rebooted).
             t.misses = 0
             t.good_reads += 1
-            t.state = JointState(
-                name,
-                cfg.to_joint(reading.position),
-                cfg.velocity_to_joint(reading.velocity),
-                cfg.direction * reading.effort,
-                reading.temperature,
-                now,
-                stale=False,
-                fault=reading.fault,
-                details=reading.details,
+            d = t.direction  # JointConfig.to_joint and velocity_to_joint, on the hot path
+            t.state = _new_state(
+                JointState,
+                (
+                    name,
+                    d * (reading.position - t.offset),
+                    d * reading.velocity,
+                    d * reading.effort,
+                    reading.temperature,
+                    now,
+                    False,
+                    reading.fault,
+                    reading.details,
+                ),
             )
 
     def write(self, goals: Mapping[str, float]) -> WriteResult:
@@ -430,13 +463,26 @@ class MotorBus(ABC):
             clamped: dict[str, tuple[float, float]] = {}
             refused: dict[str, str] = {}
             motor_goals: dict[str, float] = {}
+            joints = self._joints
             for name, value in goals.items():
-                t = self._joints.get(name)
+                t = joints.get(name)
                 if t is None:
                     raise ConfigError(
                         f"bus {self.name!r} has no joint {name!r}; "
                         f"its joints are {', '.join(self._joints)}"
                     )
+                # The cycle's usual goal: a float within the limits (a NaN fails the
+                # comparison and an infinity is outside) for a joint read and not faulted.
+                # to_motor / velocity_to_motor by the track's numbers; the rest goes the long way.
+                if (
+                    type(value) is float
+                    and t.low <= value <= t.high
+                    and t.good_reads
+                    and not t.state.fault
+                ):
+                    sent[name] = value
+                    motor_goals[name] = t.direction * value + t.goal_offset
+                    continue
                 why = self._refusal(t, value)
                 if why:
                     refused[name] = why
@@ -548,7 +594,7 @@ class MotorBus(ABC):
                 if not why:
                     t = self._joints[n]
                     t.misses = 0
-                    t.state = replace(t.state, fault="")
+                    t.state = t.state._replace(fault="")
             return result
 
     def request_recovery(self, name: str) -> str:

@@ -28,10 +28,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import logging
 import math
 import os
+import select
 import struct
+import termios
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -39,6 +42,11 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 import serial
+
+try:  # the lean cyclic path reads and writes a POSIX serial port's fd itself (see _LeanFd)
+    from serial.serialposix import Serial as _PosixSerial
+except ImportError:  # pragma: no cover - not a POSIX system: pyserial does every read and write
+    _PosixSerial = None
 
 from hubotd.drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
 from hubotd.drivers.errors import (
@@ -65,6 +73,16 @@ _NO_DETAILS: Mapping[str, Any] = MappingProxyType({})
 #: struct formats of the register sizes (bytes, signed).
 _INT_FORMATS = {(1, False): "<B", (1, True): "<b", (2, False): "<H", (2, True): "<h",
                 (4, False): "<I", (4, True): "<i"}  # fmt: skip
+
+#: The ioctl that counts a tty's unread input bytes (what pyserial's ``in_waiting`` asks).
+_TIOCINQ = getattr(termios, "TIOCINQ", getattr(termios, "FIONREAD", 0x541B))
+_INQ = struct.Struct("I")
+_INQ_ZERO = _INQ.pack(0)
+#: pyserial's text for a port that is readable but reads nothing (a USB adapter pulled out).
+_DISCONNECTED = (
+    "device reports readiness to read but returned no data "
+    "(device disconnected or multiple access on port?)"
+)
 
 #: Operating Mode (11) values used by hubotd.
 OPERATING_MODE = {ControlMode.POSITION: 3, ControlMode.VELOCITY: 1}
@@ -102,6 +120,66 @@ class SerialPort(Protocol):
     def reset_input_buffer(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+class _LeanFd:
+    """The cyclic exchange's I/O straight on a POSIX serial port's file descriptor.
+
+    pyserial stays the port's owner (open, settings, close, every other read and write); the
+    cycle's Fast Sync Read and Sync Write go through here because pyserial's ``write`` follows
+    every ``os.write`` with a ``select`` for room even when all was written, and its ``read``
+    selects on an abort pipe too and keeps a timeout object (docs/twin.md, "The master's own
+    cost"). The same system calls otherwise, and pyserial's failure semantics: an OSError, or a
+    readable port that reads nothing (unplugged), raises ``serial.SerialException``; a write the
+    kernel takes only in part is finished by pyserial's own write.
+    """
+
+    __slots__ = ("fd", "port")
+
+    def __init__(self, port: Any) -> None:
+        self.port = port
+        self.fd: int = port.fd
+
+    def in_waiting(self) -> int:
+        try:
+            count: int = _INQ.unpack(fcntl.ioctl(self.fd, _TIOCINQ, _INQ_ZERO))[0]
+        except OSError as exc:
+            raise serial.SerialException(f"in_waiting failed: {exc}") from exc
+        return count
+
+    def write(self, data: bytes) -> None:
+        try:
+            sent = os.write(self.fd, data)
+        except BlockingIOError:
+            sent = 0
+        except OSError as exc:
+            raise serial.SerialException(f"write failed: {exc}") from exc
+        if sent < len(data):  # the kernel's buffer is full: pyserial waits for room
+            self.port.write(data[sent:])
+
+    def read(self, size: int, timeout: float) -> bytes:
+        """Up to ``size`` bytes: what arrived before ``timeout`` seconds ran out."""
+        fd = self.fd
+        deadline = time.monotonic() + timeout
+        got = b""
+        wait = timeout
+        while True:
+            try:
+                ready, _, _ = select.select((fd,), (), (), wait)
+                chunk = os.read(fd, size - len(got)) if ready else b""
+            except (BlockingIOError, InterruptedError):
+                ready, chunk = [], b""  # a spurious wake-up: wait again
+            except OSError as exc:
+                raise serial.SerialException(f"read failed: {exc}") from exc
+            if ready:
+                if not chunk:
+                    raise serial.SerialException(_DISCONNECTED)
+                got += chunk
+                if len(got) >= size:
+                    return got
+            wait = deadline - time.monotonic()
+            if wait <= 0:
+                return got
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,6 +254,8 @@ class DynamixelBus(MotorBus):
                 )
         self._given_port = port
         self._port: SerialPort | None = None
+        #: The open port's fd for the cyclic exchange, when pyserial opened a POSIX port.
+        self._lean: _LeanFd | None = None
         self._opened = False  # the port has opened at least once (torque-off has a bus to try)
         self._parser = dx.PacketParser()
         self._fast_requests: dict[tuple[tuple[int, ...], int, int], bytes] = {}
@@ -192,6 +272,13 @@ class DynamixelBus(MotorBus):
             for r in (self.table[name],)
         }
         self._cfg = self.joints  # name -> JointConfig, fixed for the bus's life
+        #: name -> (goal register, its id byte, scale, zero, raw min, raw max, struct): what the
+        #: cycle's Sync Write packs each joint's goal with.
+        self._goal_plan = {
+            j.name: (reg_name, bytes((j.device_id,)), *self._goal_codecs[reg_name][:5])
+            for j in self._cfg.values()
+            for reg_name in (self._goal_register(j),)
+        }
         self._by_id = {j.device_id: j.name for j in self._cfg.values()}
         self._ids = tuple(sorted(self._by_id))
         self._fast = False
@@ -283,24 +370,34 @@ class DynamixelBus(MotorBus):
                 raise BusUnavailableError(
                     f"cannot open serial port {self.config.port!r}: {_open_reason(exc)}"
                 ) from exc
+            # A URL handler (socket://, rfc2217://, loop://) is not a POSIX port: no lean path.
+            if _PosixSerial is not None and type(self._port) is _PosixSerial:
+                self._lean = _LeanFd(self._port)
             self._opened = True
             return self._port
         self._opened = True
         return self._port
 
-    def _send(self, request: dx.Request) -> None:
-        self._send_bytes(request.encode())
+    def _send(self, request: dx.Request, *, reply: bool = True) -> None:
+        self._send_bytes(request.encode(), reply=reply)
 
-    def _send_bytes(self, data: bytes) -> None:
+    def _send_bytes(self, data: bytes, *, reply: bool = True) -> None:
+        """Write one packet. ``reply``: a status packet will be read for it, so stale input is
+        dropped first; a write nobody answers (Sync Write) leaves that to the next request."""
         port = self._port
         if port is None:
             raise BusUnavailableError(f"bus {self.name!r}: port is not open")
+        lean = self._lean
         try:
             # Stale bytes from a timed-out exchange must not be taken for this one's reply.
-            if port.in_waiting:
-                port.reset_input_buffer()
-            self._parser.clear()
-            port.write(data)
+            if reply:
+                if lean.in_waiting() if lean is not None else port.in_waiting:
+                    port.reset_input_buffer()
+                self._parser.clear()
+            if lean is not None:
+                lean.write(data)
+            else:
+                port.write(data)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
         if self.wire_tap is not None:  # after the write: nothing it does is the port's failure
@@ -343,7 +440,7 @@ class DynamixelBus(MotorBus):
         self, request: dx.Request, count: int, expect_bytes: int, timeout: float | None = None
     ) -> list[dx.StatusPacket]:
         self._counters["transactions"] += 1
-        self._send(request)
+        self._send(request, reply=count > 0)
         if count == 0:
             return []
         return self._receive(count, expect_bytes, timeout)
@@ -571,6 +668,7 @@ class DynamixelBus(MotorBus):
     def _do_cleanup(self) -> None:
         self.supervisor.reset()
         port, self._port = self._port, None
+        self._lean = None
         if port is not None and self._given_port is None:
             try:
                 port.close()
@@ -602,6 +700,14 @@ class DynamixelBus(MotorBus):
         amps = self._reg_current.scale * self.table.torque_constant
         rad_s = self._reg_velocity.scale
         rad, zero = self._reg_position.scale, self._reg_position.zero
+        temperature, details, hw_fault, device_fault = (
+            self._temperature,
+            self._details,
+            self._hw_fault,
+            self._device_fault,
+        )
+        faults = bool(hw_fault or device_fault)  # usually none: no look-up per servo then
+        unpack = _CYCLIC_BLOCK.unpack
         for dxl_id, name in self._by_id.items():
             data = blocks.get(dxl_id)
             if data is None:
@@ -609,14 +715,14 @@ class DynamixelBus(MotorBus):
                 continue
             # Present_Current (int16), Present_Velocity (int32), Present_Position (int32): one
             # unpack instead of three register decodes, on the hot path.
-            current, velocity, position = _CYCLIC_BLOCK.unpack(data)
+            current, velocity, position = unpack(data)
             out[name] = MotorReading(
-                position=(position - zero) * rad,
-                velocity=velocity * rad_s,
-                effort=current * amps,
-                temperature=self._temperature.get(dxl_id, math.nan),
-                fault=self._hw_fault.get(dxl_id) or self._device_fault.get(dxl_id, ""),
-                details=self._details.get(dxl_id, _NO_DETAILS),
+                (position - zero) * rad,
+                velocity * rad_s,
+                current * amps,
+                temperature.get(dxl_id, math.nan),
+                (hw_fault.get(dxl_id) or device_fault.get(dxl_id, "")) if faults else "",
+                details.get(dxl_id, _NO_DETAILS),
             )
         return out
 
@@ -636,22 +742,24 @@ class DynamixelBus(MotorBus):
 
     def _read_block(self, ids: Sequence[int], address: int, length: int) -> dict[int, bytes]:
         """{id: data} for the servos that answered; fast read first, plain sync read fallback."""
-        result: dict[int, bytes] = {}
-        pending = list(ids)
-        for attempt in range(self.config.retries + 1):
+        if not ids:
+            return {}
+        if self._fast:
+            got = self._fast_sync_read(ids, address, length)
+            if got is None:
+                self._counters["fast_read_fallbacks"] += 1
+                got = self._sync_read(ids, address, length)
+            elif len(got) == len(ids):  # the cycle's usual case: every servo answered at once
+                return got
+        else:
+            got = self._sync_read(ids, address, length)
+        result = dict(got)
+        for _ in range(self.config.retries):  # the rest again, by plain sync read
+            pending = [i for i in ids if i not in result]
             if not pending:
                 break
-            if attempt:
-                self._counters["retries"] += 1
-            if self._fast and attempt == 0:
-                got = self._fast_sync_read(pending, address, length)
-                if got is None:
-                    self._counters["fast_read_fallbacks"] += 1
-                    got = self._sync_read(pending, address, length)
-            else:
-                got = self._sync_read(pending, address, length)
-            result.update(got)
-            pending = [i for i in pending if i not in result]
+            self._counters["retries"] += 1
+            result.update(self._sync_read(pending, address, length))
         return result
 
     def _fast_sync_read(
@@ -688,10 +796,12 @@ class DynamixelBus(MotorBus):
                 log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
                 return None
         out = {}
+        hw_fault = self._hw_fault
         for (dxl_id, error, data), want in zip(entries, ids, strict=True):
             if dxl_id != want:
                 return None
-            self._note_alert(dxl_id, error)
+            if error or hw_fault:  # else _note_alert has nothing to do: no bit, no fault to clear
+                self._note_alert(dxl_id, error)
             if not error & 0x7F:  # no error number (the alert bit is tracked above)
                 out[dxl_id] = data
         return out
@@ -712,8 +822,9 @@ class DynamixelBus(MotorBus):
         self._send_bytes(request)
         port = self._port
         assert port is not None
+        lean = self._lean
         try:
-            raw = port.read(size)
+            raw = port.read(size) if lean is None else lean.read(size, self.config.timeout)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
         if raw and self.wire_tap is not None:
@@ -728,7 +839,7 @@ class DynamixelBus(MotorBus):
             entries = []
             crc = done = 0
             pos = 8
-            crc16 = dx.crc16
+            crc16 = dx.crc16_fast
             for _ in range(count):
                 end = pos + 2 + length
                 crc = crc16(raw[done:end], crc)
@@ -841,6 +952,7 @@ class DynamixelBus(MotorBus):
 
     def _drop_port(self) -> None:
         port, self._port = self._port, None
+        self._lean = None
         if port is not None and self._given_port is None:  # a given port is not ours to close
             with contextlib.suppress(serial.SerialException, OSError):  # it is already gone
                 port.close()
@@ -875,21 +987,23 @@ class DynamixelBus(MotorBus):
         # The cycle's Sync Write, packed directly: the goal registers' scale, range and struct
         # looked up once (Register.from_si and SyncWrite.to_packet did it per value, per cycle).
         by_reg: dict[str, list[bytes]] = {}
-        codecs = self._goal_codecs
+        plan, isfinite = self._goal_plan, math.isfinite
         for name, motor_value in goals.items():
-            j = self._cfg[name]
-            reg_name = "Goal_Position" if j.mode is ControlMode.POSITION else "Goal_Velocity"
-            scale, zero, lo, hi, st, reg = codecs[reg_name]
-            raw = round(motor_value / scale) + zero if math.isfinite(motor_value) else None
+            reg_name, id_byte, scale, zero, lo, hi, st = plan[name]
+            raw = round(motor_value / scale) + zero if isfinite(motor_value) else None
             if raw is None or not lo <= raw <= hi:
-                reg.from_si(motor_value)  # raises ParameterError, naming the value and range
-            by_reg.setdefault(reg_name, []).append(bytes((j.device_id,)) + st.pack(raw))
+                # raises ParameterError, naming the value and range
+                self._goal_codecs[reg_name][5].from_si(motor_value)
+            chunks = by_reg.get(reg_name)
+            if chunks is None:
+                chunks = by_reg[reg_name] = []
+            chunks.append(id_byte + st.pack(raw))
         for reg_name, chunks in by_reg.items():
-            reg = codecs[reg_name][5]
+            reg = self._goal_codecs[reg_name][5]
             params = struct.pack("<HH", reg.address, reg.size) + b"".join(chunks)
             packet = dx.InstructionPacket(dx.BROADCAST_ID, dx.Instruction.SYNC_WRITE, params)
             self._counters["transactions"] += 1
-            self._send_bytes(packet.encode())
+            self._send_bytes(packet.encode(), reply=False)  # a Sync Write has no status packet
 
     # ------------------------------------------------------------------ safety and recovery
 

@@ -186,6 +186,13 @@ def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     return value
 
 
+#: :func:`crc16` without the wrapper (the compiled function itself where fastcrc is installed),
+#: for a loop that calls it once per Fast Sync Read slot: same arguments, same value.
+crc16_fast: Callable[[bytes | bytearray | memoryview, int], int] = (
+    _umts if _umts is not None else crc16_table
+)
+
+
 def stuff(body: bytes) -> bytes:
     """Insert 0xFD after every ``FF FF FD`` of the instruction/parameter field."""
     return body.replace(_STUFF_PATTERN, _STUFFED) if _STUFF_PATTERN in body else body
