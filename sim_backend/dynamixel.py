@@ -636,6 +636,12 @@ class EmulatedServo:
             self._refresh()
             self._check_watchdog()
 
+    def check_watchdog(self) -> None:
+        """Trip the bus watchdog if it has expired (what every instruction packet on the bus
+        does first); the present values are left to the reads that need them."""
+        with self._lock:
+            self._check_watchdog()
+
     def _check_watchdog(self) -> None:
         cfg = self._config()
         if cfg.watchdog <= 0 or not cfg.torque_on:
@@ -1143,11 +1149,12 @@ class DynamixelBusEmulator:
     """A half-duplex Dynamixel bus of emulated servos on a byte port, served by one thread.
 
     The thread reads with a short timeout (so it can stop and poll), feeds a
-    :class:`~hubotd.protocol.dynamixel.PacketParser`, and for each instruction packet: polls every
-    servo (so a watchdog that expired before the packet arrived has tripped), routes the request
-    (broadcast ping: every servo in id order; Sync/Bulk Read: in the order listed), waits each
-    servo's return delay, and writes its replies. Every ``poll_interval`` seconds of real time
-    (≤ 5 ms) it also polls the servos, whose watchdogs run on their own clocks.
+    :class:`~hubotd.protocol.dynamixel.PacketParser`, and for each instruction packet: checks every
+    servo's bus watchdog (so one that expired before the packet arrived has tripped), routes the
+    request (broadcast ping: every servo in id order; Sync/Bulk Read: in the order listed), waits
+    each servo's return delay, and writes its replies. A read refreshes the present values it
+    returns. Every ``poll_interval`` seconds of real time (≤ 5 ms) the thread also polls the
+    servos (present values, the errors they raise, watchdogs), which run on their own clocks.
 
     Baud rate: where the port has a line rate (a pty's :meth:`~hubotd.sim_backend.serial_links.
     PtyPort.line_baudrate`, the rate the client set), it is read as each chunk of input
@@ -1169,8 +1176,9 @@ class DynamixelBusEmulator:
     :meth:`start_inline` serves an in-memory port without a thread: each packet the master
     writes is handled in the master's own thread before its write returns (lockstep: the reply
     is read at once, no thread hand-over, no wait). Inline, return delays are not slept (they
-    are bus timing, and lockstep time only moves with the control cycles) and the servos are
-    polled at every packet rather than every ``poll_interval``. The master's thread then never
+    are bus timing, and lockstep time only moves with the control cycles) and there is no
+    periodic poll: the watchdogs are checked at every packet, the present values at every read
+    (the lockstep cycle reads every servo once). The master's thread then never
     blocks on the bus: other threads that emulate beside it get the GIL only when Python forces
     a switch, which is why the lockstep twin has none (its CAN link is inline too).
     """
@@ -1402,8 +1410,12 @@ class DynamixelBusEmulator:
         if request is not None and self.on_request is not None:
             # Before the servos see it: a lockstep clock advances here, once per bus cycle.
             self.on_request(request)
+        # A watchdog that expired before this packet arrived has tripped by now. Present values
+        # and the errors they raise (overheating, voltage) are refreshed by each read itself
+        # and by the periodic poll: refreshing all of them here too was most of the emulator's
+        # time (docs/twin.md, "The emulator's share").
         for s in self.servos:
-            s.poll()
+            s.check_watchdog()
         try:
             if request is None:
                 request = dx.parse_request(packet)  # raises again, with the reason
