@@ -9,7 +9,12 @@ emulator in the same run:
   (one Sync Write);
 - SDK: ``GroupSyncWrite`` of 12 goal positions, then ``GroupSyncRead`` of the same 10 bytes,
   with ``fastSyncRead()`` (the same instruction hubotd uses) and, as a second figure, the plain
-  ``txRxPacket()`` Sync Read; ``getData`` for every servo's three values.
+  ``txRxPacket()`` Sync Read; ``getData`` for every servo's three values. The SDK busy-waits
+  for a reply; hubotd blocks in ``select``. A third SDK figure (``sdk_same_reads_*``,
+  ``speedup_same_reads``) adds hubotd's housekeeping reads to the SDK's fast cycle, in the same
+  turn (Bus_Watchdog, voltage and temperature, Torque_Enable, one every 10th cycle): the same
+  work as hubotd's cycle, where the plain ``speedup`` gives the SDK one round trip a cycle
+  against hubotd's 1.1.
 
 The pty floor, in the same run: the kernel's round trip for the same bytes on the same kind of
 pty, with nothing to emulate. A child process (started like the emulator's) holds the device end
@@ -25,8 +30,12 @@ floor has no temperature/watchdog read: hubotd's cycle adds one every 10th cycle
 ``slow_every``), 1.1 round trips a cycle on average, so ~1.1 is the least ``pty_floor_ratio``
 its cycle could reach.
 
-Rounds alternate between the masters and the median round is reported. The last line is a JSON
-object with at least ``hubotd_cycles_per_s``, ``sdk_cycles_per_s``, ``speedup``,
+Rounds alternate between the masters and the median round is reported; ``speedup_paired_*``
+are the median, least and greatest of each round's SDK wall time over hubotd's of the same
+round (this VM's speed drifts between rounds), and ``*_p50_us_per_cycle`` the median single
+cycle over all rounds (hubotd's housekeeping cycles apart: ``hubotd_housekeeping_p50_*``).
+The last line is a JSON object with at least ``hubotd_cycles_per_s``, ``sdk_cycles_per_s``,
+``speedup``,
 ``hubotd_cpu_us_per_cycle`` and ``sdk_cpu_us_per_cycle`` (the SDK figures are its fast mode),
 ``cpu_ratio`` (hubotd's CPU per cycle ÷ the SDK's, fast mode; also under its older name
 ``cpu_ratio_hubotd_over_sdk``), ``pty_floor_us_per_cycle`` (the floor's wall time per cycle)
@@ -54,7 +63,7 @@ import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, Literal
 
 import dynamixel_sdk as sdk
 import serial
@@ -95,14 +104,21 @@ def _emulator(conn: Connection) -> None:
     emulated.close()
 
 
-def _measure(cycle: Callable[[int], None], cycles: int) -> tuple[float, float]:
-    """(wall seconds, CPU seconds of the master's thread) per cycle."""
+Round = tuple[float, float, list[float]]  # wall s per cycle, CPU s per cycle, each cycle's wall
+
+
+def _measure(cycle: Callable[[int], None], cycles: int) -> Round:
+    """(wall seconds, CPU seconds of the master's thread) per cycle, and each cycle's wall."""
     cycle(0)  # warm-up
+    walls = []
+    clock = time.perf_counter
     # thread_time: only the master's own CPU, not that of an emulator thread beside it.
-    w0, c0 = time.perf_counter(), time.thread_time()
+    w0, c0 = clock(), time.thread_time()
     for k in range(cycles):
+        t = clock()
         cycle(k)
-    return (time.perf_counter() - w0) / cycles, (time.thread_time() - c0) / cycles
+        walls.append(clock() - t)
+    return (clock() - w0) / cycles, (time.thread_time() - c0) / cycles, walls
 
 
 def hubotd_cycle(path: str) -> tuple[Callable[[int], None], DynamixelBus]:
@@ -120,7 +136,21 @@ def hubotd_cycle(path: str) -> tuple[Callable[[int], None], DynamixelBus]:
     return cycle, bus
 
 
-def sdk_cycle(path: str, fast: bool) -> tuple[Callable[[int], None], Any]:
+#: hubotd's housekeeping reads, in its order (DynamixelBus._read_slow): Bus_Watchdog, then
+#: Present_Input_Voltage..Present_Temperature, then Torque_Enable, one every 10th cycle.
+HOUSEKEEPING = (
+    (T["Bus_Watchdog"].address, T["Bus_Watchdog"].size),
+    T.span("Present_Input_Voltage", "Present_Temperature"),
+    (T["Torque_Enable"].address, T["Torque_Enable"].size),
+)
+SLOW_EVERY = DynamixelBusConfig(port="-").slow_every
+
+
+def sdk_cycle(
+    path: str, fast: bool, housekeeping: bool = False
+) -> tuple[Callable[[int], None], Any]:
+    """The SDK's cycle; with ``housekeeping``, also hubotd's three housekeeping reads in turn,
+    one every ``slow_every``-th cycle, after the cyclic read (the same work as hubotd's cycle)."""
     port = sdk.PortHandler(path)
     if not (port.openPort() and port.setBaudRate(1_000_000)):
         raise SystemExit(f"dynamixel-sdk could not open {path}")
@@ -130,6 +160,12 @@ def sdk_cycle(path: str, fast: bool) -> tuple[Callable[[int], None], Any]:
     reader = sdk.GroupSyncRead(port, packet, READ_ADDR, READ_LEN)
     for i in IDS:
         reader.addParam(i)
+    slow_readers = []
+    for address, size in HOUSEKEEPING:
+        slow = sdk.GroupSyncRead(port, packet, address, size)
+        for i in IDS:
+            slow.addParam(i)
+        slow_readers.append((slow, address, size))
     cur, vel, pos = T["Present_Current"], T["Present_Velocity"], T["Present_Position"]
     # Torque on, as hubotd's driver has it: the emulated servos then do the same work for both.
     torque = T["Torque_Enable"].address
@@ -151,27 +187,49 @@ def sdk_cycle(path: str, fast: bool) -> tuple[Callable[[int], None], Any]:
             reader.getData(i, cur.address, cur.size)
             reader.getData(i, vel.address, vel.size)
             reader.getData(i, pos.address, pos.size)
+        if housekeeping and k % SLOW_EVERY == 0:
+            slow, address, size = slow_readers[(k // SLOW_EVERY) % 3]
+            if slow.fastSyncRead() != sdk.COMM_SUCCESS:
+                raise SystemExit(f"sdk cycle {k}: housekeeping read at {address} failed")
+            for i in IDS:
+                slow.getData(i, address, size)
 
     return cycle, port
 
 
-Results = dict[str, list[tuple[float, float]]]
+Results = dict[str, list[Round]]
 
 
 def _rounds(path: str, rounds: int, cycles: int) -> tuple[Results, dict[str, int]]:
     """Alternate the masters on the pty at ``path``; one master on the bus at a time, as on a
     real bus: each opens and closes its own port outside the timed part."""
-    results: Results = {"hubotd": [], "fast": [], "plain": []}
+    results: Results = {
+        "hubotd": [],
+        "fast": [],
+        "plain": [],
+        "same_reads": [],
+        "hubotd_housekeeping": [],
+    }
     counters: dict[str, int] = {}
     for _ in range(rounds):
         ours, bus = hubotd_cycle(path)
-        results["hubotd"].append(_measure(ours, cycles))
+        first = bus._cycle + 2  # the bus cycle of the first timed one (after the warm-up)
+        measured = _measure(ours, cycles)
+        results["hubotd"].append(measured)
+        # The cycles that carried a housekeeping read (every slow_every-th), apart.
+        every = bus.config.slow_every
+        slow = [w for k, w in enumerate(measured[2]) if (first + k) % every == 0]
+        results["hubotd_housekeeping"].append((0.0, 0.0, slow))
         for key, value in bus.counters().items():
             counters[key] = counters.get(key, 0) + value
         bus.shutdown()
-        for fast in (True, False):
-            theirs, sdk_port = sdk_cycle(path, fast=fast)
-            results["fast" if fast else "plain"].append(_measure(theirs, cycles))
+        for key, fast, housekeeping in (
+            ("fast", True, False),
+            ("plain", False, False),
+            ("same_reads", True, True),
+        ):
+            theirs, sdk_port = sdk_cycle(path, fast=fast, housekeeping=housekeeping)
+            results[key].append(_measure(theirs, cycles))
             sdk_port.closePort()
     return results, counters
 
@@ -296,18 +354,35 @@ def _floor_in_child(rounds: int, cycles: int) -> Results:
 
 
 def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[str, float]:
-    def med(key: str, idx: int) -> float:
+    def med(key: str, idx: Literal[0, 1]) -> float:
         return statistics.median(r[idx] for r in results[key])
+
+    def p50_us(key: str) -> float:  # the median single cycle, over every round's cycles
+        return round(statistics.median(w for r in results[key] for w in r[2]) * 1e6, 1)
 
     h_wall, h_cpu = med("hubotd", 0), med("hubotd", 1)
     f_wall, f_cpu = med("fast", 0), med("fast", 1)
     p_wall, p_cpu = med("plain", 0), med("plain", 1)
+    # Each round's SDK wall over hubotd's of the same round: the machine's speed drifts between
+    # rounds (a VM's host), and a pair run back to back sees the same drift.
+    paired = sorted(f[0] / h[0] for f, h in zip(results["fast"], results["hubotd"], strict=True))
     return {
         f"{prefix}hubotd_cycles_per_s": round(1 / h_wall, 1),
         f"{prefix}hubotd_us_per_cycle": round(h_wall * 1e6, 1),
         f"{prefix}sdk_cycles_per_s": round(1 / f_wall, 1),
         f"{prefix}sdk_plain_sync_read_cycles_per_s": round(1 / p_wall, 1),
         f"{prefix}speedup": round(f_wall / h_wall, 2),
+        f"{prefix}speedup_paired_median": round(statistics.median(paired), 3),
+        # Like for like: the SDK doing hubotd's housekeeping reads too (every 10th cycle).
+        f"{prefix}speedup_same_reads": round(med("same_reads", 0) / h_wall, 2),
+        f"{prefix}sdk_same_reads_cycles_per_s": round(1 / med("same_reads", 0), 1),
+        f"{prefix}sdk_same_reads_cpu_us_per_cycle": round(med("same_reads", 1) * 1e6, 1),
+        f"{prefix}cpu_ratio_same_reads": round(h_cpu / med("same_reads", 1), 3),
+        f"{prefix}speedup_paired_min": round(paired[0], 3),
+        f"{prefix}speedup_paired_max": round(paired[-1], 3),
+        f"{prefix}hubotd_p50_us_per_cycle": p50_us("hubotd"),
+        f"{prefix}hubotd_housekeeping_p50_us_per_cycle": p50_us("hubotd_housekeeping"),
+        f"{prefix}sdk_p50_us_per_cycle": p50_us("fast"),
         f"{prefix}speedup_vs_sdk_plain_sync_read": round(p_wall / h_wall, 2),
         f"{prefix}hubotd_cpu_us_per_cycle": round(h_cpu * 1e6, 1),
         f"{prefix}sdk_cpu_us_per_cycle": round(f_cpu * 1e6, 1),
@@ -322,7 +397,7 @@ def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[st
 def _floor_summary(floor: Results, masters: Results) -> dict[str, float]:
     """The pty floor's figures, and the masters' cycle time (emulator in a child) over it."""
 
-    def med(results: Results, key: str, idx: int) -> float:
+    def med(results: Results, key: str, idx: Literal[0, 1]) -> float:
         return statistics.median(r[idx] for r in results[key])
 
     wall, cpu = med(floor, "pyserial", 0), med(floor, "pyserial", 1)
@@ -339,8 +414,8 @@ def _floor_summary(floor: Results, masters: Results) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cycles", type=int, default=500, help="cycles per round")
-    parser.add_argument("--rounds", type=int, default=5, help="rounds per master (median)")
+    parser.add_argument("--cycles", type=int, default=400, help="cycles per round")
+    parser.add_argument("--rounds", type=int, default=9, help="rounds per master (median)")
     args = parser.parse_args()
 
     out: dict[str, object] = {
@@ -366,7 +441,9 @@ def main() -> None:
             ("hubotd DynamixelBus", "hubotd_cycles_per_s", "hubotd_cpu_us_per_cycle"),
             ("SDK fastSyncRead", "sdk_cycles_per_s", "sdk_cpu_us_per_cycle"),
             ("SDK txRxPacket", "sdk_plain_sync_read_cycles_per_s", "sdk_plain_cpu_us_per_cycle"),
-        ):
+            ("SDK fastSyncRead + hubotd's housekeeping", "sdk_same_reads_cycles_per_s",
+             "sdk_same_reads_cpu_us_per_cycle"),
+        ):  # fmt: skip
             row = f"{where}: {label}"
             print(f"{row:<48}{out[prefix + rate]:>10}{out[prefix + cpu]:>14}")
     for label, wall, cpu in (
@@ -375,6 +452,12 @@ def main() -> None:
          "pty_floor_raw_os_cpu_us_per_cycle"),
     ):  # fmt: skip
         print(f"{label:<48}{round(1e6 / floor[wall], 1):>10}{floor[cpu]:>14}")
+    print(
+        f"hubotd/SDK per round (paired): median {out['speedup_paired_median']}, "
+        f"{out['speedup_paired_min']}..{out['speedup_paired_max']}; median single cycle: hubotd "
+        f"{out['hubotd_p50_us_per_cycle']} µs (with its housekeeping read "
+        f"{out['hubotd_housekeeping_p50_us_per_cycle']} µs), SDK {out['sdk_p50_us_per_cycle']} µs"
+    )
     print(
         f"hubotd: CPU per cycle {out['cpu_ratio']}× the SDK's (fastSyncRead); a cycle costs "
         f"{out['pty_floor_ratio']} pty round trips (SDK: {out['sdk_pty_floor_ratio']}; the "

@@ -776,10 +776,12 @@ class DynamixelBus(MotorBus):
         # One deadline for the whole exchange, as _receive keeps: the lean read's wait counts.
         wait = self.config.timeout + size * self._byte_time
         deadline = time.monotonic() + wait
-        lean, early, missing = self._lean_fast_reply(request, size, len(ids), length)
+        lean, early, missing = self._lean_fast_reply(request, size, ids, length)
         if lean is not None:
-            entries = lean
-        elif not early and missing == size:  # nothing at all within the port's timeout
+            for dxl_id in self._hw_fault.keys() & lean.keys():
+                self._note_alert(dxl_id, 0)  # a status without the Alert bit clears the fault
+            return lean
+        if not early and missing == size:  # nothing at all within the port's timeout
             self._counters["timeouts"] += 1
             return None
         else:
@@ -807,16 +809,18 @@ class DynamixelBus(MotorBus):
         return out
 
     def _lean_fast_reply(
-        self, request: bytes, size: int, count: int, length: int
-    ) -> tuple[list[tuple[int, int, bytes]] | None, list[dx.StatusPacket], int]:
-        """Send the cyclic Fast Sync Read; its slots when the reply came whole and intact.
+        self, request: bytes, size: int, ids: Sequence[int], length: int
+    ) -> tuple[dict[int, bytes] | None, list[dx.StatusPacket], int]:
+        """Send the cyclic Fast Sync Read; {id: data} when the reply came whole, intact and
+        plain: every slot the servo listed there, with an error byte of 0.
 
         The cycle's hot path: the request's bytes made once, one read of exactly the expected
         reply, every slot's running CRC checked in one pass (the packet CRC is the last of
-        them). Anything else (short, late, damaged, not a fast reply) goes to the general
-        stream parser with the bytes read, which counts and skips what is wrong exactly as for
-        any other reply. Returns (slots as (id, error, data), or None; the status packets the
-        parser found in those bytes; how many bytes are still missing).
+        them). Anything else (short, late, damaged, not a fast reply, an error number or the
+        Alert bit in a slot) goes to the general stream parser with the bytes read, which
+        counts and skips what is wrong exactly as for any other reply, and the caller decodes
+        the slots one by one. Returns ({id: data}, or None; the status packets the parser found
+        in those bytes; how many bytes are still missing).
         """
         self._counters["transactions"] += 1
         self._send_bytes(request)
@@ -836,19 +840,19 @@ class DynamixelBus(MotorBus):
             and raw[5] | raw[6] << 8 == size - 7
             and raw[7] == dx.Instruction.STATUS
         ):
-            entries = []
+            out = {}
             crc = done = 0
-            pos = 8
+            pos = 8  # each slot: ERR, ID, DATA, CRC (running over the packet, CRCs left out)
             crc16 = dx.crc16_fast
-            for _ in range(count):
+            for want in ids:
                 end = pos + 2 + length
                 crc = crc16(raw[done:end], crc)
-                if crc != raw[end] | raw[end + 1] << 8:
+                if crc != raw[end] | raw[end + 1] << 8 or raw[pos + 1] != want or raw[pos]:
                     break
-                entries.append((raw[pos + 1], raw[pos], raw[pos + 2 : end]))
+                out[want] = raw[pos + 2 : end]
                 done, pos = end, end + 2
             else:
-                return entries, [], 0
+                return out, [], 0
         # Not the plain case: the parser decides, and counts what was wrong.
         found = [p for p in self._parser.feed(raw) if isinstance(p, dx.StatusPacket)]
         return None, found, size - len(raw) if len(raw) < size else 1
