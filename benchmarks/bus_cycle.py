@@ -5,16 +5,16 @@ process's CPU time is the master's alone. Both masters do the same cycle against
 emulator in the same run:
 
 - hubotd: ``DynamixelBus.read()`` (Fast Sync Read of current/velocity/position, converted to
-  SI joint states, plus its periodic temperature/watchdog read) then ``write()`` of 12 goals
+  SI joint states, plus its periodic housekeeping read) then ``write()`` of 12 goals
   (one Sync Write);
 - SDK: ``GroupSyncWrite`` of 12 goal positions, then ``GroupSyncRead`` of the same 10 bytes,
   with ``fastSyncRead()`` (the same instruction hubotd uses) and, as a second figure, the plain
   ``txRxPacket()`` Sync Read; ``getData`` for every servo's three values. The SDK busy-waits
   for a reply; hubotd blocks in ``select``. A third SDK figure (``sdk_same_reads_*``,
-  ``speedup_same_reads``) adds hubotd's housekeeping reads to the SDK's fast cycle, in the same
-  turn (Bus_Watchdog, voltage and temperature, Torque_Enable, one every 10th cycle): the same
-  work as hubotd's cycle, where the plain ``speedup`` gives the SDK one round trip a cycle
-  against hubotd's 1.1.
+  ``speedup_same_reads``) adds hubotd's housekeeping read to the SDK's fast cycle (Indirect
+  Data 1-5, which point at Torque_Enable, Bus_Watchdog, the input voltage and the temperature,
+  every ``slow_every``-th cycle): the same work as hubotd's cycle, where the plain ``speedup``
+  gives the SDK one round trip a cycle against hubotd's 1 + 1/``slow_every``.
 
 The pty floor, in the same run: the kernel's round trip for the same bytes on the same kind of
 pty, with nothing to emulate. A child process (started like the emulator's) holds the device end
@@ -26,9 +26,8 @@ same size the emulated bus sends (8 + 12 × (10 + 4) = 176 bytes), then reads th
 expected reply, which waits in ``select``; no busy-wait), writes the request, reads the reply,
 writes the Sync Write. The same cycle with plain ``os.write``/``select``/``os.read`` on the fd
 gives ``pty_floor_raw_os_us_per_cycle`` (what pyserial itself costs is the difference). The
-floor has no temperature/watchdog read: hubotd's cycle adds one every 10th cycle (its
-``slow_every``), 1.1 round trips a cycle on average, so ~1.1 is the least ``pty_floor_ratio``
-its cycle could reach.
+floor has no housekeeping read: hubotd's cycle adds one every ``slow_every``-th cycle (30), so
+1 + 1/30 round trips a cycle on average is the least ``pty_floor_ratio`` its cycle could reach.
 
 Rounds alternate between the masters and the median round is reported; ``speedup_paired_*``
 are the median, least and greatest of each round's SDK wall time over hubotd's of the same
@@ -59,6 +58,7 @@ import multiprocessing as mp
 import os
 import select
 import statistics
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -136,12 +136,14 @@ def hubotd_cycle(path: str) -> tuple[Callable[[int], None], DynamixelBus]:
     return cycle, bus
 
 
-#: hubotd's housekeeping reads, in its order (DynamixelBus._read_slow): Bus_Watchdog, then
-#: Present_Input_Voltage..Present_Temperature, then Torque_Enable, one every 10th cycle.
-HOUSEKEEPING = (
-    (T["Bus_Watchdog"].address, T["Bus_Watchdog"].size),
-    T.span("Present_Input_Voltage", "Present_Temperature"),
-    (T["Torque_Enable"].address, T["Torque_Enable"].size),
+#: hubotd's housekeeping read (DynamixelBus._read_housekeeping): Indirect Data 1-5, pointed at
+#: Torque_Enable, Bus_Watchdog, Present_Input_Voltage (2 bytes) and Present_Temperature.
+HOUSEKEEPING_TARGETS = (
+    T["Torque_Enable"].address,
+    T["Bus_Watchdog"].address,
+    T["Present_Input_Voltage"].address,
+    T["Present_Input_Voltage"].address + 1,
+    T["Present_Temperature"].address,
 )
 SLOW_EVERY = DynamixelBusConfig(port="-").slow_every
 
@@ -149,8 +151,8 @@ SLOW_EVERY = DynamixelBusConfig(port="-").slow_every
 def sdk_cycle(
     path: str, fast: bool, housekeeping: bool = False
 ) -> tuple[Callable[[int], None], Any]:
-    """The SDK's cycle; with ``housekeeping``, also hubotd's three housekeeping reads in turn,
-    one every ``slow_every``-th cycle, after the cyclic read (the same work as hubotd's cycle)."""
+    """The SDK's cycle; with ``housekeeping``, also hubotd's housekeeping read every
+    ``slow_every``-th cycle, after the cyclic read (the same work as hubotd's cycle)."""
     port = sdk.PortHandler(path)
     if not (port.openPort() and port.setBaudRate(1_000_000)):
         raise SystemExit(f"dynamixel-sdk could not open {path}")
@@ -160,19 +162,23 @@ def sdk_cycle(
     reader = sdk.GroupSyncRead(port, packet, READ_ADDR, READ_LEN)
     for i in IDS:
         reader.addParam(i)
-    slow_readers = []
-    for address, size in HOUSEKEEPING:
-        slow = sdk.GroupSyncRead(port, packet, address, size)
-        for i in IDS:
-            slow.addParam(i)
-        slow_readers.append((slow, address, size))
+    data_1 = T["Indirect_Data_1"].address
+    slow = sdk.GroupSyncRead(port, packet, data_1, len(HOUSEKEEPING_TARGETS))
+    for i in IDS:
+        slow.addParam(i)
     cur, vel, pos = T["Present_Current"], T["Present_Velocity"], T["Present_Position"]
     # Torque on, as hubotd's driver has it: the emulated servos then do the same work for both.
+    # First, with torque off, the housekeeping read's indirect addresses, as hubotd sets them.
     torque = T["Torque_Enable"].address
+    mapping = list(struct.pack("<5H", *HOUSEKEEPING_TARGETS))
     for i in IDS:
-        result, error = packet.write1ByteTxRx(port, i, torque, 1)
-        if result != sdk.COMM_SUCCESS or error:
-            raise SystemExit(f"dynamixel-sdk: torque on of id {i} failed")
+        steps = (
+            packet.write1ByteTxRx(port, i, torque, 0),
+            packet.writeTxRx(port, i, T["Indirect_Address_1"].address, len(mapping), mapping),
+            packet.write1ByteTxRx(port, i, torque, 1),
+        )
+        if any(result != sdk.COMM_SUCCESS or error for result, error in steps):
+            raise SystemExit(f"dynamixel-sdk: set-up of id {i} failed")
 
     def cycle(k: int) -> None:
         writer.clearParam()
@@ -188,11 +194,13 @@ def sdk_cycle(
             reader.getData(i, vel.address, vel.size)
             reader.getData(i, pos.address, pos.size)
         if housekeeping and k % SLOW_EVERY == 0:
-            slow, address, size = slow_readers[(k // SLOW_EVERY) % 3]
             if slow.fastSyncRead() != sdk.COMM_SUCCESS:
-                raise SystemExit(f"sdk cycle {k}: housekeeping read at {address} failed")
+                raise SystemExit(f"sdk cycle {k}: the housekeeping read failed")
             for i in IDS:
-                slow.getData(i, address, size)
+                slow.getData(i, data_1, 1)  # torque
+                slow.getData(i, data_1 + 1, 1)  # watchdog
+                slow.getData(i, data_1 + 2, 2)  # voltage
+                slow.getData(i, data_1 + 4, 1)  # temperature
 
     return cycle, port
 
@@ -373,7 +381,7 @@ def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[st
         f"{prefix}sdk_plain_sync_read_cycles_per_s": round(1 / p_wall, 1),
         f"{prefix}speedup": round(f_wall / h_wall, 2),
         f"{prefix}speedup_paired_median": round(statistics.median(paired), 3),
-        # Like for like: the SDK doing hubotd's housekeeping reads too (every 10th cycle).
+        # Like for like: the SDK doing hubotd's housekeeping read too (every slow_every-th).
         f"{prefix}speedup_same_reads": round(med("same_reads", 0) / h_wall, 2),
         f"{prefix}sdk_same_reads_cycles_per_s": round(1 / med("same_reads", 0), 1),
         f"{prefix}sdk_same_reads_cpu_us_per_cycle": round(med("same_reads", 1) * 1e6, 1),
@@ -461,7 +469,7 @@ def main() -> None:
     print(
         f"hubotd: CPU per cycle {out['cpu_ratio']}× the SDK's (fastSyncRead); a cycle costs "
         f"{out['pty_floor_ratio']} pty round trips (SDK: {out['sdk_pty_floor_ratio']}; the "
-        "floor has no temperature/watchdog read, hubotd 1.1 round trips a cycle)"
+        f"floor has no housekeeping read, hubotd's cycle 1 + 1/{SLOW_EVERY} round trips)"
     )
     print(json.dumps(out))
 

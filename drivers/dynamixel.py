@@ -8,14 +8,17 @@ What it does on the wire, per lifecycle step:
 - configure: one scan that pings every configured id and reports every missing id and wrong
   model together; torque off; then per servo the EEPROM settings (operating mode, which lives in
   EEPROM and is rewritten every time, return delay, position limits, velocity limit) and the RAM
-  ones (profile velocity = the joint's velocity limit, profile acceleration, bus watchdog off);
+  ones (profile velocity = the joint's velocity limit, profile acceleration, bus watchdog off,
+  and Indirect Address 1-5 pointed at Torque_Enable, Bus_Watchdog, Present_Input_Voltage (2
+  bytes) and Present_Temperature);
 - activate: goals = the measured positions, torque on, then the Bus Watchdog armed, so that a
   daemon that stops talking stops the servos;
 - each cycle: one Fast Sync Read of Present_Current..Present_Position (10 bytes a servo) where
   every servo's firmware supports it, else a Sync Read; every ``slow_every`` cycles one more
-  read, in turn Bus_Watchdog (a tripped watchdog is re-armed with the goal at the present
-  position), Present_Input_Voltage..Present_Temperature, and Torque_Enable (torque off that
-  this driver did not command is a fault: a silent torque loss); goals by one Sync Write;
+  read, the housekeeping: Indirect Data 1-5, so the four registers in one read (a tripped
+  watchdog is re-armed with the goal at the present position; torque off that this driver did
+  not command is a fault, a silent torque loss; voltage and temperature go to the joint's
+  health); goals by one Sync Write;
 - a status packet with the Alert bit makes the driver read Hardware Error Status and report the
   fault in words; a reboot (``clear_faults``) clears it and restores the servo's RAM settings.
 
@@ -204,7 +207,9 @@ class DynamixelBusConfig:
     return_delay: float = 0.0  # s; Return Delay Time 0 = answer at once
     bus_watchdog: float = 0.1  # s (20 ms steps, ≤ 2.54 s); 0 disables it
     profile_acceleration: float = 0.0  # rad/s²; 0 = the servo's maximum
-    slow_every: int = 10  # cycles between housekeeping reads (watchdog, power, torque in turn)
+    #: Cycles between housekeeping reads (torque, watchdog, voltage, temperature, all in one):
+    #: 30 is 0.3 s at 100 Hz and 0.6 s at 50 Hz, so a silent torque loss shows within a second.
+    slow_every: int = 30
     probe_every: int = 50  # cycles between reads of a servo that stopped answering
     fast_read: bool | None = None  # None: use Fast Sync Read when every servo supports it
 
@@ -306,8 +311,24 @@ class DynamixelBus(MotorBus):
         self._reg_watchdog = t["Bus_Watchdog"]
         self._reg_torque = t["Torque_Enable"]
         self._reg_voltage = t["Present_Input_Voltage"]
-        # Present_Input_Voltage (uint16) and Present_Temperature (uint8), next to each other.
-        self._power_addr, self._power_len = t.span("Present_Input_Voltage", "Present_Temperature")
+        # The housekeeping registers through Indirect Address 1-5 (RAM: written with the other
+        # RAM settings, again after every reboot), so one read of Indirect Data 1-5 has them
+        # all: Torque_Enable, Bus_Watchdog, Present_Input_Voltage (2 bytes), Present_Temperature.
+        if "Indirect_Address_5" not in t or "Indirect_Data_5" not in t:
+            raise ConfigError(f"{t.model}: no Indirect Address 1-5 for the housekeeping read")
+        volts_at = self._reg_voltage.address
+        self._hk_map = (
+            t["Indirect_Address_1"].address,
+            struct.pack(
+                "<5H",
+                self._reg_torque.address,
+                self._reg_watchdog.address,
+                volts_at,
+                volts_at + 1,
+                self._reg_temperature.address,
+            ),
+        )
+        self._hk_addr, self._hk_len = t["Indirect_Data_1"].address, 5
         self._temperature: dict[int, float] = {}
         self._voltage: dict[int, float] = {}
         self._torque: dict[int, bool] = {}
@@ -613,6 +634,8 @@ class DynamixelBus(MotorBus):
         acc_raw = round(self.config.profile_acceleration / acc.scale)
         self._write_reg(dxl_id, "Profile_Acceleration", acc_raw)
         self._write_reg(dxl_id, "Bus_Watchdog", 0)  # also clears a tripped (-1) watchdog
+        address, targets = self._hk_map  # the housekeeping read's registers (Indirect Data 1-5)
+        self._call(dx.Write(dxl_id, address, targets))
 
     # ------------------------------------------------------------------ activate / deactivate
 
@@ -686,7 +709,7 @@ class DynamixelBus(MotorBus):
         try:
             blocks = self._read_block(self._polled_ids(), self._read_addr, self._read_len)
             if self._cycle % self.config.slow_every == 0:
-                self._read_slow((self._cycle // self.config.slow_every) % 3)
+                self._read_housekeeping()
             if self._rebooting:
                 self._poll_reboots()
         except BusUnavailableError as exc:
@@ -868,37 +891,37 @@ class DynamixelBus(MotorBus):
                     out[status.id] = status.params
         return out
 
-    def _read_slow(self, which: int) -> None:
-        """One housekeeping read of every polled servo, in turn: 0 the Bus Watchdog (a trip is
-        re-armed), 1 input voltage and temperature, 2 Torque Enable (a servo that lost its
-        torque without being told to is faulted). Each comes every 3 × ``slow_every`` cycles:
-        0.3 s at 100 Hz, 0.6 s at 50 Hz, so a silent torque loss shows within a second."""
-        ids = self._polled_ids()
-        if which == 1:
-            blocks = self._read_block(ids, self._power_addr, self._power_len)
-            for dxl_id, data in blocks.items():
-                volts = self._reg_voltage.to_si(int.from_bytes(data[0:2], "little"))
-                celsius = self._reg_temperature.to_si(data[2])
+    def _read_housekeeping(self) -> None:
+        """One read of every polled servo's Indirect Data 1-5: Torque Enable (a servo that lost
+        its torque without being told to is faulted), the Bus Watchdog (a trip is re-armed),
+        input voltage and temperature. Every ``slow_every`` cycles: 0.3 s at 100 Hz, 0.6 s at
+        50 Hz by default, so a silent torque loss shows within a second.
+
+        A servo that reset (a brown-out) has lost its indirect addresses with the rest of its
+        RAM: its Indirect Data then read 0, which the voltage of a powered servo never is.
+        Torque reads off, which is what happened; voltage and temperature are not taken.
+        """
+        blocks = self._read_block(self._polled_ids(), self._hk_addr, self._hk_len)
+        active = self.state is LifecycleState.ACTIVE
+        for dxl_id, data in blocks.items():
+            torque, watchdog, volts_lo, volts_hi, celsius_raw = data
+            volts_raw = volts_lo | volts_hi << 8
+            if volts_raw:  # else: the mapping is gone (a reset): only the torque byte counts
+                volts = self._reg_voltage.to_si(volts_raw)
+                celsius = self._reg_temperature.to_si(celsius_raw)
                 if (volts, celsius) != (self._voltage.get(dxl_id), self._temperature.get(dxl_id)):
                     self._voltage[dxl_id], self._temperature[dxl_id] = volts, celsius
                     self._refresh_details(dxl_id)
-            return
-        reg = self._reg_watchdog if which == 0 else self._reg_torque
-        blocks = self._read_block(ids, reg.address, reg.size)
-        for dxl_id, data in blocks.items():
-            value = reg.decode(data)
-            if which == 0:
-                if value < 0 and self.state is LifecycleState.ACTIVE:
+                if watchdog >= 0x80 and active:  # Bus_Watchdog is signed: -1 (0xFF) is a trip
                     self._rearm_after_trip(dxl_id)
-                continue
-            on = bool(value)
+            on = bool(torque)
             if self._torque.get(dxl_id) != on:
                 self._torque[dxl_id] = on
                 self._refresh_details(dxl_id)
             if (
                 not on
                 and dxl_id in self._torque_expected
-                and self.state is LifecycleState.ACTIVE
+                and active
                 and dxl_id not in self._hw_fault
             ):
                 self._torque_expected.discard(dxl_id)

@@ -407,3 +407,32 @@ def test_unplugged_adapter_is_survived_and_the_bus_rebuilt(tmp_path: Path) -> No
         pty.close()
         if second is not None:
             second.close()
+
+
+def test_one_housekeeping_read_carries_torque_watchdog_voltage_and_temperature(rig: Rig) -> None:
+    """Indirect Address 1-5 point the housekeeping read at the four registers, so it is one
+    read every ``slow_every`` cycles; a reset loses the mapping, and the torque loss still shows."""
+    bus = rig.make_bus(slow_every=4)
+    assert bus.configure() and bus.activate(), bus.last_error
+    t = XM430_W350
+    volts = t["Present_Input_Voltage"].address
+    targets = [t["Torque_Enable"].address, t["Bus_Watchdog"].address, volts, volts + 1]
+    targets.append(t["Present_Temperature"].address)
+    for i in NAMES:
+        assert [rig.servo(i).peek(f"Indirect_Address_{k}") for k in range(1, 6)] == targets
+    rig.servo(1).input_voltage = 11.1
+    before = bus.counters()["transactions"]
+    for _ in range(40):
+        bus.read()
+    # 40 cyclic reads and one housekeeping read every 4th cycle: no other round trip.
+    assert bus.counters()["transactions"] - before == 50
+    assert bus.states()["r_shoulder_pitch"].details["voltage"] == pytest.approx(11.1)
+    assert bus.states()["r_elbow"].details["voltage"] == pytest.approx(12.0)
+    assert all(s.details["torque_enabled"] for s in bus.states().values())
+    assert all(math.isfinite(s.temperature) for s in bus.states().values())
+    rig.servo(4).brown_out()  # RAM back to its initial values: torque off, the mapping gone
+    assert wait_for(lambda: "torque loss" in bus.states()["r_elbow"].fault, bus, 1.0)
+    elbow = bus.states()["r_elbow"]
+    assert elbow.details["torque_enabled"] is False
+    assert elbow.details["voltage"] == pytest.approx(12.0)  # not the 0 V of the lost mapping
+    assert not any(s.fault for n, s in bus.states().items() if n != "r_elbow")
