@@ -150,7 +150,10 @@ def test_run_sim_record_reads_back_matches_a_client_recording_and_replays(
     assert joints[1].json()["request"] == "{not json"
     assert joints[0].json()["zid"] is None  # this test's client did not say who it is
     (mode,) = [m.json() for m in rec.of("cmd/mode")]
-    assert mode["ok"] and len(mode["zid"]) == 32 and mode["user"] is None  # tcp: no certificate
+    # A Zenoh id: 128 bits in hex, printed without leading zeros (so 31 digits one time in 16).
+    zid = mode["zid"]
+    assert mode["ok"] and 0 < len(zid) <= 32 and int(zid, 16) > 0, zid
+    assert mode["user"] is None  # tcp: no certificate
     applied = [m.json()["command"] for m in rec.of("daemon/commands")]
     assert applied[:2] == ["MoveJoints", "SetTwist"] and "Park" in applied
     health = rec.of("state/health")[-1].json()
