@@ -157,8 +157,8 @@ class MotorReading:
     details: Mapping[str, Any] = field(default_factory=dict)
 
 
-#: An empty, read-only ``details`` (the default of a state that has none).
-_NO_DETAILS: Mapping[str, Any] = MappingProxyType({})
+#: An empty, read-only ``details`` (a state's default; the drivers' too: shared, never mutated).
+NO_DETAILS: Mapping[str, Any] = MappingProxyType({})
 
 
 # A NamedTuple, not a frozen dataclass: every bus makes one per joint per cycle, and a frozen
@@ -175,7 +175,7 @@ class JointState(NamedTuple):
     timestamp: float
     stale: bool = False  # this cycle's read failed: values are the last good ones
     fault: str = ""  # "" when healthy; else what is wrong, in words
-    details: Mapping[str, Any] = _NO_DETAILS  # MotorReading.details, last read
+    details: Mapping[str, Any] = NO_DETAILS  # MotorReading.details, last read
 
     @property
     def ok(self) -> bool:

@@ -41,7 +41,6 @@ import termios
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any, Protocol
 
 import serial
@@ -51,7 +50,14 @@ try:  # the lean cyclic path reads and writes a POSIX serial port's fd itself (s
 except ImportError:  # pragma: no cover - not a POSIX system: pyserial does every read and write
     _PosixSerial = None
 
-from hubotd.drivers.base import ControlMode, JointConfig, LifecycleState, MotorBus, MotorReading
+from hubotd.drivers.base import (
+    NO_DETAILS,
+    ControlMode,
+    JointConfig,
+    LifecycleState,
+    MotorBus,
+    MotorReading,
+)
 from hubotd.drivers.errors import (
     BusTimeoutError,
     BusUnavailableError,
@@ -71,8 +77,6 @@ log = logging.getLogger(__name__)
 _CYCLIC_BLOCK = struct.Struct("<hii")
 #: s a rebooted servo has to answer a ping again (an XM430 is back within about a second).
 REBOOT_LIMIT_S = 3.0
-#: The details of a servo no slow read has reached yet (shared: never mutated).
-_NO_DETAILS: Mapping[str, Any] = MappingProxyType({})
 #: struct formats of the register sizes (bytes, signed).
 _INT_FORMATS = {(1, False): "<B", (1, True): "<b", (2, False): "<H", (2, True): "<h",
                 (4, False): "<I", (4, True): "<i"}  # fmt: skip
@@ -745,7 +749,7 @@ class DynamixelBus(MotorBus):
                 current * amps,
                 temperature.get(dxl_id, math.nan),
                 (hw_fault.get(dxl_id) or device_fault.get(dxl_id, "")) if faults else "",
-                details.get(dxl_id, _NO_DETAILS),
+                details.get(dxl_id, NO_DETAILS),  # none read yet
             )
         return out
 
@@ -807,19 +811,18 @@ class DynamixelBus(MotorBus):
         if not early and missing == size:  # nothing at all within the port's timeout
             self._counters["timeouts"] += 1
             return None
-        else:
-            left = max(0.0, deadline - time.monotonic())
-            replies = early or self._receive(1, missing, timeout=left)
-            if not replies or not replies[0].is_fast_reply:
-                return None
-            try:
-                entries = [
-                    (e.id, e.error, e.data)
-                    for e in dx.decode_fast_status(replies[0], [length] * len(ids))
-                ]
-            except ProtocolError as exc:
-                log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
-                return None
+        left = max(0.0, deadline - time.monotonic())
+        replies = early or self._receive(1, missing, timeout=left)
+        if not replies or not replies[0].is_fast_reply:
+            return None
+        try:
+            entries = [
+                (e.id, e.error, e.data)
+                for e in dx.decode_fast_status(replies[0], [length] * len(ids))
+            ]
+        except ProtocolError as exc:
+            log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
+            return None
         out = {}
         hw_fault = self._hw_fault
         for (dxl_id, error, data), want in zip(entries, ids, strict=True):
