@@ -263,7 +263,8 @@ def test_over_pty_and_slcan_a_torque_loss_shows_and_cmd_reboot_clears_it(tmp_pat
                 and h["joints"]["wheel_left"]["axis_state"] == "CLOSED_LOOP_CONTROL",
                 10.0,
             )  # fmt: skip
-            assert cleared is not None, samples[-1][1]["joints"]["wheel_left"]
+            last = samples[-1][1]
+            assert cleared is not None, (last["faults"], last["joints"]["wheel_left"])
         daemon.terminate()
         assert daemon.wait(20) == 0
     finally:
