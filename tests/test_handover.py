@@ -53,12 +53,22 @@ def connect(endpoint: str, proc: subprocess.Popen[bytes], tmp: Path) -> Any:
             time.sleep(0.2)
 
 
-def get(session: Any, key: str, payload: dict[str, Any]) -> tuple[bool, dict[str, Any]]:
+def first_reply(
+    session: Any, key: str, payload: dict[str, Any]
+) -> tuple[bool, dict[str, Any]] | None:
+    """(ok, body) of the first reply, or None when nobody answered (no queryable there yet)."""
     for reply in session.get(key, payload=json.dumps(payload).encode(), timeout=10.0):
         if reply.ok is not None:
             return True, json.loads(reply.ok.payload.to_bytes())
         return False, json.loads(reply.err.payload.to_bytes())
-    raise AssertionError(f"no reply on {key}")
+    return None
+
+
+def get(session: Any, key: str, payload: dict[str, Any]) -> tuple[bool, dict[str, Any]]:
+    answer = first_reply(session, key, payload)
+    if answer is None:
+        raise AssertionError(f"no reply on {key}")
+    return answer
 
 
 def run_trial(
@@ -115,9 +125,10 @@ def test_trials_over_zenoh_and_knowledge_across_a_restart(tmp_path: Path) -> Non
         proc = start_daemon(tmp_path, db, endpoint)  # life-time: it goes on where it stopped
         with connect(endpoint, proc, tmp_path) as s:
             deadline = time.monotonic() + 30
-            while True:
-                ok, stats = get(s, "hubot/h1/knowledge/stats", {})
-                if ok:
+            while True:  # a restarted daemon declares its queryables after it accepts links
+                answer = first_reply(s, "hubot/h1/knowledge/stats", {})
+                if answer is not None and answer[0]:
+                    stats = answer[1]
                     break
                 assert time.monotonic() < deadline
                 time.sleep(0.3)
