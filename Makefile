@@ -7,9 +7,9 @@ BIN    := $(VENV)/bin
 RUNTIME_STAMP := $(VENV)/.installed-runtime
 STAMP         := $(VENV)/.installed-dev
 
-.PHONY: test run lint typecheck pytest browser bench clean
+.PHONY: test run lint typecheck wheel pytest browser bench clean
 
-test: $(STAMP) lint typecheck pytest
+test: $(STAMP) lint typecheck wheel pytest
 
 # Re-install whenever the project's metadata changes; the stamps keep re-runs fast.
 $(RUNTIME_STAMP): pyproject.toml
@@ -31,6 +31,12 @@ lint: $(STAMP)
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
+
+# The wheel as a robot installs it: built, installed non-editable into a fresh venv outside the
+# repository, then `hubotd config example`, `hubotd check-config` and `hubotd run --sim` from
+# another directory until `hubot status` reports the loop (scripts/check-wheel).
+wheel: $(STAMP)
+	scripts/check-wheel $(BIN)/python
 
 pytest: $(STAMP) browser
 	$(BIN)/python -m pytest
@@ -69,4 +75,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/recording.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache

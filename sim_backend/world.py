@@ -36,6 +36,7 @@ from pathlib import Path
 import pybullet as p
 import pybullet_data
 
+from hubotd import resources
 from hubotd.protocol import dynamixel as dx
 from hubotd.sim_backend.physics import (
     ActuatorCommand,
@@ -45,7 +46,7 @@ from hubotd.sim_backend.physics import (
     MotorModelParams,
 )
 
-URDF = Path(__file__).resolve().parent / "models" / "hubot.urdf"
+URDF = resources.urdf()
 
 #: Simulation step. 240 Hz is PyBullet's default and stable for this robot's masses.
 TIME_STEP = 1.0 / 240.0

@@ -1055,16 +1055,33 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     """
     source = Path(path)
     report = Report(str(source))
+    if source.is_dir():
+        raise ConfigFileError(
+            source, [f"{source}: a directory: expected a TOML configuration file"]
+        )
     try:
         text = source.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigFileError(
             source, [f"{source}: no such file: expected a TOML configuration"]
         ) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError:
+        raise ConfigFileError(
+            source, [f"{source}: not text (binary data): expected a UTF-8 TOML configuration"]
+        ) from None
+    except OSError as exc:
         raise ConfigFileError(
             source, [f"{source}: unreadable ({one_line(str(exc))}): expected UTF-8 TOML"]
         ) from None
+    if not text.strip():
+        # One line, not the three missing tables: an empty file is one mistake (a failed copy,
+        # a redirect that truncated the file), and the example is where to start from.
+        raise ConfigFileError(
+            source,
+            [
+                f"{source}: empty: expected a TOML configuration (`hubotd config example` prints one)"
+            ],
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -31,6 +31,7 @@ from typing import Any, Final, Literal
 
 import can
 
+from hubotd import resources
 from hubotd.api.payloads import DEFAULT_QUERY_RATE, DEFAULT_RESET_RATE, MAX_PAYLOAD_BYTES
 from hubotd.api.session import (
     DEFAULT_ENDPOINT,
@@ -93,8 +94,8 @@ TWIN_BUSES: Final[Mapping[str, str]] = types.MappingProxyType(
     {"dxl": "dynamixel", "can": "cansimple"}
 )
 
-#: The repository's ``config/`` directory (the project is installed editable).
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+#: The shipped configurations' directory (package data: ``sim.toml``, ``hubot.toml``, ``people/``).
+CONFIG_DIR = resources.config_dir()
 
 #: Baud rates of the Dynamixel X series (Baud Rate register values 0..7), bit/s.
 DYNAMIXEL_BAUDRATES: Final = (

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from hubotd import resources
 from hubotd.behaviours.handover import (
     ARM_JOINTS,
     HandoverLoop,
@@ -62,7 +63,6 @@ from hubotd.behaviours.handover import (
     fsvf_target_problem,
 )
 from hubotd.config import load_config, sim_config_path
-from hubotd.config.schema import CONFIG_DIR
 from hubotd.drivers.errors import ConfigError
 from hubotd.experiments.common import (
     DEFAULT_RATE_HZ,
@@ -106,7 +106,7 @@ CSV_FIELDS = (
 TARGET_SOURCES = ("truth", "vision")
 
 #: The synthetic person unless ``--person`` names another file (config/people/).
-DEFAULT_PERSON = CONFIG_DIR / "people" / "comfort-field.toml"
+DEFAULT_PERSON = resources.person_file("comfort-field")
 
 #: The arms of a study (``--arm``): the paper, its comparison, and two controls.
 ARMS = ("multi", "single", "frozen", "oracle")

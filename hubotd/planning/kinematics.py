@@ -22,10 +22,12 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from hubotd import resources
+
 FloatArray = NDArray[np.float64]
 
-#: The URDF of Hubot, shipped with the twin.
-URDF_PATH = Path(__file__).resolve().parents[2] / "sim_backend" / "models" / "hubot.urdf"
+#: The URDF of Hubot, shipped with the twin (package data: found in the installed package).
+URDF_PATH = resources.urdf()
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,6 +1,6 @@
 """The ``hubotd`` command: the robot side (daemon, twin, experiments, knowledge and motor tools).
 
-One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``,
+One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``, ``config``,
 ``experiment``, ``motors``, ``odrive``, ``record``, ``replay``), each registering its subparser
 in :func:`build_parser`; ``motors setup`` and ``motors calibrate`` (``motor_setup``,
 ``calibration``) join the ``motors`` group there.
@@ -17,6 +17,7 @@ from hubotd.cli import broken_pipe
 from hubotd.cli.hubotd import (
     calibration,
     check_config,
+    config_files,
     experiment,
     knowledge,
     motor_setup,
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     twin.add_parser(commands)
     knowledge.add_parser(commands)
     check_config.add_parser(commands)
+    config_files.add_parser(commands)
     experiment.add_parser(commands)
     motor_commands = motors.add_parser(commands)
     motor_setup.add_setup(motor_commands)
