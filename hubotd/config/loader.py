@@ -1079,7 +1079,8 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         raise ConfigFileError(
             source,
             [
-                f"{source}: empty: expected a TOML configuration (`hubotd config example` prints one)"
+                f"{source}: empty: expected a TOML configuration "
+                "(`hubotd config example` prints one)"
             ],
         )
     try:
