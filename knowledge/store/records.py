@@ -1,0 +1,88 @@
+"""What the store's read methods return: frozen records of trials, human evaluations, best
+trajectories and the gesture memory, and the statuses a trial can have."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hubotd.knowledge.params import FloatArray
+
+TRIAL_STATUSES = ("running", "finished", "aborted")
+
+
+@dataclass(frozen=True, slots=True)
+class StoredTrajectory:
+    """The best trajectory of one SOM unit: the lowest human score any trial of it reached."""
+
+    unit: int
+    trajectory: FloatArray
+    score: int
+    trial_id: int
+    updated: str
+
+
+@dataclass(frozen=True, slots=True)
+class TrialRecord:
+    id: int
+    started: str
+    finished: str | None
+    target: FloatArray
+    unit: int
+    label: str | None
+    status: str
+    best_score: int | None
+    evaluations: int
+
+
+@dataclass(frozen=True, slots=True)
+class EvaluationRecord:
+    id: int
+    trial_id: int
+    h: int
+    time: str
+    score: int
+    trajectory: FloatArray
+    hand_path: FloatArray | None
+    fsvf_unit: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class StoredGestureTrajectory:
+    """The trajectory kept for one gesture SOM unit: the imitation error it achieved and the
+    gesture (:attr:`GestureRecord.id`) it was displayed for."""
+
+    trajectory: FloatArray
+    error: float
+    gesture_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class GestureMemory:
+    """What the imitation learning needs to continue: the SNN, the gesture SOM, the trajectories.
+
+    ``snn_weights`` (N, N) are the Hebbian weights w_j,i; ``som_reference`` (units, D) the gesture
+    SOM's reference vectors, its units in C order over ``som_grid``; ``som_updates`` its
+    learning-rate clock; ``trajectories`` maps a unit to its stored trajectory (units without one
+    are absent).
+    """
+
+    snn_weights: FloatArray
+    som_reference: FloatArray
+    som_grid: tuple[int, ...]
+    som_updates: int
+    trajectories: dict[int, StoredGestureTrajectory]
+
+
+@dataclass(frozen=True, slots=True)
+class GestureRecord:
+    """One learned gesture: the hand path G(t) (T, 2) image px, the SOM unit it chose, the
+    trajectory displayed (m, n) rad, the robot's hand path (m, 3) m and the imitation error."""
+
+    id: int
+    time: str
+    label: str | None
+    unit: int
+    path: FloatArray
+    trajectory: FloatArray
+    hand_path: FloatArray
+    error: float

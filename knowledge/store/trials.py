@@ -1,0 +1,266 @@
+"""Trials and their human scores (evaluations).
+
+Starting a trial, recording a score with the FSVF it updated, finishing a trial with its unit's
+best trajectory and the trained SOM, aborting one: each is one transaction, complete or absent.
+And reading trials, evaluations and a unit's recent scores back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.som import SelfOrganizingMap
+from hubotd.knowledge.store.base import StoreBase
+from hubotd.knowledge.store.models import _fsvf_columns, _som_rows
+from hubotd.knowledge.store.records import EvaluationRecord, TrialRecord
+from hubotd.knowledge.store.values import (
+    _check_index,
+    _decode,
+    _encode,
+    _float_array,
+    _utc_now,
+    _vector,
+    check_score,
+)
+
+
+class Trials(StoreBase):
+    """Writing and reading trials and their evaluations."""
+
+    # ------------------------------------------------------------------ trials
+
+    def start_trial(self, target: object, unit: int, label: str | None = None) -> int:
+        """Record a trial towards ``target`` (3,) m handled by SOM ``unit``; returns its id."""
+        t = _float_array(target, "trial target", (3,))
+        k = _check_index(unit, "trial unit", 0)
+        if label is not None and not isinstance(label, str):
+            raise ValueError(f"trial label {label!r}: expected a string or None")
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                table = db["trials"].insert(
+                    {
+                        "started": _utc_now(),
+                        "target": _encode(t)[0],
+                        "unit": k,
+                        "label": label,
+                        "status": "running",
+                        "evaluations": 0,
+                    }
+                )
+                return int(table.last_pk)
+
+    def _running_trial(self, trial_id: int) -> dict[str, Any]:
+        rows = list(self._db.query("SELECT * FROM trials WHERE id = ?", [trial_id]))
+        if not rows:
+            raise ValueError(f"trial {trial_id}: no such trial")
+        if rows[0]["status"] != "running":
+            raise ValueError(f"trial {trial_id}: {rows[0]['status']}, not running")
+        row: dict[str, Any] = rows[0]
+        return row
+
+    def record_evaluation(
+        self,
+        trial_id: int,
+        h: int,
+        score: int,
+        trajectory: object,
+        fsvf_unit: int | None = None,
+        fsvf: StateValueFunction | None = None,
+        hand_path: object | None = None,
+    ) -> int:
+        """Store the ``h``-th human score of a running trial and the FSVF it updated, atomically.
+
+        ``trajectory`` is the displayed one (configurations × joints, rad); ``hand_path`` the
+        hand positions (n, 3) m eq. 9 was applied at, if given. ``fsvf`` is stored as the FSVF of
+        ``fsvf_unit`` (default: the trial's unit). Returns the evaluation's id. A stale trial, a
+        repeated ``h`` or a score outside 0–9 is a ValueError and writes nothing.
+        """
+        trial_id = _check_index(trial_id, "trial id", 1)
+        h = _check_index(h, "evaluation index h", 1)
+        s = check_score(score)
+        traj = _encode(_float_array(trajectory, "displayed trajectory", (None, None)))
+        path = None
+        if hand_path is not None:
+            path = _encode(_float_array(hand_path, "hand path", (None, 3)))
+        if fsvf is None and fsvf_unit is not None:
+            raise ValueError(f"fsvf_unit {fsvf_unit!r} given without an fsvf to store")
+        arrays = None
+        if fsvf is not None:
+            if fsvf_unit is not None:
+                fsvf_unit = _check_index(fsvf_unit, "fsvf unit", 0)
+            arrays = _fsvf_columns(fsvf)
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                trial = self._running_trial(trial_id)
+                taken = db.execute(
+                    "SELECT 1 FROM evaluations WHERE trial_id = ? AND h = ?", [trial_id, h]
+                ).fetchone()
+                if taken:
+                    raise ValueError(f"trial {trial_id}: evaluation h={h} is already recorded")
+                if arrays is not None and fsvf_unit is None:
+                    fsvf_unit = int(trial["unit"])
+                now = _utc_now()
+                table = db["evaluations"].insert(
+                    {
+                        "trial_id": trial_id,
+                        "h": h,
+                        "time": now,
+                        "score": s,
+                        "trajectory": traj[0],
+                        "trajectory_shape": traj[1],
+                        "hand_path": None if path is None else path[0],
+                        "hand_path_shape": None if path is None else path[1],
+                        "fsvf_unit": fsvf_unit,
+                    }
+                )
+                best = trial["best_score"]
+                db["trials"].update(
+                    trial_id,
+                    {
+                        "evaluations": int(trial["evaluations"]) + 1,
+                        "best_score": s if best is None else min(int(best), s),
+                    },
+                )
+                if arrays is not None:
+                    db["fsvf"].upsert({"unit": fsvf_unit, **arrays, "updated": now}, pk="unit")
+                return int(table.last_pk)
+
+    def finish_trial(
+        self,
+        trial_id: int,
+        best_score: int,
+        best_trajectory: object,
+        som: SelfOrganizingMap | None,
+        *,
+        replace: str = "latest",
+    ) -> bool:
+        """End a running trial: its best score, the unit's stored trajectory, and the trained
+        ``som`` (None: no map, e.g. the single-FSVF comparison), atomically. Returns whether
+        the unit's trajectory was replaced.
+
+        ``replace="latest"`` stores this trial's best for its unit (the paper: "the best
+        trajectory is stored"); ``"better"`` only when its score is strictly lower than the
+        stored one. Scores of different targets are not comparable and are noisy, so "better"
+        tends to keep a trajectory that got one lucky score (docs/learning.md).
+        """
+        if replace not in ("latest", "better"):
+            raise ValueError(f"replace {replace!r}: expected 'latest' or 'better'")
+        trial_id = _check_index(trial_id, "trial id", 1)
+        s = check_score(best_score, "best score")
+        traj = _encode(_float_array(best_trajectory, "best trajectory", (None, None)))
+        som_rows = None if som is None else _som_rows(som)
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                trial = self._running_trial(trial_id)
+                now = _utc_now()
+                db["trials"].update(
+                    trial_id, {"status": "finished", "finished": now, "best_score": s}
+                )
+                unit = int(trial["unit"])
+                stored = db.execute(
+                    "SELECT score FROM best_trajectories WHERE unit = ?", [unit]
+                ).fetchone()
+                replaced = stored is None or replace == "latest" or s < int(stored[0])
+                if replaced:
+                    db["best_trajectories"].upsert(
+                        {
+                            "unit": unit,
+                            "trajectory": traj[0],
+                            "trajectory_shape": traj[1],
+                            "score": s,
+                            "trial_id": trial_id,
+                            "updated": now,
+                        },
+                        pk="unit",
+                    )
+                if som_rows is not None:
+                    header, units = som_rows
+                    db["som"].upsert({**header, "updated": now}, pk="id")
+                    # The whole map is rewritten: a changed grid must not leave stale units.
+                    db.execute("DELETE FROM som_units")
+                    db["som_units"].insert_all(units)
+                return replaced
+
+    def abort_trial(self, trial_id: int) -> None:
+        """End a running trial without a result (e-stop, reset); its scores stay."""
+        trial_id = _check_index(trial_id, "trial id", 1)
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                self._running_trial(trial_id)
+                db["trials"].update(trial_id, {"status": "aborted", "finished": _utc_now()})
+
+    def recent_scores(self, unit: int, n: int) -> list[int]:
+        """The last ``n`` scores whose FSVF update went to ``unit``, oldest first."""
+        k = _check_index(unit, "unit", 0)
+        with self._locked(), self._read() as db:
+            rows = db.execute(
+                "SELECT score FROM evaluations WHERE fsvf_unit = ? ORDER BY id DESC LIMIT ?",
+                [k, int(n)],
+            ).fetchall()
+        return [int(r[0]) for r in reversed(rows)]
+
+    def trial(self, trial_id: int) -> TrialRecord | None:
+        with self._locked(), self._read() as db:
+            rows = list(db.query("SELECT * FROM trials WHERE id = ?", [trial_id]))
+        return _trial_record(rows[0]) if rows else None
+
+    def trials(self) -> list[TrialRecord]:
+        """Every trial, in the order they were started."""
+        with self._locked(), self._read() as db:
+            rows = list(db.query("SELECT * FROM trials ORDER BY id"))
+        return [_trial_record(r) for r in rows]
+
+    def evaluations(self, trial_id: int | None = None) -> list[EvaluationRecord]:
+        """Every human evaluation (of one trial if given), in the order they were recorded."""
+        sql = "SELECT * FROM evaluations"
+        params: list[Any] = []
+        if trial_id is not None:
+            sql += " WHERE trial_id = ?"
+            params.append(trial_id)
+        with self._locked(), self._read() as db:
+            rows = list(db.query(sql + " ORDER BY id", params))
+        return [_evaluation_record(r) for r in rows]
+
+    def trial_count(self) -> int:
+        with self._locked(), self._read() as db:
+            return int(db.execute("SELECT count(*) FROM trials").fetchone()[0])
+
+    def evaluation_count(self) -> int:
+        with self._locked(), self._read() as db:
+            return int(db.execute("SELECT count(*) FROM evaluations").fetchone()[0])
+
+
+def _trial_record(r: Mapping[str, Any]) -> TrialRecord:
+    return TrialRecord(
+        id=int(r["id"]),
+        started=r["started"],
+        finished=r["finished"],
+        target=_vector(r["target"], f"trial {r['id']} target"),
+        unit=int(r["unit"]),
+        label=r["label"],
+        status=r["status"],
+        best_score=None if r["best_score"] is None else int(r["best_score"]),
+        evaluations=int(r["evaluations"]),
+    )
+
+
+def _evaluation_record(r: Mapping[str, Any]) -> EvaluationRecord:
+    hand = None
+    if r["hand_path"] is not None:
+        hand = _decode(r["hand_path"], r["hand_path_shape"], f"evaluation {r['id']} hand path")
+    return EvaluationRecord(
+        id=int(r["id"]),
+        trial_id=int(r["trial_id"]),
+        h=int(r["h"]),
+        time=r["time"],
+        score=int(r["score"]),
+        trajectory=_decode(r["trajectory"], r["trajectory_shape"], f"evaluation {r['id']}"),
+        hand_path=hand,
+        fsvf_unit=None if r["fsvf_unit"] is None else int(r["fsvf_unit"]),
+    )
