@@ -221,7 +221,7 @@ def _rounds(path: str, rounds: int, cycles: int) -> tuple[Results, dict[str, int
     counters: dict[str, int] = {}
     for _ in range(rounds):
         ours, bus = hubotd_cycle(path)
-        first = bus._cycle + 2  # the bus cycle of the first timed one (after the warm-up)
+        first = bus.cycle + 2  # the bus cycle of the first timed one (after the warm-up)
         measured = _measure(ours, cycles)
         results["hubotd"].append(measured)
         # The cycles that carried a housekeeping read (every slow_every-th), apart.

@@ -38,7 +38,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from types import MappingProxyType
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 from hubotd.drivers.errors import ConfigError, DriverError, HubotError, LifecycleError
 
@@ -220,6 +220,14 @@ class _JointTrack:
 
 class MotorBus(ABC):
     """Base of the bus drivers: lifecycle, joint bookkeeping, limits, stale/fault tracking."""
+
+    #: The format of the raw traffic a recorder can tap through ``wire_tap`` ("dynamixel":
+    #: ("tx"|"rx", bytes) of a Protocol 2.0 port; "can": ("tx"|"rx", python-can frame));
+    #: "" for a bus with nothing to tap. The recorder picks its tap by this, not by class.
+    wire: ClassVar[str] = ""
+    #: Called with every unit of raw traffic of that format, on the thread that sent or
+    #: received it (the recorder's raw/<bus> channels); it must not block. None: no tap.
+    wire_tap: Callable[[str, Any], None] | None = None
 
     def __init__(self, name: str, joints: Iterable[JointConfig], *, fault_after: int = 5) -> None:
         joint_list = list(joints)

@@ -5,10 +5,12 @@ CANSimple node id each (``JointConfig.device_id``). The bus is whatever ``can.Bu
 opens: SocketCAN, an slcan adapter, a ``virtual`` channel of the twin.
 
 How it reads: ODrives send Heartbeat (100 ms) and Get_Encoder_Estimates (10 ms) by themselves, so
-``read()`` never waits for the bus. One ``can.Notifier`` thread feeds a listener that caches, per
-node, the latest value of every message with its arrival time; ``read()`` turns that cache into
-readings and judges freshness. Torques and temperatures are not cyclic by default; ``read()``
-asks for them with RTR frames at most every ``telemetry_period`` and uses the last answers.
+``read()`` never waits for the bus. The bus's :class:`CanSimpleTransport` (public: the bring-up
+tools of :mod:`hubotd.drivers.cansimple_setup` use it too) runs one ``can.Notifier`` thread that
+feeds a listener caching, per node, the latest value of every message with its arrival time;
+``read()`` turns that cache into readings and judges freshness. Torques and temperatures are not
+cyclic by default; ``read()`` asks for them with RTR frames at most every ``telemetry_period``
+and uses the last answers.
 A bus that delivers frames by a call as they are sent (``serve_inline``: the in-process lockstep
 twin's link, python-can interface ``hubotd-lockstep``) gets the listener directly and no thread;
 ``clock`` (default ``time.monotonic``) is what arrival times and freshness are measured on, and
@@ -54,10 +56,10 @@ import os
 import struct
 import threading
 import time
-from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 
@@ -76,10 +78,20 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "DEFAULT_WATCHDOG_ENDPOINTS",
+    "WATCHDOG_ENABLE_PATH",
+    "WATCHDOG_TIMEOUT_PATH",
+    "AddressAnswer",
+    "CanSimpleTransport",
+    "NodeCache",
     "ODriveBus",
     "WatchdogEndpoints",
+    "error_words",
     "frame_to_message",
+    "fresh",
     "message_to_frame",
+    "procedure_name",
+    "state_name",
+    "version_strings",
 ]
 
 TWO_PI = 2.0 * math.pi  # rad per rev
@@ -88,6 +100,8 @@ _POLL = 0.005  # s between checks while waiting for an answer
 _NOTIFIER_TIMEOUT = 0.05  # s; bounds how long stopping the reader thread takes
 _NOTIFIER_STOP = 0.5  # s; the longest we wait for the reader thread to end
 _DEAD_BUS_PAUSE = 0.02  # s; a dead bus makes recv() raise at once, this stops a busy loop
+_REQUERY = 0.05  # s between repeated RTR queries while waiting for their answers
+_ADDRESSES_KEPT = 256  # Address messages kept for a discovery (a bus has at most 63 nodes)
 _SDO_FLOAT = struct.Struct("<f")
 
 
@@ -185,10 +199,11 @@ def message_to_frame(msg: can.Message) -> cs.Frame:
 
 
 @dataclass(slots=True)
-class _NodeCache:
+class NodeCache:
     """The latest of everything one node has sent, with its time of arrival on the bus's clock."""
 
     heartbeat_at: float | None = None
+    heartbeats: int = 0  # how many arrived since the cache was made (a scan reports it)
     axis_error: int = 0
     axis_state: int = 0
     procedure_result: int = 0
@@ -217,6 +232,44 @@ class _NodeCache:
     details_key: tuple[int, ...] = ()
     details: Mapping[str, Any] = field(default_factory=dict)
 
+    def update(self, message: cs.Message | cs.Query, now: float) -> None:
+        """Record what one decoded frame of this node says, arrived at ``now``."""
+        if isinstance(message, cs.Heartbeat):
+            self.heartbeat_at = now
+            self.heartbeats += 1
+            self.axis_error = message.axis_error
+            self.axis_state = int(message.axis_state)
+            self.procedure_result = int(message.procedure_result)
+            self.trajectory_done = message.trajectory_done
+        elif isinstance(message, cs.EncoderEstimates):
+            self.estimate_at = now
+            self.pos_rev = message.pos
+            self.vel_rev = message.vel
+        elif isinstance(message, cs.Torques):
+            self.torques_at = now
+            self.torque_target = message.target
+            self.torque_estimate = message.estimate
+        elif isinstance(message, cs.Temperature):
+            self.temperature_at = now
+            self.fet_temperature = message.fet
+            self.motor_temperature = message.motor
+        elif isinstance(message, cs.Iq):
+            self.iq_at = now
+            self.iq_setpoint = message.setpoint
+            self.iq_measured = message.measured
+        elif isinstance(message, cs.GetError):
+            self.error_at = now
+            self.active_errors = message.active_errors
+            self.disarm_reason = message.disarm_reason
+        elif isinstance(message, cs.Version):
+            self.version = message
+        elif isinstance(message, cs.BusVoltageCurrent):
+            self.bus_voltage = message.voltage
+            self.bus_current = message.current
+        elif isinstance(message, cs.TxSdo):
+            self.sdo[message.endpoint_id] = (message.value, now)
+        # Queries and commands are another master's traffic: nothing to record.
+
     def health(self) -> Mapping[str, Any]:
         """What the axis says about its health, in words: its axis error, state, the last
         procedure's result, and (from Get_Error) its active errors and disarm reason."""
@@ -227,8 +280,8 @@ class _NodeCache:
             self.details_key = key
             self.details = {
                 "axis_error": cs.describe_errors(self.axis_error),
-                "axis_state": _state_name(self.axis_state),
-                "procedure_result": _procedure_name(self.procedure_result),
+                "axis_state": state_name(self.axis_state),
+                "procedure_result": procedure_name(self.procedure_result),
                 "active_errors": cs.describe_errors(self.active_errors),
                 "disarm_reason": cs.describe_errors(self.disarm_reason),
                 "voltage": None if math.isnan(self.bus_voltage) else round(self.bus_voltage, 2),
@@ -236,21 +289,35 @@ class _NodeCache:
         return self.details
 
 
-class _CanSimpleListener(can.Listener):
-    """Hands frames and receive errors of one bus generation to its :class:`ODriveBus`.
+@dataclass(frozen=True, slots=True)
+class AddressAnswer:
+    """One Address message heard (firmware 0.6 discovery): which serial sits on which node id."""
+
+    node: int
+    serial_number: int
+    at: float  # arrival, on the transport's clock
+
+
+class _Listener(can.Listener):
+    """Hands the frames and receive errors of one bus generation to its transport.
 
     ``on_error`` is implemented so that an exception in ``recv()`` does not end the Notifier's
-    thread (python-can issues #907, #1667): the driver records it and decides what it means.
+    thread (python-can #907, #1667): the transport records it and decides what it means.
     """
 
-    def __init__(self, owner: ODriveBus) -> None:
-        self._owner = owner
+    def __init__(
+        self,
+        on_frame: Callable[[_Listener, can.Message], None],
+        on_error: Callable[[_Listener, Exception], None],
+    ) -> None:
+        self._frame = on_frame
+        self._error = on_error
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._owner._on_frame(self, msg)
+        self._frame(self, msg)
 
     def on_error(self, exc: Exception) -> None:
-        self._owner._on_listener_error(self, exc)
+        self._error(self, exc)
 
     def deliver(self, msg: can.Message) -> None:
         """A frame from an inline bus: what a Notifier does, an error going to on_error, so
@@ -261,22 +328,339 @@ class _CanSimpleListener(can.Listener):
             self.on_error(exc)
 
 
-def _state_name(state: int) -> str:
+def state_name(state: int) -> str:
+    """An axis state's name (``CLOSED_LOOP_CONTROL``), or its number if it has none."""
     try:
         return cs.AxisState(state).name
     except ValueError:
         return str(state)
 
 
-def _procedure_name(result: int) -> str:
+def procedure_name(result: int) -> str:
+    """A procedure result's name (``SUCCESS``), or its number if it has none."""
     try:
         return cs.ProcedureResult(result).name
     except ValueError:
         return str(result)
 
 
-def _error_words(bits: int) -> str:
+def error_words(bits: int) -> str:
+    """Axis error bits in words: ``MOTOR_OVER_TEMP, ...`` or ``no errors``."""
     return ", ".join(cs.describe_errors(bits)) if bits else "no errors"
+
+
+def fresh(at: float | None, since: float) -> bool:
+    """Whether something arrived (``at``, None: never) at or after ``since``."""
+    return at is not None and at >= since
+
+
+class CanSimpleTransport:
+    """CANSimple on one python-can bus: open and close, send, the one receive path, and waits.
+
+    :class:`ODriveBus` speaks through one (:attr:`ODriveBus.transport`), and so do the bring-up
+    tools (:mod:`hubotd.drivers.cansimple_setup`). The bus is ``can.Bus(**can_kwargs)``; its
+    frames come through one reader, a ``can.Notifier`` thread, or the inline delivery of a bus
+    that has ``serve_inline`` (the lockstep twin's link: a frame is then in the cache before the
+    send that caused it returns). The reader decodes every frame once (error frames, 29-bit ids
+    and undecodable frames counted and dropped, a short TxSdo zero-padded) and keeps the latest
+    of everything each node said in :attr:`cache`, stamped with ``clock``; callers read copies
+    (:meth:`snapshot`) and wait on it (:meth:`wait_for`, and :meth:`request`, CANSimple's
+    request and reply: an RTR query answered by the frame asked for).
+
+    ``nodes`` are the nodes kept in the cache (a driver's axes; a frame of any other node is
+    counted as ``rx_other_nodes``); None keeps every node that says something (a scan). Every
+    send is bounded by ``send_timeout``. ``on_dead`` is called with the reason when a send or
+    the reader fails in a way that means the bus is gone (the driver's supervisor then rebuilds
+    it); a malformed line from an adapter is only counted. Every open is a new generation:
+    frames that a closed bus's reader still delivers are dropped.
+    """
+
+    def __init__(
+        self,
+        can_kwargs: Mapping[str, Any],
+        *,
+        name: str,
+        nodes: Iterable[int] | None = None,
+        send_timeout: float = 0.05,
+        clock: Callable[[], float] = time.monotonic,
+        on_dead: Callable[[str], None] | None = None,
+    ) -> None:
+        self.can_kwargs = can_kwargs
+        self.name = name
+        self.send_timeout = send_timeout
+        #: What arrival times, and so every freshness check, are measured on: the wall clock
+        #: on a robot; the twin's simulated clock in lockstep, where a frame arrives at a
+        #: simulated time however long the machine took (the waits stay on the wall clock).
+        self.clock = clock
+        self.on_dead = on_dead
+        self._kept = None if nodes is None else tuple(nodes)
+        #: Guards :attr:`cache` and :attr:`counts`: the reader writes, callers read.
+        self.lock = threading.Lock()
+        #: The latest of every node, by node id (under :attr:`lock`; :meth:`snapshot` copies).
+        self.cache: dict[int, NodeCache] = {}
+        #: Frames in and out, decode and listener errors by kind (under :attr:`lock`).
+        self.counts: Counter[str] = Counter()
+        self._addresses: deque[AddressAnswer] = deque(maxlen=_ADDRESSES_KEPT)
+        self._tx_lock = threading.Lock()  # one sender at a time, and no send during a swap
+        self._bus: can.BusABC | None = None
+        self._opened = False  # can.Bus opened at least once (torque-off has a bus to try)
+        self._notifier: can.Notifier | None = None
+        self._listener: _Listener | None = None
+        #: Why the last send failed (None: it did not), for a caller that reports it.
+        self.send_error: Exception | None = None
+        #: Called with ("tx", frame) for every frame sent and ("rx", frame) for every frame
+        #: received, on the sending thread and on the reader's. It must not block.
+        self.wire_tap: Callable[[str, can.Message], None] | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ open / close
+
+    @property
+    def can_bus(self) -> can.BusABC | None:
+        """The python-can bus in use (None when closed)."""
+        return self._bus
+
+    @property
+    def opened(self) -> bool:
+        """Whether ``can.Bus`` has opened at least once (before that, no node was reachable)."""
+        return self._opened
+
+    def open(self) -> None:
+        """Open ``can.Bus(**can_kwargs)`` and start its reader; BusUnavailableError in words."""
+        try:
+            bus = can.Bus(**self.can_kwargs)
+        except Exception as exc:  # every interface has its own errors (serial, OS, python-can)
+            # The bus's name comes with whoever reports this (the daemon, the supervisor).
+            raise BusUnavailableError(_open_failure(self.can_kwargs, exc)) from exc
+        self._opened = True
+        listener = _Listener(self._on_frame, self._on_listener_error)
+        serve = getattr(bus, "serve_inline", None)
+        notifier: can.Notifier | None = None
+        if not callable(serve):
+            try:
+                notifier = can.Notifier(bus, [listener], timeout=_NOTIFIER_TIMEOUT)
+            except Exception as exc:
+                _shutdown_quietly(bus)
+                raise BusUnavailableError(
+                    f"bus {self.name!r}: cannot start the CAN reader: {exc}"
+                ) from exc
+        with self._tx_lock:
+            self._bus, self._notifier, self._listener = bus, notifier, listener
+        if callable(serve):
+            # A bus that delivers frames by a call as they are sent (the lockstep twin's link,
+            # sim_backend/can_lockstep.py): no reader thread, so a frame is in the cache before
+            # the send that caused it returns, whatever the machine's load.
+            serve(listener.deliver)
+        log.info("bus %s: opened %s", self.name, self.can_kwargs)
+
+    def close(self) -> Exception | None:
+        """Stop the reader and shut the bus down. Idempotent, bounded, never raises: returns
+        what the bus's own shutdown raised, if anything (its serial port is closed anyway)."""
+        with self._tx_lock:
+            bus, notifier = self._bus, self._notifier
+            self._bus = self._notifier = self._listener = None
+        if notifier is not None:
+            try:
+                notifier.stop(timeout=_NOTIFIER_STOP)
+            except Exception as exc:
+                log.warning("bus %s: stopping the CAN reader failed: %s", self.name, exc)
+        elif bus is not None and callable(getattr(bus, "serve_inline", None)):
+            bus.serve_inline(None)  # type: ignore[attr-defined]  # checked just above
+        return None if bus is None else _shutdown_quietly(bus)
+
+    def reset(self) -> None:
+        """Forget what every node said (a configure starts from nothing)."""
+        with self.lock:
+            self.cache = {} if self._kept is None else {n: NodeCache() for n in self._kept}
+            self._addresses.clear()
+
+    # ------------------------------------------------------------------ send
+
+    def send(self, frame: cs.Frame) -> bool:
+        """Send one frame with ``send_timeout``; False when the bus is closed or the send fails
+        (then :attr:`send_error` says why, and ``on_dead`` is told)."""
+        with self._tx_lock:
+            bus = self._bus
+            if bus is None:
+                return False
+            msg = frame_to_message(frame)
+            try:
+                bus.send(msg, timeout=self.send_timeout)
+            except (can.CanError, OSError) as exc:
+                # OSError too: python-can's slcan reconfigures the serial port when the write
+                # timeout changes, and pyserial's SerialException (an OSError) escapes unwrapped.
+                with self.lock:
+                    self.counts["tx_errors"] += 1
+                self.send_error = exc
+                if self.on_dead is not None:
+                    self.on_dead(f"send failed: {type(exc).__name__}: {exc}")
+                return False
+        if self.wire_tap is not None:
+            self.wire_tap("tx", msg)
+        with self.lock:
+            self.counts["tx_frames"] += 1
+        log.log(_TRACE, "bus %s: tx %s", self.name, frame)
+        return True
+
+    def send_to(self, node: int, message: cs.Message | cs.Query) -> bool:
+        """:meth:`send` of ``message`` to (or, for an Address, about) ``node``."""
+        return self.send(cs.encode(node, message))
+
+    def query_all(self, nodes: Iterable[int], *commands: cs.Command) -> None:
+        """An RTR query of each of ``commands`` to each of ``nodes`` (the answers go to the
+        cache)."""
+        for node in nodes:
+            for command in commands:
+                self.send(cs.query(node, command))
+
+    # ------------------------------------------------------------------ what the nodes said
+
+    def snapshot(self, node: int) -> NodeCache:
+        """A copy of what ``node`` said (an empty one if it said nothing)."""
+        with self.lock:
+            c = self.cache.get(node)
+            return NodeCache() if c is None else replace(c, sdo=dict(c.sdo))
+
+    def heard(self) -> dict[int, NodeCache]:
+        """A copy of every node that sent a heartbeat, by node id in order."""
+        with self.lock:
+            return {
+                n: replace(c, sdo=dict(c.sdo))
+                for n, c in sorted(self.cache.items())
+                if c.heartbeat_at is not None
+            }
+
+    def addresses(self, since: float = -math.inf) -> list[AddressAnswer]:
+        """The Address messages heard at or after ``since`` (the last ``_ADDRESSES_KEPT``)."""
+        with self.lock:
+            return [a for a in self._addresses if a.at >= since]
+
+    # ------------------------------------------------------------------ waiting
+
+    def wait_for(
+        self,
+        nodes: Iterable[int],
+        done: Callable[[NodeCache], bool],
+        deadline: float,
+        *,
+        tick: Callable[[], None] | None = None,
+        tick_period: float = _REQUERY,
+    ) -> list[int]:
+        """Wait until ``done(cache)`` for every node or the deadline (``time.monotonic``);
+        returns those not done. ``done`` runs under :attr:`lock`; a node not heard from is not
+        done. ``tick`` is called every ``tick_period`` while waiting (re-queries, feeding a
+        watchdog)."""
+        pending = list(nodes)
+        next_tick = time.monotonic() + tick_period
+        while True:
+            with self.lock:
+                pending = [n for n in pending if not self._done(n, done)]
+            now = time.monotonic()
+            if not pending or now >= deadline:
+                return pending
+            if tick is not None and now >= next_tick:
+                tick()
+                next_tick = now + tick_period
+            time.sleep(min(_POLL, max(deadline - now, 0.0)))
+
+    def request(
+        self,
+        nodes: Iterable[int],
+        commands: Sequence[cs.Command],
+        done: Callable[[NodeCache], bool],
+        deadline: float,
+        *,
+        again: Sequence[cs.Command] | None = None,
+        every: float = _REQUERY,
+    ) -> list[int]:
+        """CANSimple's request and reply: ask each of ``nodes`` for ``commands`` by RTR, then
+        wait (:meth:`wait_for`) until ``done(cache)`` for each or the deadline; the nodes not
+        done. The nodes not done yet are asked again every ``every`` s, for ``again`` (default
+        the same commands; ``()``: asked once): a frame can be lost, and a query is cheap."""
+        targets = list(nodes)
+        self.query_all(targets, *commands)
+        repeat = tuple(commands if again is None else again)
+
+        def ask_again() -> None:
+            with self.lock:
+                late = [n for n in targets if not self._done(n, done)]
+            self.query_all(late, *repeat)
+
+        tick = ask_again if repeat else None
+        return self.wait_for(targets, done, deadline, tick=tick, tick_period=every)
+
+    def _done(self, node: int, done: Callable[[NodeCache], bool]) -> bool:
+        c = self.cache.get(node)  # under self.lock (the callers hold it)
+        return c is not None and done(c)
+
+    # ------------------------------------------------------------------ the reader
+
+    def _on_frame(self, listener: _Listener, msg: can.Message) -> None:
+        if listener is not self._listener:
+            return  # a frame that an old bus's reader delivered while being stopped
+        if self.wire_tap is not None:
+            self.wire_tap("rx", msg)
+        now = self.clock()
+        kind = ""
+        if msg.is_error_frame:
+            kind = "ErrorFrame"
+        elif msg.is_extended_id:
+            kind = "ExtendedId"  # not CANSimple (29-bit ids are not supported)
+        if kind:
+            with self.lock:
+                self.counts["decode_errors"] += 1
+                self.counts[f"decode_errors.{kind}"] += 1
+            return
+        frame = message_to_frame(msg)
+        try:
+            node, message = cs.decode(frame)
+        except LengthError as exc:
+            decoded = _decode_short_txsdo(frame)
+            if decoded is None:
+                self._count_decode_error(exc, frame)
+                return
+            node, message = decoded
+        except ProtocolError as exc:
+            self._count_decode_error(exc, frame)
+            return
+        log.log(_TRACE, "bus %s: rx node %d %s", self.name, node, message)
+        with self.lock:
+            self.counts["rx_frames"] += 1
+            if isinstance(message, cs.Address):
+                self._addresses.append(AddressAnswer(message.node_id, message.serial_number, now))
+            cache = self.cache.get(node)
+            if cache is None:
+                if self._kept is not None:
+                    self.counts["rx_other_nodes"] += 1
+                    return
+                if isinstance(message, cs.Query | cs.Address):
+                    return  # says nothing about the node itself (a query is another master's)
+                cache = self.cache[node] = NodeCache()
+            cache.update(message, now)
+
+    def _count_decode_error(self, exc: ProtocolError, frame: cs.Frame) -> None:
+        with self.lock:
+            self.counts["decode_errors"] += 1
+            # The codec's kind names (short_frame, unknown_command, bad_length, ...), the same
+            # the twin's emulated drives count by.
+            self.counts[f"decode_errors.{cs.decode_error_kind(exc)}"] += 1
+        log.log(_TRACE, "bus %s: undecodable frame %s: %s", self.name, frame, exc)
+
+    def _on_listener_error(self, listener: _Listener, exc: Exception) -> None:
+        if listener is not self._listener:
+            return  # the old bus of a rebuild, winding down
+        with self.lock:
+            self.counts["listener_errors"] += 1
+            self.counts[f"listener_errors.{type(exc).__name__}"] += 1
+        if not isinstance(exc, can.CanError | OSError):
+            # python-can wraps every I/O failure in a CanError; anything else is one bad line:
+            # its slcan raises ValueError or IndexError (a truncated line) after it has already
+            # dropped that line, so the next line parses and the bus is fine.
+            log.debug("bus %s: malformed frame from the adapter skipped: %r", self.name, exc)
+            return
+        if self.on_dead is not None:
+            self.on_dead(f"receive failed: {type(exc).__name__}: {exc}")
+        time.sleep(_DEAD_BUS_PAUSE)
 
 
 class ODriveBus(MotorBus):
@@ -297,6 +681,8 @@ class ODriveBus(MotorBus):
     (``/dev/serial/by-id/...``): numbered device nodes such as ``/dev/ttyACM0`` or ``/dev/pts/N``
     can belong to another device, or another program's terminal, after an unplug.
     """
+
+    wire: ClassVar[str] = "can"
 
     def __init__(
         self,
@@ -373,28 +759,36 @@ class ODriveBus(MotorBus):
         self._recovering: dict[int, cs.Message] = {}
 
         self._nodes: dict[str, int] = {n: c.device_id for n, c in self.joints.items()}
-        self._cache_lock = threading.Lock()  # listener thread writes, control thread reads
-        self._cache: dict[int, _NodeCache] = {}
-        self._counts: Counter[str] = Counter()
-        self._tx_lock = threading.Lock()  # one sender at a time, and no send during a swap
-        self._bus: can.BusABC | None = None
-        self._opened = False  # can.Bus opened at least once (torque-off has a bus to try)
-        self._notifier: can.Notifier | None = None
-        self._listener: _CanSimpleListener | None = None
         self._last_telemetry = -math.inf
         self._supervisor = BusSupervisor(name, self._rebuild, backoff=backoff)
-        self._reset_cache()
-        #: Called with ("tx", frame) for every frame sent and ("rx", frame) for every frame
-        #: received, on the sending thread and on the reader's (the recorder's raw/<bus>
-        #: channel and candump log, hubotd.recording). It must not block.
-        self.wire_tap: Callable[[str, can.Message], None] | None = None
+        #: The frames' way to the axes and back: the bus, its reader and the nodes' cache. A
+        #: failed send or a dead reader marks the bus dead; read() then rebuilds it.
+        self.transport = CanSimpleTransport(
+            self.can_kwargs,
+            name=name,
+            nodes=self._nodes.values(),
+            send_timeout=send_timeout,
+            clock=clock,
+            on_dead=self._supervisor.mark_dead,
+        )
 
     # ------------------------------------------------------------------ introspection
 
     @property
+    def wire_tap(self) -> Callable[[str, can.Message], None] | None:
+        """Called with ("tx", frame) for every frame sent and ("rx", frame) for every frame
+        received, on the sending thread and on the reader's (the recorder's raw/<bus>
+        channel and candump log, hubotd.recording). It must not block."""
+        return self.transport.wire_tap
+
+    @wire_tap.setter
+    def wire_tap(self, tap: Callable[[str, can.Message], None] | None) -> None:
+        self.transport.wire_tap = tap
+
+    @property
     def can_bus(self) -> can.BusABC | None:
         """The python-can bus in use (None when closed); for diagnostics and fault injection."""
-        return self._bus
+        return self.transport.can_bus
 
     @property
     def supervisor(self) -> BusSupervisor:
@@ -402,8 +796,8 @@ class ODriveBus(MotorBus):
 
     def counters(self) -> dict[str, int]:
         """Frames in and out, decode errors by kind, listener errors, rebuilds, heartbeat losses."""
-        with self._cache_lock:
-            counts = dict(self._counts)
+        with self.transport.lock:
+            counts = dict(self.transport.counts)
         for key in (
             "rx_frames",
             "tx_frames",
@@ -420,8 +814,7 @@ class ODriveBus(MotorBus):
 
     def versions(self) -> dict[str, cs.Version | None]:
         """Get_Version answers by joint (None where no answer came)."""
-        with self._cache_lock:
-            return {n: self._cache[node].version for n, node in self._nodes.items()}
+        return {n: self.transport.snapshot(node).version for n, node in self._nodes.items()}
 
     def estop_frames(self) -> list[cs.Frame]:
         """The CANSimple Estop frame for every node of this bus."""
@@ -436,7 +829,7 @@ class ODriveBus(MotorBus):
         transition in progress on another thread.
         """
         for frame in self.estop_frames():
-            self._send(frame)
+            self.transport.send(frame)
         super().estop()
 
     # ------------------------------------------------------------------ lifecycle
@@ -449,7 +842,7 @@ class ODriveBus(MotorBus):
         for the estimates by RTR, so that one read does not miss a node that is merely late.
         """
         with self._lock:
-            if self.state is LifecycleState.INACTIVE and self._bus is not None:
+            if self.state is LifecycleState.INACTIVE and self.transport.can_bus is not None:
                 self._await_estimates(time.monotonic() + self.request_timeout)
             return super().activate()
 
@@ -457,7 +850,7 @@ class ODriveBus(MotorBus):
         """Wait until every node's heartbeat and estimate are fresh enough to read; the late."""
         nodes = list(self._nodes.values())
 
-        def readable(c: _NodeCache) -> bool:
+        def readable(c: NodeCache) -> bool:
             now = self._clock()
             return (
                 c.heartbeat_at is not None
@@ -466,206 +859,25 @@ class ODriveBus(MotorBus):
                 and now - c.estimate_at <= self.estimate_timeout / 2
             )
 
-        def query() -> None:
-            self._query_all(nodes, cs.Command.GET_ENCODER_ESTIMATES)
-
-        query()
-        return self._wait_for(nodes, readable, deadline, tick=query, tick_period=0.02)
+        return self.transport.request(
+            nodes, (cs.Command.GET_ENCODER_ESTIMATES,), readable, deadline, every=0.02
+        )
 
     def _never_opened(self) -> bool:
-        return not self._opened
-
-    # ------------------------------------------------------------------ bus open / close
-
-    def _open(self) -> None:
-        """Open ``can.Bus(**can_kwargs)`` and start its reader thread."""
-        try:
-            bus = can.Bus(**self.can_kwargs)
-        except Exception as exc:  # every interface has its own errors (serial, OS, python-can)
-            # The bus's name comes with whoever reports this (the daemon, the supervisor).
-            raise BusUnavailableError(_open_failure(self.can_kwargs, exc)) from exc
-        self._opened = True
-        listener = _CanSimpleListener(self)
-        serve = getattr(bus, "serve_inline", None)
-        notifier: can.Notifier | None = None
-        if not callable(serve):
-            try:
-                notifier = can.Notifier(bus, [listener], timeout=_NOTIFIER_TIMEOUT)
-            except Exception as exc:
-                _shutdown_quietly(bus)
-                raise BusUnavailableError(
-                    f"bus {self.name!r}: cannot start the CAN reader: {exc}"
-                ) from exc
-        with self._tx_lock:
-            self._bus, self._notifier, self._listener = bus, notifier, listener
-        if callable(serve):
-            # A bus that delivers frames by a call as they are sent (the lockstep twin's link,
-            # sim_backend/can_lockstep.py): no reader thread, so a frame is in the cache before
-            # the send that caused it returns, whatever the machine's load.
-            serve(listener.deliver)
-        log.info("bus %s: opened %s", self.name, self.can_kwargs)
-
-    def _close(self) -> None:
-        """Stop the reader and shut the bus down. Idempotent, bounded, never raises."""
-        with self._tx_lock:
-            bus, notifier = self._bus, self._notifier
-            self._bus = self._notifier = self._listener = None
-        if notifier is not None:
-            try:
-                notifier.stop(timeout=_NOTIFIER_STOP)
-            except Exception as exc:
-                log.warning("bus %s: stopping the CAN reader failed: %s", self.name, exc)
-        elif bus is not None and callable(getattr(bus, "serve_inline", None)):
-            bus.serve_inline(None)  # type: ignore[attr-defined]  # checked just above
-        if bus is not None:
-            _shutdown_quietly(bus)
-
-    def _reset_cache(self) -> None:
-        with self._cache_lock:
-            self._cache = {node: _NodeCache() for node in self._nodes.values()}
-
-    # ------------------------------------------------------------------ send / receive
-
-    def _send(self, frame: cs.Frame) -> bool:
-        """Send one frame with ``send_timeout``; a failure marks the bus dead and returns False."""
-        with self._tx_lock:
-            bus = self._bus
-            if bus is None:
-                return False
-            msg = frame_to_message(frame)
-            try:
-                bus.send(msg, timeout=self.send_timeout)
-            except (can.CanError, OSError) as exc:
-                # OSError too: python-can's slcan reconfigures the serial port when the write
-                # timeout changes, and pyserial's SerialException (an OSError) escapes unwrapped.
-                with self._cache_lock:
-                    self._counts["tx_errors"] += 1
-                self._supervisor.mark_dead(f"send failed: {type(exc).__name__}: {exc}")
-                return False
-        if self.wire_tap is not None:
-            self.wire_tap("tx", msg)
-        with self._cache_lock:
-            self._counts["tx_frames"] += 1
-        log.log(_TRACE, "bus %s: tx %s", self.name, frame)
-        return True
-
-    def _send_to(self, node: int, message: cs.Message | cs.Query) -> bool:
-        return self._send(cs.encode(node, message))
-
-    def _on_frame(self, listener: _CanSimpleListener, msg: can.Message) -> None:
-        if listener is not self._listener:
-            return  # a frame that an old bus's reader delivered while being stopped
-        if self.wire_tap is not None:
-            self.wire_tap("rx", msg)
-        now = self._clock()
-        kind = ""
-        if msg.is_error_frame:
-            kind = "ErrorFrame"
-        elif msg.is_extended_id:
-            kind = "ExtendedId"  # not CANSimple (29-bit ids are not supported)
-        if kind:
-            with self._cache_lock:
-                self._counts["decode_errors"] += 1
-                self._counts[f"decode_errors.{kind}"] += 1
-            return
-        frame = message_to_frame(msg)
-        try:
-            node, message = cs.decode(frame)
-        except LengthError as exc:
-            decoded = _decode_short_txsdo(frame)
-            if decoded is None:
-                self._count_decode_error(exc, frame)
-                return
-            node, message = decoded
-        except ProtocolError as exc:
-            self._count_decode_error(exc, frame)
-            return
-        log.log(_TRACE, "bus %s: rx node %d %s", self.name, node, message)
-        with self._cache_lock:
-            self._counts["rx_frames"] += 1
-            cache = self._cache.get(node)
-            if cache is None:
-                self._counts["rx_other_nodes"] += 1
-                return
-            _update_cache(cache, message, now)
-
-    def _count_decode_error(self, exc: ProtocolError, frame: cs.Frame) -> None:
-        with self._cache_lock:
-            self._counts["decode_errors"] += 1
-            # The codec's kind names (short_frame, unknown_command, bad_length, ...), the same
-            # the twin's emulated drives count by.
-            self._counts[f"decode_errors.{cs.decode_error_kind(exc)}"] += 1
-        log.log(_TRACE, "bus %s: undecodable frame %s: %s", self.name, frame, exc)
-
-    def _on_listener_error(self, listener: _CanSimpleListener, exc: Exception) -> None:
-        if listener is not self._listener:
-            return  # the old bus of a rebuild, winding down
-        with self._cache_lock:
-            self._counts["listener_errors"] += 1
-            self._counts[f"listener_errors.{type(exc).__name__}"] += 1
-        if not isinstance(exc, can.CanError | OSError):
-            # python-can wraps every I/O failure in a CanError; anything else is one bad line:
-            # its slcan raises ValueError (issue #1821) or IndexError (a truncated line) after
-            # it has already dropped that line, so the next line parses and the bus is fine.
-            log.debug("bus %s: malformed frame from the adapter skipped: %r", self.name, exc)
-            return
-        self._supervisor.mark_dead(f"receive failed: {type(exc).__name__}: {exc}")
-        time.sleep(_DEAD_BUS_PAUSE)
-
-    def _snapshot(self, node: int) -> _NodeCache:
-        with self._cache_lock:
-            c = self._cache[node]
-            return replace(c, sdo=dict(c.sdo))
-
-    # ------------------------------------------------------------------ waiting
-
-    def _wait_for(
-        self,
-        nodes: Iterable[int],
-        done: Callable[[_NodeCache], bool],
-        deadline: float,
-        *,
-        tick: Callable[[], None] | None = None,
-        tick_period: float = 0.05,
-    ) -> list[int]:
-        """Wait until ``done(cache)`` for every node or the deadline; returns those not done.
-
-        ``tick`` is called every ``tick_period`` while waiting (re-queries, watchdog feeding).
-        """
-        pending = list(nodes)
-        next_tick = time.monotonic() + tick_period
-        while True:
-            with self._cache_lock:
-                pending = [n for n in pending if not done(self._cache[n])]
-            now = time.monotonic()
-            if not pending or now >= deadline:
-                return pending
-            if tick is not None and now >= next_tick:
-                tick()
-                next_tick = now + tick_period
-            time.sleep(min(_POLL, max(deadline - now, 0.0)))
-
-    def _query_all(self, nodes: Iterable[int], *commands: cs.Command) -> None:
-        for node in nodes:
-            for command in commands:
-                self._send(cs.query(node, command))
+        return not self.transport.opened
 
     # ------------------------------------------------------------------ configuration
 
     def _await_heartbeats(self, nodes: list[int], since: float, deadline: float) -> list[int]:
         """Ask for and wait for a heartbeat newer than ``since`` from every node; the missing."""
 
-        def query() -> None:
-            self._query_all(missing_now(), cs.Command.HEARTBEAT)
-
-        def missing_now() -> list[int]:
-            with self._cache_lock:
-                return [n for n in nodes if not _fresh(self._cache[n].heartbeat_at, since)]
-
         # An RTR heartbeat query is answered at once, so discovery does not wait 100 ms.
-        self._query_all(nodes, cs.Command.HEARTBEAT, cs.Command.GET_VERSION)
-        return self._wait_for(
-            nodes, lambda c: _fresh(c.heartbeat_at, since), deadline, tick=query, tick_period=0.05
+        return self.transport.request(
+            nodes,
+            (cs.Command.HEARTBEAT, cs.Command.GET_VERSION),
+            lambda c: fresh(c.heartbeat_at, since),
+            deadline,
+            again=(cs.Command.HEARTBEAT,),
         )
 
     def _write_configuration(self, names: Iterable[str]) -> None:
@@ -683,7 +895,7 @@ class ODriveBus(MotorBus):
             if cfg.mode is ControlMode.POSITION:
                 accel = self.trap_accel / TWO_PI
                 messages += [cs.SetTrajVelLimit(vel_limit), cs.SetTrajAccelLimits(accel, accel)]
-            if not all([self._send_to(node, m) for m in messages]):
+            if not all([self.transport.send_to(node, m) for m in messages]):
                 failed.append(name)
         if failed:
             raise BusUnavailableError(
@@ -701,26 +913,28 @@ class ODriveBus(MotorBus):
                 return wrong  # nothing written
         window = self.watchdog_window
         timeout_bytes = _SDO_FLOAT.pack(window)
-        with self._cache_lock:
+        with self.transport.lock:
             for node in nodes:
                 for ep in (eps.timeout, eps.enable):
-                    self._cache[node].sdo.pop(ep, None)
+                    self.transport.cache[node].sdo.pop(ep, None)
         since = self._clock()
         for node in nodes:
             # Timeout first, then enable: enabling with a stale timeout could trip at once.
-            self._send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.timeout, timeout_bytes))
-            self._send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.enable, b"\x01\x00\x00\x00"))
+            self.transport.send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.timeout, timeout_bytes))
+            self.transport.send_to(
+                node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.enable, b"\x01\x00\x00\x00")
+            )
         for node in nodes:
-            self._send_to(node, cs.RxSdo(cs.SdoOpcode.READ, eps.timeout))
-            self._send_to(node, cs.RxSdo(cs.SdoOpcode.READ, eps.enable))
+            self.transport.send_to(node, cs.RxSdo(cs.SdoOpcode.READ, eps.timeout))
+            self.transport.send_to(node, cs.RxSdo(cs.SdoOpcode.READ, eps.enable))
 
-        def answered(c: _NodeCache) -> bool:
+        def answered(c: NodeCache) -> bool:
             return all(ep in c.sdo and c.sdo[ep][1] >= since for ep in (eps.timeout, eps.enable))
 
-        self._wait_for(nodes, answered, deadline)
+        self.transport.wait_for(nodes, answered, deadline)
         problems: list[str] = []
         for node in nodes:
-            c = self._snapshot(node)
+            c = self.transport.snapshot(node)
             who = f"{self._joint_of(node)} (node {node})"
             got_timeout = c.sdo.get(eps.timeout)
             got_enable = c.sdo.get(eps.enable)
@@ -743,15 +957,15 @@ class ODriveBus(MotorBus):
         self, nodes: list[int], eps: WatchdogEndpoints, deadline: float
     ) -> list[str]:
         """Nodes whose Get_Version is not the endpoint file's firmware and board (or unknown)."""
-        self._query_all(
-            [n for n in nodes if self._snapshot(n).version is None], cs.Command.GET_VERSION
+        unknown = [n for n in nodes if self.transport.snapshot(n).version is None]
+        self.transport.request(
+            unknown, (cs.Command.GET_VERSION,), lambda c: c.version is not None, deadline, again=()
         )
-        self._wait_for(nodes, lambda c: c.version is not None, deadline)
         problems = []
         want_fw = (eps.fw_version or "").partition("-")[0]
         for node in nodes:
             who = f"{self._joint_of(node)} (node {node})"
-            v = self._snapshot(node).version
+            v = self.transport.snapshot(node).version
             if v is None:
                 problems.append(
                     f"{who}: no answer to Get_Version, so {eps.source} cannot be checked against "
@@ -773,10 +987,10 @@ class ODriveBus(MotorBus):
     # ------------------------------------------------------------------ MotorBus hooks
 
     def _do_configure(self) -> None:
-        self._close()
-        self._reset_cache()
+        self.transport.close()
+        self.transport.reset()
         self._recovering.clear()
-        self._open()
+        self.transport.open()
         self._supervisor.reset()
         opened = self._clock()
         nodes = list(self._nodes.values())
@@ -792,7 +1006,7 @@ class ODriveBus(MotorBus):
             )
         problems: list[str] = []
         for node in nodes:
-            version = self._snapshot(node).version
+            version = self.transport.snapshot(node).version
             if version is not None and (version.fw_major, version.fw_minor) != (0, 6):
                 problems.append(
                     f"{self._joint_of(node)} (node {node}): firmware {version.fw_major}."
@@ -801,7 +1015,7 @@ class ODriveBus(MotorBus):
         if problems:
             raise DeviceMismatchError(self.name, problems)
         for node in nodes:
-            self._send_to(node, cs.ClearErrors())
+            self.transport.send_to(node, cs.ClearErrors())
         self._write_configuration(self._nodes)
         problems = self._arm_watchdog(nodes, time.monotonic() + self.request_timeout)
         if problems:
@@ -820,25 +1034,27 @@ class ODriveBus(MotorBus):
         def send_goals() -> None:
             # Also feeds the watchdog while we wait for closed loop.
             for name, message in goals.items():
-                self._send_to(self._nodes[name], message)
+                self.transport.send_to(self._nodes[name], message)
 
         send_goals()
         requested = self._clock()
         wait_until = time.monotonic() + self.request_timeout
         for node in nodes:
-            self._send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL))
+            self.transport.send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL))
 
-        def settled(c: _NodeCache) -> bool:
+        def settled(c: NodeCache) -> bool:
             # Closed loop, or an error that means it will not get there: stop waiting either way.
-            fresh = _fresh(c.heartbeat_at, requested)
-            return fresh and (c.axis_state == cs.AxisState.CLOSED_LOOP_CONTROL or c.axis_error != 0)
+            answered = fresh(c.heartbeat_at, requested)
+            return answered and (
+                c.axis_state == cs.AxisState.CLOSED_LOOP_CONTROL or c.axis_error != 0
+            )
 
         def tick() -> None:
             send_goals()
-            self._query_all(nodes, cs.Command.HEARTBEAT)
+            self.transport.query_all(nodes, cs.Command.HEARTBEAT)
 
-        self._query_all(nodes, cs.Command.HEARTBEAT)
-        self._wait_for(
+        self.transport.query_all(nodes, cs.Command.HEARTBEAT)
+        self.transport.wait_for(
             nodes,
             settled,
             wait_until,
@@ -847,16 +1063,16 @@ class ODriveBus(MotorBus):
         )
         problems: list[str] = []
         for node in nodes:
-            c = self._snapshot(node)
+            c = self.transport.snapshot(node)
             if (
-                _fresh(c.heartbeat_at, requested)
+                fresh(c.heartbeat_at, requested)
                 and c.axis_state == cs.AxisState.CLOSED_LOOP_CONTROL
             ):
                 continue
-            if not _fresh(c.heartbeat_at, requested):
+            if not fresh(c.heartbeat_at, requested):
                 why = "no heartbeat since the request"
             else:
-                why = f"state {_state_name(c.axis_state)}, errors {_error_words(c.axis_error)}"
+                why = f"state {state_name(c.axis_state)}, errors {error_words(c.axis_error)}"
             problems.append(f"{self._joint_of(node)} (node {node}): {why}")
         if problems:
             raise DriverError(
@@ -882,10 +1098,10 @@ class ODriveBus(MotorBus):
             )
 
     def _idle(self, node: int) -> bool:
-        return self._send_to(node, cs.SetAxisState(cs.AxisState.IDLE))
+        return self.transport.send_to(node, cs.SetAxisState(cs.AxisState.IDLE))
 
     def _do_cleanup(self) -> None:
-        self._close()
+        self.transport.close()
 
     def _do_read(self) -> dict[str, MotorReading | None]:
         if not self._supervisor.poll():
@@ -893,7 +1109,7 @@ class ODriveBus(MotorBus):
         now = self._clock()
         if now - self._last_telemetry >= self.telemetry_period:
             self._last_telemetry = now
-            self._query_all(
+            self.transport.query_all(
                 self._nodes.values(), cs.Command.GET_TORQUES, cs.Command.GET_TEMPERATURE
             )
         active = self.state is LifecycleState.ACTIVE
@@ -905,15 +1121,15 @@ class ODriveBus(MotorBus):
         return readings
 
     def _reading(self, name: str, node: int, now: float, active: bool) -> MotorReading | None:
-        with self._cache_lock:
-            c = self._cache[node]
+        with self.transport.lock:
+            c = self.transport.cache[node]
             heartbeat_ok = c.heartbeat_at is not None and now - c.heartbeat_at <= (
                 self.heartbeat_timeout
             )
             newly_lost = not heartbeat_ok and not c.heartbeat_lost
             c.heartbeat_lost = not heartbeat_ok
             if newly_lost:
-                self._counts["heartbeat_losses"] += 1
+                self.transport.counts["heartbeat_losses"] += 1
             if c.estimate_at is None:
                 return None
             estimate_ok = now - c.estimate_at <= self.estimate_timeout
@@ -922,11 +1138,11 @@ class ODriveBus(MotorBus):
             if not heartbeat_ok:
                 fault = "heartbeat lost"
             elif c.axis_error:
-                fault = _error_words(c.axis_error)
+                fault = error_words(c.axis_error)
                 if c.axis_error & cs.AxisError.WATCHDOG_TIMER_EXPIRED:
                     fault = self._watchdog_words(fault)
             elif active and c.axis_state != cs.AxisState.CLOSED_LOOP_CONTROL:
-                fault = f"not in closed loop (state {_state_name(c.axis_state)})"
+                fault = f"not in closed loop (state {state_name(c.axis_state)})"
             else:
                 fault = ""
             reading = MotorReading(
@@ -963,9 +1179,9 @@ class ODriveBus(MotorBus):
                 return
             value = _SDO_FLOAT.pack(want)
             for node in self._nodes.values():
-                self._send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.timeout, value))
+                self.transport.send_to(node, cs.RxSdo(cs.SdoOpcode.WRITE, eps.timeout, value))
             self.watchdog_window = want
-            self._counts["watchdog_resizes"] += 1
+            self.transport.counts["watchdog_resizes"] += 1
         log.info(
             "bus %s: axis watchdog %.0f -> %.0f ms (the loop's longest gap lately: %.0f ms)",
             self.name,
@@ -989,7 +1205,7 @@ class ODriveBus(MotorBus):
     def _do_write(self, goals: Mapping[str, float]) -> None:
         # A failed send marks the bus dead; the reads that follow report it, write() does not.
         for name, goal in goals.items():
-            self._send_to(self._nodes[name], self._motor_goal(name, goal))
+            self.transport.send_to(self._nodes[name], self._motor_goal(name, goal))
 
     def _do_torque_off(self, names: list[str]) -> list[str]:
         return [name for name in names if not self._idle(self._nodes[name])]
@@ -999,15 +1215,15 @@ class ODriveBus(MotorBus):
         when the bus is active (its goal is what the daemon holds: 0 for a stopped base). The
         fault clears in its state with the first heartbeat that shows no error."""
         node = self._nodes[name]
-        if not self._send_to(node, cs.ClearErrors()):
+        if not self.transport.send_to(node, cs.ClearErrors()):
             return "Clear_Errors could not be sent"
         if self.state is LifecycleState.ACTIVE:
             # A still goal first, and every cycle until the axis reports healthy (_do_read): the
             # daemon sends no goals to a faulted joint, and an armed axis watchdog would expire
             # at once and disarm it again.
             self._recovering[node] = self._hold_goal(name, node)
-            self._send_to(node, self._recovering[node])
-            if not self._send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL)):
+            self.transport.send_to(node, self._recovering[node])
+            if not self.transport.send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL)):
                 del self._recovering[node]
                 return "Set_Axis_State (closed loop) could not be sent"
         return ""
@@ -1015,18 +1231,18 @@ class ODriveBus(MotorBus):
     def _hold_goal(self, name: str, node: int) -> cs.Message:
         """A goal that keeps the axis where it is: zero speed, or its present position."""
         if self.joints[name].mode is ControlMode.POSITION:
-            return cs.SetInputPos(self._snapshot(node).pos_rev)
+            return cs.SetInputPos(self.transport.snapshot(node).pos_rev)
         return cs.SetInputVel(0.0)
 
     def _feed_recovering(self) -> None:
         """Each cycle: the still goal to every axis under recovery, until its heartbeat shows it
         in closed loop with no error (then the daemon's own goals take over)."""
         for node, goal in list(self._recovering.items()):
-            c = self._snapshot(node)
+            c = self.transport.snapshot(node)
             if c.axis_error == 0 and c.axis_state == cs.AxisState.CLOSED_LOOP_CONTROL:
                 del self._recovering[node]
             else:
-                self._send_to(node, goal)
+                self.transport.send_to(node, goal)
 
     def _do_clear_faults(self, names: list[str]) -> dict[str, str]:
         result: dict[str, str] = {}
@@ -1035,28 +1251,24 @@ class ODriveBus(MotorBus):
         nodes: list[int] = []
         for name in names:
             node = self._nodes[name]
-            if self._send_to(node, cs.ClearErrors()):
+            if self.transport.send_to(node, cs.ClearErrors()):
                 nodes.append(node)
             else:
                 result[name] = "Clear_Errors could not be sent"
 
-        def cleared(c: _NodeCache) -> bool:
-            return _fresh(c.heartbeat_at, sent_at) and c.axis_error == 0
+        def cleared(c: NodeCache) -> bool:
+            return fresh(c.heartbeat_at, sent_at) and c.axis_error == 0
 
-        self._query_all(nodes, cs.Command.HEARTBEAT)
-        self._wait_for(
-            nodes,
-            cleared,
-            wait_until,
-            tick=lambda: self._query_all(nodes, cs.Command.HEARTBEAT),
-        )
+        # A heartbeat already on its way when Clear_Errors went out may still show the error:
+        # the nodes are asked until a clean one comes.
+        self.transport.request(nodes, (cs.Command.HEARTBEAT,), cleared, wait_until)
         for node in nodes:
             name = self._joint_of(node)
-            c = self._snapshot(node)
-            if not _fresh(c.heartbeat_at, sent_at):
+            c = self.transport.snapshot(node)
+            if not fresh(c.heartbeat_at, sent_at):
                 result[name] = "heartbeat lost"
             elif c.axis_error:
-                result[name] = f"still reports {_error_words(c.axis_error)}"
+                result[name] = f"still reports {error_words(c.axis_error)}"
             else:
                 result[name] = ""
         return result
@@ -1071,21 +1283,21 @@ class ODriveBus(MotorBus):
         bus was down stays faulted until an operator clears it.
         """
         was_active = self.state is LifecycleState.ACTIVE
-        self._close()
-        self._open()
+        self.transport.close()
+        self.transport.open()
         opened = self._clock()
         deadline = time.monotonic() + self.request_timeout
         nodes = list(self._nodes.values())
 
-        def answered(c: _NodeCache) -> bool:
-            return _fresh(c.heartbeat_at, opened) and _fresh(c.estimate_at, opened)
+        def answered(c: NodeCache) -> bool:
+            return fresh(c.heartbeat_at, opened) and fresh(c.estimate_at, opened)
 
-        self._query_all(nodes, cs.Command.HEARTBEAT, cs.Command.GET_ENCODER_ESTIMATES)
-        silent = self._wait_for(
+        silent = self.transport.request(
             nodes,
+            (cs.Command.HEARTBEAT, cs.Command.GET_ENCODER_ESTIMATES),
             answered,
             deadline,
-            tick=lambda: self._query_all(nodes, cs.Command.HEARTBEAT),
+            again=(cs.Command.HEARTBEAT,),
         )
         alive = [n for n in nodes if n not in silent]
         if not alive:
@@ -1098,18 +1310,14 @@ class ODriveBus(MotorBus):
         if not was_active:
             return
         for node in alive:
-            c = self._snapshot(node)
+            c = self.transport.snapshot(node)
             if c.axis_error:
                 continue
             name = self._joint_of(node)
             hold = c.pos_rev * TWO_PI if self.joints[name].mode is ControlMode.POSITION else 0.0
-            self._send_to(node, self._motor_goal(name, hold))
-            self._send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL))
-        self._query_all(alive, cs.Command.HEARTBEAT)
-
-
-def _fresh(at: float | None, since: float) -> bool:
-    return at is not None and at >= since
+            self.transport.send_to(node, self._motor_goal(name, hold))
+            self.transport.send_to(node, cs.SetAxisState(cs.AxisState.CLOSED_LOOP_CONTROL))
+        self.transport.query_all(alive, cs.Command.HEARTBEAT)
 
 
 def _decode_short_txsdo(frame: cs.Frame) -> tuple[int, cs.Message | cs.Query] | None:
@@ -1127,44 +1335,6 @@ def _decode_short_txsdo(frame: cs.Frame) -> tuple[int, cs.Message | cs.Query] | 
         return cs.decode(padded)
     except ProtocolError:
         return None
-
-
-def _update_cache(c: _NodeCache, message: cs.Message | cs.Query, now: float) -> None:
-    """Record what one decoded frame says about its node."""
-    if isinstance(message, cs.Heartbeat):
-        c.heartbeat_at = now
-        c.axis_error = message.axis_error
-        c.axis_state = int(message.axis_state)
-        c.procedure_result = int(message.procedure_result)
-        c.trajectory_done = message.trajectory_done
-    elif isinstance(message, cs.EncoderEstimates):
-        c.estimate_at = now
-        c.pos_rev = message.pos
-        c.vel_rev = message.vel
-    elif isinstance(message, cs.Torques):
-        c.torques_at = now
-        c.torque_target = message.target
-        c.torque_estimate = message.estimate
-    elif isinstance(message, cs.Temperature):
-        c.temperature_at = now
-        c.fet_temperature = message.fet
-        c.motor_temperature = message.motor
-    elif isinstance(message, cs.Iq):
-        c.iq_at = now
-        c.iq_setpoint = message.setpoint
-        c.iq_measured = message.measured
-    elif isinstance(message, cs.GetError):
-        c.error_at = now
-        c.active_errors = message.active_errors
-        c.disarm_reason = message.disarm_reason
-    elif isinstance(message, cs.Version):
-        c.version = message
-    elif isinstance(message, cs.BusVoltageCurrent):
-        c.bus_voltage = message.voltage
-        c.bus_current = message.current
-    elif isinstance(message, cs.TxSdo):
-        c.sdo[message.endpoint_id] = (message.value, now)
-    # Queries and commands are another master's traffic: nothing to record.
 
 
 def _os_error_in(exc: BaseException) -> OSError | None:
@@ -1209,8 +1379,9 @@ def _open_failure(can_kwargs: Mapping[str, Any], exc: BaseException) -> str:
     return f"{what}: {words} (errno {number})"
 
 
-def _shutdown_quietly(bus: can.BusABC) -> None:
-    """``bus.shutdown()``, and the underlying serial port closed even if that fails.
+def _shutdown_quietly(bus: can.BusABC) -> Exception | None:
+    """``bus.shutdown()``, and the underlying serial port closed even if that fails; what the
+    shutdown raised, if anything.
 
     python-can's slcan ``shutdown()`` writes "C" to the adapter first; on an unplugged adapter
     that write raises and the serial port would stay open (a leaked fd per rebuild attempt).
@@ -1226,3 +1397,5 @@ def _shutdown_quietly(bus: can.BusABC) -> None:
                 close()
             except Exception as close_exc:
                 log.debug("closing the serial port failed too: %s", close_exc)
+        return exc
+    return None

@@ -25,11 +25,14 @@ What it does on the wire, per lifecycle step:
 A missing status packet is routine: the read is retried within ``retries``, a Fast Sync Read
 that fails falls back to a plain Sync Read so that the servos that did answer are still read,
 and the base class holds the last good values and marks the joint stale, then faulted.
+
+Every packet goes through a :class:`DynamixelTransport` (``DynamixelBus.transport``): the port,
+its deadlines and the stream parser. It is public so that the setup tools
+(:mod:`hubotd.drivers.dynamixel_setup`) speak to servos of unknown id and rate the same way.
 """
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import fcntl
 import logging
@@ -41,7 +44,8 @@ import termios
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from types import MappingProxyType
+from typing import Any, ClassVar, Protocol
 
 import serial
 
@@ -64,6 +68,7 @@ from hubotd.drivers.errors import (
     ConfigError,
     DeviceMismatchError,
     DriverError,
+    DriverProtocolError,
     LifecycleError,
 )
 from hubotd.drivers.supervisor import Backoff, BusSupervisor
@@ -241,8 +246,485 @@ class DynamixelBusConfig:
             raise ConfigError(f"dynamixel probe_every={self.probe_every}: expected >= 1")
 
 
+@dataclass(frozen=True, slots=True)
+class PingReply:
+    """One servo's answer to a Ping: its id, model number and firmware version."""
+
+    id: int
+    model: int
+    firmware: int
+
+
+#: No slot of a Fast Sync Read reply carried an error byte (the cycle's usual case; never mutated).
+_NO_ERRORS: Mapping[int, int] = MappingProxyType({})
+
+
+class DynamixelTransport:
+    """Dynamixel Protocol 2.0 packets on one serial port: every exchange with a servo.
+
+    :class:`DynamixelBus` talks to its servos through one (:attr:`DynamixelBus.transport`), and
+    so do the setup tools (:mod:`hubotd.drivers.dynamixel_setup`), which meet servos of unknown
+    id, model and rate that a configured bus never meets. What every exchange gets here: stale
+    input flushed before a request whose reply is read, one monotonic deadline per receive (the
+    wait for the first byte plus the reply's own transfer time), the stream parser that skips
+    and counts damaged packets, and the wire tap.
+
+    ``config`` gives the port, the rate and the timeouts: ``timeout`` for the cyclic exchange
+    (:meth:`transact`, :meth:`sync_read`, :meth:`fast_sync_read`), ``setup_timeout`` and
+    ``setup_retries`` for the one-off calls (:meth:`call` and the calls built on it). A ``port``
+    given here is used as it is and never closed by the transport. Not thread-safe: the bus
+    serialises its callers under its own lock.
+    """
+
+    def __init__(
+        self, name: str, config: DynamixelBusConfig, *, port: SerialPort | None = None
+    ) -> None:
+        #: Named in every error ("bus NAME: ..."); the setup tools name it by the rate in use.
+        self.name = name
+        self.config = config
+        self._given_port = port
+        self._port: SerialPort | None = None
+        #: The open port's fd for the cyclic exchange, when pyserial opened a POSIX port.
+        self._lean: _LeanFd | None = None
+        self._opened = False  # the port has opened at least once (torque-off has a bus to try)
+        self._parser = dx.PacketParser()
+        self._fast_requests: dict[tuple[tuple[int, ...], int, int], bytes] = {}
+        self._baudrate = config.baudrate
+        self._byte_time = 10.0 / config.baudrate
+        #: Exchanges, receives that ran out of time, retries and error replies, by kind (the bus
+        #: counts its own retries here too: one count per bus).
+        self.counts = {"transactions": 0, "timeouts": 0, "retries": 0, "status_errors": 0}
+        #: Called with ("tx", bytes) for every write to the port and ("rx", bytes) for every
+        #: read that returned bytes, on the caller's thread (the recorder's raw/<bus> channel,
+        #: hubotd.recording). It must not block: the recorder only appends to its queue.
+        self.wire_tap: Callable[[str, bytes], None] | None = None
+        #: Called before each try of :meth:`call`: a silent servo makes each try wait out its
+        #: timeout, and the bus feeds the other buses' watchdogs meanwhile (MotorBus.keepalive).
+        self.keepalive: Callable[[], None] | None = None
+        #: Called with (id, error byte) for every status packet of :meth:`call` and
+        #: :meth:`sync_read` from the servo asked: the bus tracks the Alert bit with it.
+        self.on_status: Callable[[int, int], None] | None = None
+
+    # ------------------------------------------------------------------ the port
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None
+
+    @property
+    def opened(self) -> bool:
+        """Whether the port has opened at least once (before that, no servo was reachable)."""
+        return self._opened
+
+    @property
+    def port(self) -> SerialPort | None:
+        """The open port (None when closed)."""
+        return self._port
+
+    @property
+    def lean_fd(self) -> int | None:
+        """The fd the cyclic exchange reads and writes directly, or None where pyserial does all
+        the I/O (a given port, a URL handler such as ``socket://``, a closed port)."""
+        return None if self._lean is None else self._lean.fd
+
+    @property
+    def baudrate(self) -> int:
+        return self._baudrate
+
+    def open(self, *, reopen: bool = False) -> SerialPort:
+        """Open the port (a given port: take it); the open port when it is open already.
+
+        ``reopen``: a rebuild after the port died; a given port that its owner has closed since
+        is then an error, not something to write to."""
+        if self._port is not None:
+            return self._port
+        given = self._given_port
+        if given is not None:
+            if reopen and not getattr(given, "is_open", True):
+                raise BusUnavailableError(f"bus {self.name!r}: the given port is closed")
+            given.timeout = self.config.timeout
+            self._port = given
+        else:
+            try:
+                self._port = serial.serial_for_url(
+                    self.config.port, baudrate=self._baudrate, timeout=self.config.timeout
+                )
+            except (serial.SerialException, OSError, ValueError) as exc:
+                # The bus's name comes with whoever reports this (the daemon, the supervisor).
+                raise BusUnavailableError(
+                    f"cannot open serial port {self.config.port!r}: {_open_reason(exc)}"
+                ) from exc
+            # A URL handler (socket://, rfc2217://, loop://) is not a POSIX port: no lean path.
+            if _PosixSerial is not None and type(self._port) is _PosixSerial:
+                self._lean = _LeanFd(self._port)
+        self._opened = True
+        return self._port
+
+    def close(self, *, quiet: bool = False) -> None:
+        """Close the port (a given port is left open: it is not ours). ``quiet``: the port is
+        known to be gone already (it died), so a failure to close it is not worth a warning."""
+        port, self._port = self._port, None
+        self._lean = None
+        if port is None or self._given_port is not None:
+            return
+        try:
+            port.close()
+        except (serial.SerialException, OSError) as exc:
+            if not quiet:
+                log.warning("bus %s: closing port failed: %s", self.name, exc)
+
+    def set_baudrate(self, baud: int) -> None:
+        """Switch the open port to ``baud`` bit/s (the setup tools look at every rate)."""
+        port = self._port
+        if port is None:
+            raise BusUnavailableError(f"bus {self.name!r}: port is not open")
+        try:
+            port.baudrate = baud  # type: ignore[attr-defined]  # pyserial's, not SerialPort's
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise BusUnavailableError(
+                f"{self.config.port}: cannot set {baud} bit/s: {exc}"
+            ) from exc
+        self._baudrate = baud
+        self._byte_time = 10.0 / baud
+
+    def counters(self) -> dict[str, int]:
+        """:attr:`counts` and the stream parser's: damaged packets and skipped bytes."""
+        s = self._parser.stats
+        return {
+            **self.counts,
+            "crc_errors": s.bad_crc,
+            "length_errors": s.bad_length,
+            "truncated_packets": s.truncated,
+            "garbage_bytes": s.garbage_bytes,
+        }
+
+    # ------------------------------------------------------------------ packets
+
+    def send(self, request: dx.Request, *, reply: bool = True) -> None:
+        """Write one instruction packet (see :meth:`send_bytes`)."""
+        self.send_bytes(request.encode(), reply=reply)
+
+    def send_bytes(self, data: bytes, *, reply: bool = True) -> None:
+        """Write one packet. ``reply``: a status packet will be read for it, so stale input is
+        dropped first; a write nobody answers (Sync Write) leaves that to the next request."""
+        port = self._port
+        if port is None:
+            raise BusUnavailableError(f"bus {self.name!r}: port is not open")
+        lean = self._lean
+        try:
+            # Stale bytes from a timed-out exchange must not be taken for this one's reply.
+            if reply:
+                if lean.in_waiting() if lean is not None else port.in_waiting:
+                    port.reset_input_buffer()
+                self._parser.clear()
+            if lean is not None:
+                lean.write(data)
+            else:
+                port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
+        if self.wire_tap is not None:  # after the write: nothing it does is the port's failure
+            self.wire_tap("tx", data)
+
+    def receive(
+        self, count: int, expect_bytes: int, timeout: float | None = None
+    ) -> list[dx.StatusPacket]:
+        """Collect ``count`` status packets within the timeout (fewer if it runs out).
+
+        ``timeout`` (default: the config's cyclic ``timeout``) is the wait for the first byte;
+        the transfer time of ``expect_bytes`` at the port's rate is added to it."""
+        port = self._port
+        if port is None:
+            raise BusUnavailableError(f"bus {self.name!r}: port is not open")
+        wait = self.config.timeout if timeout is None else timeout
+        deadline = time.monotonic() + wait + expect_bytes * self._byte_time
+        got: list[dx.StatusPacket] = []
+        want = expect_bytes
+        try:
+            while len(got) < count:
+                if time.monotonic() >= deadline:
+                    break
+                # The port's own timeout stays fixed: setting pyserial's ``timeout`` costs a
+                # tcsetattr() each time. Each read waits at most that long; the deadline caps
+                # the total.
+                # Ask for the whole expected reply at once: one blocking read instead of many.
+                chunk = port.read(want)
+                if not chunk:
+                    continue
+                if self.wire_tap is not None:
+                    self.wire_tap("rx", chunk)
+                want = max(1, want - len(chunk))
+                for packet in self._parser.feed(chunk):
+                    if isinstance(packet, dx.StatusPacket):
+                        got.append(packet)
+        except (serial.SerialException, OSError) as exc:
+            raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
+        if len(got) < count:
+            self.counts["timeouts"] += 1
+        return got
+
+    def transact(
+        self, request: dx.Request, count: int, expect_bytes: int, timeout: float | None = None
+    ) -> list[dx.StatusPacket]:
+        """Send ``request`` and collect up to ``count`` status packets (:meth:`receive`); one
+        try. ``count`` 0: a packet nobody answers (a Sync Write), nothing is read."""
+        return self.transact_bytes(request.encode(), count, expect_bytes, timeout)
+
+    def transact_bytes(
+        self, data: bytes, count: int, expect_bytes: int, timeout: float | None = None
+    ) -> list[dx.StatusPacket]:
+        """:meth:`transact` for a packet already encoded (the cycle builds its own)."""
+        self.counts["transactions"] += 1
+        self.send_bytes(data, reply=count > 0)
+        if count == 0:
+            return []
+        return self.receive(count, expect_bytes, timeout)
+
+    def call(
+        self,
+        request: dx.Request,
+        reply_params: int = 0,
+        *,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> dx.StatusPacket:
+        """One request to one servo, tried ``retries`` more times (default: the config's
+        ``setup_timeout`` and ``setup_retries``: a setup call may wait a little longer);
+        raises BusTimeoutError on no valid reply, DriverError on an error number in it."""
+        dxl_id = getattr(request, "id", dx.BROADCAST_ID)
+        wait = self.config.setup_timeout if timeout is None else timeout
+        tries = (self.config.setup_retries if retries is None else retries) + 1
+        last = ""
+        for attempt in range(tries):
+            if attempt:
+                self.counts["retries"] += 1
+            # Setup calls come by the dozen (a configure, a rebuild) and a silent servo makes
+            # each wait out its timeouts: the other buses are fed between them.
+            if self.keepalive is not None:
+                self.keepalive()
+            replies = self.transact(request, 1, 11 + reply_params, wait)
+            if not replies:
+                last = "no status packet"
+                continue
+            status = replies[0]
+            if status.id != dxl_id:
+                last = f"status from id {status.id}, expected {dxl_id}"
+                continue
+            if self.on_status is not None:
+                self.on_status(status.id, status.error)
+            if not status.status.ok:
+                self.counts["status_errors"] += 1
+                raise DriverError(
+                    f"bus {self.name!r}: id {dxl_id} answered {type(request).__name__} with "
+                    f"{status.status.describe()}"
+                )
+            return status
+        raise BusTimeoutError(
+            f"bus {self.name!r}: id {dxl_id} gave no valid answer to {type(request).__name__} "
+            f"after {tries} tries ({last})"
+        )
+
+    # ------------------------------------------------------------------ instructions
+
+    def ping(
+        self, dxl_id: int, *, timeout: float | None = None, replies: int = 1
+    ) -> list[PingReply]:
+        """One Ping to ``dxl_id``, no retry: the well-formed answers from that id, waiting for
+        up to ``replies`` of them (two servos sharing an id both answer). ``timeout``: the wait
+        for the first byte (default: the config's ``setup_timeout``)."""
+        wait = self.config.setup_timeout if timeout is None else timeout
+        got = self.transact(dx.Ping(dxl_id), replies, replies * _PING_REPLY_BYTES, wait)
+        return _ping_replies(got, dxl_id)
+
+    def broadcast_ping(self, window: float) -> list[PingReply]:
+        """One broadcast Ping: every servo that answers within ``window`` s, each reply adding
+        its own bytes' time to the wait (the servos answer one after another, in id order)."""
+        self.counts["transactions"] += 1
+        self.send(dx.Ping(dx.BROADCAST_ID))
+        got: list[dx.StatusPacket] = []
+        deadline = time.monotonic() + window
+        while (left := deadline - time.monotonic()) > 0:
+            chunk = self.receive(dx.MAX_ID + 1, _PING_REPLY_BYTES, timeout=left)
+            got += chunk
+            deadline += len(chunk) * _PING_REPLY_BYTES * self._byte_time
+        return _ping_replies(got, None)
+
+    def read(
+        self,
+        dxl_id: int,
+        address: int,
+        length: int,
+        *,
+        timeout: float | None = None,
+        retries: int | None = None,
+        what: str | None = None,
+    ) -> bytes:
+        """The ``length`` bytes at ``address`` of one servo (a :meth:`call`, with its timeout
+        and retries). DriverProtocolError for a reply of another length, naming ``what`` (the
+        register) where given."""
+        status = self.call(
+            dx.Read(dxl_id, address, length), length, timeout=timeout, retries=retries
+        )
+        if len(status.params) != length:
+            raise DriverProtocolError(
+                f"bus {self.name!r}: id {dxl_id} returned {len(status.params)} bytes for "
+                f"{what or f'address {address}'}, expected {length}"
+            )
+        return status.params
+
+    def write(
+        self,
+        dxl_id: int,
+        address: int,
+        data: bytes,
+        *,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> None:
+        """Write ``data`` at ``address`` of one servo, confirmed by its status packet (a
+        :meth:`call`, with its timeout and retries)."""
+        self.call(dx.Write(dxl_id, address, data), timeout=timeout, retries=retries)
+
+    def reboot(
+        self, dxl_id: int, *, timeout: float | None = None, retries: int | None = None
+    ) -> None:
+        """The Reboot instruction, confirmed by the status packet the servo sends before it
+        restarts (a :meth:`call`); it answers pings again about a second later."""
+        self.call(dx.Reboot(dxl_id), timeout=timeout, retries=retries)
+
+    def sync_write(self, address: int, size: int, data: Iterable[tuple[int, bytes]]) -> None:
+        """One Sync Write of ``size`` bytes at ``address``, (id, bytes) per servo; no reply."""
+        self.transact(dx.SyncWrite(address, size, tuple(data)), 0, 0)
+
+    def sync_read(self, ids: Sequence[int], address: int, length: int) -> dict[int, bytes]:
+        """One Sync Read: {id: data} of the servos that answered without an error number."""
+        size = len(ids) * (11 + length)
+        replies = self.transact(dx.SyncRead(address, length, tuple(ids)), len(ids), size)
+        out = {}
+        note = self.on_status
+        for status in replies:
+            if status.id in ids and len(status.params) == length:
+                if note is not None:
+                    note(status.id, status.error)
+                if not status.error & 0x7F:
+                    out[status.id] = status.params
+        return out
+
+    def fast_sync_read(
+        self, ids: Sequence[int], address: int, length: int
+    ) -> tuple[dict[int, bytes], Mapping[int, int]] | None:
+        """One Fast Sync Read: ({id: data} of the slots without an error number, {id: error
+        byte} of the slots with a non-zero one), or None when the reply as a whole failed (no
+        reply, not a fast reply, damaged, a slot of another id): the caller then falls back
+        to :meth:`sync_read`, so that the servos that did answer are still read."""
+        size = 8 + len(ids) * (length + 4)  # header, id, LEN, 0x55, then ERR ID DATA CRC each
+        key = (tuple(ids), address, length)
+        request = self._fast_requests.get(key)
+        if request is None:  # the cyclic request's bytes, built once per set of servos
+            if len(self._fast_requests) >= 16:
+                self._fast_requests.clear()
+            request = dx.SyncRead(address, length, key[0], fast=True).encode()
+            self._fast_requests[key] = request
+        # One deadline for the whole exchange, as receive() keeps: the lean read's wait counts.
+        wait = self.config.timeout + size * self._byte_time
+        deadline = time.monotonic() + wait
+        lean, early, missing = self._lean_fast_reply(request, size, ids, length)
+        if lean is not None:
+            return lean, _NO_ERRORS
+        if not early and missing == size:  # nothing at all within the port's timeout
+            self.counts["timeouts"] += 1
+            return None
+        left = max(0.0, deadline - time.monotonic())
+        replies = early or self.receive(1, missing, timeout=left)
+        if not replies or not replies[0].is_fast_reply:
+            return None
+        try:
+            entries = [
+                (e.id, e.error, e.data)
+                for e in dx.decode_fast_status(replies[0], [length] * len(ids))
+            ]
+        except ProtocolError as exc:
+            log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
+            return None
+        data: dict[int, bytes] = {}
+        errors: dict[int, int] = {}
+        for (dxl_id, error, slot), want in zip(entries, ids, strict=True):
+            if dxl_id != want:
+                return None
+            if error:
+                errors[dxl_id] = error
+            if not error & 0x7F:  # no error number (the alert bit is the caller's to track)
+                data[dxl_id] = slot
+        return data, errors
+
+    def _lean_fast_reply(
+        self, request: bytes, size: int, ids: Sequence[int], length: int
+    ) -> tuple[dict[int, bytes] | None, list[dx.StatusPacket], int]:
+        """Send the cyclic Fast Sync Read; {id: data} when the reply came whole, intact and
+        plain: every slot the servo listed there, with an error byte of 0.
+
+        The cycle's hot path: the request's bytes made once, one read of exactly the expected
+        reply, every slot's running CRC checked in one pass (the packet CRC is the last of
+        them). Anything else (short, late, damaged, not a fast reply, an error number or the
+        Alert bit in a slot) goes to the general stream parser with the bytes read, which
+        counts and skips what is wrong exactly as for any other reply, and the caller decodes
+        the slots one by one. Returns ({id: data}, or None; the status packets the parser found
+        in those bytes; how many bytes are still missing).
+        """
+        self.counts["transactions"] += 1
+        self.send_bytes(request)
+        port = self._port
+        assert port is not None
+        lean = self._lean
+        try:
+            raw = port.read(size) if lean is None else lean.read(size, self.config.timeout)
+        except (serial.SerialException, OSError) as exc:
+            raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
+        if raw and self.wire_tap is not None:
+            self.wire_tap("rx", raw)
+        if (
+            len(raw) == size
+            and raw[:4] == dx.HEADER
+            and raw[4] == dx.BROADCAST_ID
+            and raw[5] | raw[6] << 8 == size - 7
+            and raw[7] == dx.Instruction.STATUS
+        ):
+            out = {}
+            crc = done = 0
+            pos = 8  # each slot: ERR, ID, DATA, CRC (running over the packet, CRCs left out)
+            crc16 = dx.crc16_fast
+            for want in ids:
+                end = pos + 2 + length
+                crc = crc16(raw[done:end], crc)
+                if crc != raw[end] | raw[end + 1] << 8 or raw[pos + 1] != want or raw[pos]:
+                    break
+                out[want] = raw[pos + 2 : end]
+                done, pos = end, end + 2
+            else:
+                return out, [], 0
+        # Not the plain case: the parser decides, and counts what was wrong.
+        found = [p for p in self._parser.feed(raw) if isinstance(p, dx.StatusPacket)]
+        return None, found, size - len(raw) if len(raw) < size else 1
+
+
+#: Bytes of a Ping's status packet (model L/H, firmware).
+_PING_REPLY_BYTES = 14
+
+
+def _ping_replies(packets: Iterable[dx.StatusPacket], dxl_id: int | None) -> list[PingReply]:
+    """The well-formed Ping answers among ``packets``: from ``dxl_id`` (None: any id), three
+    parameter bytes, no error number."""
+    return [
+        PingReply(p.id, p.params[0] | p.params[1] << 8, p.params[2])
+        for p in packets
+        if (dxl_id is None or p.id == dxl_id) and len(p.params) == 3 and p.status.ok
+    ]
+
+
 class DynamixelBus(MotorBus):
     """The servos of one Dynamixel Protocol 2.0 bus, addressed by joint name."""
+
+    wire: ClassVar[str] = "dynamixel"
 
     def __init__(
         self,
@@ -261,13 +743,10 @@ class DynamixelBus(MotorBus):
                 raise ConfigError(
                     f"joint {j.name}: Dynamixel id {j.device_id} out of range 0..{dx.MAX_ID}"
                 )
-        self._given_port = port
-        self._port: SerialPort | None = None
-        #: The open port's fd for the cyclic exchange, when pyserial opened a POSIX port.
-        self._lean: _LeanFd | None = None
-        self._opened = False  # the port has opened at least once (torque-off has a bus to try)
-        self._parser = dx.PacketParser()
-        self._fast_requests: dict[tuple[tuple[int, ...], int, int], bytes] = {}
+        #: The packets' way to the servos and back: the port, its parser and deadlines.
+        self.transport = DynamixelTransport(name, config, port=port)
+        self.transport.keepalive = self._keep_alive
+        self.transport.on_status = self._note_alert
         self._goal_codecs = {
             name: (
                 r.scale,
@@ -295,16 +774,8 @@ class DynamixelBus(MotorBus):
         self._fast = False
         self._cycle = 0
         self._hw_fault: dict[int, str] = {}
-        self._byte_time = 10.0 / config.baudrate
-        self._counters = {
-            "transactions": 0,
-            "timeouts": 0,
-            "retries": 0,
-            "status_errors": 0,
-            "fast_read_fallbacks": 0,
-            "watchdog_trips": 0,
-            "reboots": 0,
-        }
+        # The bus's own counts; the exchanges' are the transport's (counters() has both).
+        self._counters = {"fast_read_fallbacks": 0, "watchdog_trips": 0, "reboots": 0}
         # (rebuilds of a dead port are counted by the supervisor and reported in counters())
         t = self.table
         self._read_addr, self._read_len = t.span("Present_Current", "Present_Position")
@@ -354,175 +825,57 @@ class DynamixelBus(MotorBus):
         self._device_fault: dict[int, str] = {}
         # A port that dies (USB adapter unplugged) is reopened from read() with back-off.
         self.supervisor = BusSupervisor(name, self._rebuild, backoff=backoff)
-        #: Called with ("tx", bytes) for every write to the port and ("rx", bytes) for every
-        #: read that returned bytes, on the caller's thread (the recorder's raw/<bus> channel,
-        #: hubotd.recording). It must not block: the recorder only appends to its queue.
-        self.wire_tap: Callable[[str, bytes], None] | None = None
 
     # ------------------------------------------------------------------ introspection
 
+    @property
+    def wire_tap(self) -> Callable[[str, bytes], None] | None:
+        """Called with ("tx", bytes) for every write to the port and ("rx", bytes) for every
+        read that returned bytes, on the caller's thread (the recorder's raw/<bus> channel,
+        hubotd.recording). It must not block: the recorder only appends to its queue."""
+        return self.transport.wire_tap
+
+    @wire_tap.setter
+    def wire_tap(self, tap: Callable[[str, bytes], None] | None) -> None:
+        self.transport.wire_tap = tap
+
     def counters(self) -> dict[str, int]:
-        s = self._parser.stats
+        exchanges = self.transport.counters()
         return {
+            **{k: exchanges.pop(k) for k in self.transport.counts},
             **self._counters,
             "rebuilds": self.supervisor.rebuilds,
-            "crc_errors": s.bad_crc,
-            "length_errors": s.bad_length,
-            "truncated_packets": s.truncated,
-            "garbage_bytes": s.garbage_bytes,
+            **exchanges,  # the parser's: damaged packets and skipped bytes
         }
 
     @property
     def uses_fast_read(self) -> bool:
         return self._fast
 
+    @property
+    def cycle(self) -> int:
+        """The cyclic reads since the last configure: the housekeeping read comes with every
+        ``slow_every``-th of them."""
+        return self._cycle
+
     def _never_opened(self) -> bool:
-        return not self._opened
+        return not self.transport.opened
 
-    # ------------------------------------------------------------------ transport
-
-    def _open(self) -> SerialPort:
-        if self._port is not None:
-            return self._port
-        if self._given_port is not None:
-            self._port = self._given_port
-            self._port.timeout = self.config.timeout
-        else:
-            try:
-                self._port = serial.serial_for_url(
-                    self.config.port, baudrate=self.config.baudrate, timeout=self.config.timeout
-                )
-            except (serial.SerialException, OSError, ValueError) as exc:
-                # The bus's name comes with whoever reports this (the daemon, the supervisor).
-                raise BusUnavailableError(
-                    f"cannot open serial port {self.config.port!r}: {_open_reason(exc)}"
-                ) from exc
-            # A URL handler (socket://, rfc2217://, loop://) is not a POSIX port: no lean path.
-            if _PosixSerial is not None and type(self._port) is _PosixSerial:
-                self._lean = _LeanFd(self._port)
-            self._opened = True
-            return self._port
-        self._opened = True
-        return self._port
-
-    def _send(self, request: dx.Request, *, reply: bool = True) -> None:
-        self._send_bytes(request.encode(), reply=reply)
-
-    def _send_bytes(self, data: bytes, *, reply: bool = True) -> None:
-        """Write one packet. ``reply``: a status packet will be read for it, so stale input is
-        dropped first; a write nobody answers (Sync Write) leaves that to the next request."""
-        port = self._port
-        if port is None:
-            raise BusUnavailableError(f"bus {self.name!r}: port is not open")
-        lean = self._lean
-        try:
-            # Stale bytes from a timed-out exchange must not be taken for this one's reply.
-            if reply:
-                if lean.in_waiting() if lean is not None else port.in_waiting:
-                    port.reset_input_buffer()
-                self._parser.clear()
-            if lean is not None:
-                lean.write(data)
-            else:
-                port.write(data)
-        except (serial.SerialException, OSError) as exc:
-            raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
-        if self.wire_tap is not None:  # after the write: nothing it does is the port's failure
-            self.wire_tap("tx", data)
-
-    def _receive(
-        self, count: int, expect_bytes: int, timeout: float | None = None
-    ) -> list[dx.StatusPacket]:
-        """Collect ``count`` status packets within the timeout (fewer if it runs out)."""
-        port = self._port
-        assert port is not None
-        wait = self.config.timeout if timeout is None else timeout
-        deadline = time.monotonic() + wait + expect_bytes * self._byte_time
-        got: list[dx.StatusPacket] = []
-        want = expect_bytes
-        try:
-            while len(got) < count:
-                if time.monotonic() >= deadline:
-                    break
-                # The port's own timeout stays fixed: setting pyserial's ``timeout`` costs a
-                # tcsetattr() each time. Each read waits at most that long; the deadline caps
-                # the total.
-                # Ask for the whole expected reply at once: one blocking read instead of many.
-                chunk = port.read(want)
-                if not chunk:
-                    continue
-                if self.wire_tap is not None:
-                    self.wire_tap("rx", chunk)
-                want = max(1, want - len(chunk))
-                for packet in self._parser.feed(chunk):
-                    if isinstance(packet, dx.StatusPacket):
-                        got.append(packet)
-        except (serial.SerialException, OSError) as exc:
-            raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
-        if len(got) < count:
-            self._counters["timeouts"] += 1
-        return got
-
-    def _transact(
-        self, request: dx.Request, count: int, expect_bytes: int, timeout: float | None = None
-    ) -> list[dx.StatusPacket]:
-        self._counters["transactions"] += 1
-        self._send(request, reply=count > 0)
-        if count == 0:
-            return []
-        return self._receive(count, expect_bytes, timeout)
-
-    def _call(self, request: dx.Request, reply_params: int = 0) -> dx.StatusPacket:
-        """One request to one servo (a setup call: longer timeout, more tries); raises on no
-        reply or on an error number in the reply."""
-        dxl_id = getattr(request, "id", dx.BROADCAST_ID)
-        last = ""
-        tries = self.config.setup_retries + 1
-        for attempt in range(tries):
-            if attempt:
-                self._counters["retries"] += 1
-            # Setup calls come by the dozen (a configure, a rebuild) and a silent servo makes
-            # each wait out its timeouts: the other buses are fed between them.
-            self._keep_alive()
-            replies = self._transact(request, 1, 11 + reply_params, self.config.setup_timeout)
-            if not replies:
-                last = "no status packet"
-                continue
-            status = replies[0]
-            if status.id != dxl_id:
-                last = f"status from id {status.id}, expected {dxl_id}"
-                continue
-            self._note_alert(status.id, status.error)
-            if not status.status.ok:
-                self._counters["status_errors"] += 1
-                raise DriverError(
-                    f"bus {self.name!r}: id {dxl_id} answered {type(request).__name__} with "
-                    f"{status.status.describe()}"
-                )
-            return status
-        raise BusTimeoutError(
-            f"bus {self.name!r}: id {dxl_id} gave no valid answer to {type(request).__name__} "
-            f"after {tries} tries ({last})"
-        )
+    # ------------------------------------------------------------------ registers
 
     def _write_reg(self, dxl_id: int, name: str, raw: int) -> None:
         reg = self.table[name]
-        self._call(dx.Write(dxl_id, reg.address, reg.encode(raw)))
+        self.transport.write(dxl_id, reg.address, reg.encode(raw))
 
     def _read_reg(self, dxl_id: int, name: str) -> int:
         reg = self.table[name]
-        status = self._call(dx.Read(dxl_id, reg.address, reg.size), reg.size)
-        if len(status.params) != reg.size:
-            raise DriverError(
-                f"bus {self.name!r}: id {dxl_id} returned {len(status.params)} bytes for "
-                f"{name}, expected {reg.size}"
-            )
-        return reg.decode(status.params)
+        return reg.decode(self.transport.read(dxl_id, reg.address, reg.size, what=name))
 
     def _sync_write(self, name: str, raw: Mapping[int, int]) -> None:
         reg = self.table[name]
-        data = tuple((i, reg.encode(v)) for i, v in raw.items())
-        self._transact(dx.SyncWrite(reg.address, reg.size, data), 0, 0)
+        self.transport.sync_write(
+            reg.address, reg.size, ((i, reg.encode(v)) for i, v in raw.items())
+        )
 
     def _note_alert(self, dxl_id: int, error: int) -> None:
         """Track the Alert bit (0x80) of a status error byte: set means a hardware error."""
@@ -547,7 +900,7 @@ class DynamixelBus(MotorBus):
         for dxl_id in self._all_ids:
             self._keep_alive()  # a silent servo's pings take their retries' timeouts
             try:
-                status = self._call(dx.Ping(dxl_id), 3)
+                status = self.transport.call(dx.Ping(dxl_id), 3)
             except DriverError as exc:
                 missing[dxl_id] = f"id {dxl_id} ({self._by_id[dxl_id]}) missing: {exc}"
                 continue
@@ -579,7 +932,7 @@ class DynamixelBus(MotorBus):
         return found
 
     def _do_configure(self) -> None:
-        self._open()
+        self.transport.open()
         self.supervisor.reset()
         # The first configure wants every servo (a robot that starts without one is wired
         # wrong); a later one, a reset, leaves a dead servo out rather than the whole bus.
@@ -662,7 +1015,7 @@ class DynamixelBus(MotorBus):
         self._write_reg(dxl_id, "Profile_Acceleration", acc_raw)
         self._write_reg(dxl_id, "Bus_Watchdog", 0)  # also clears a tripped (-1) watchdog
         address, targets = self._hk_map  # the housekeeping read's registers (Indirect Data 1-5)
-        self._call(dx.Write(dxl_id, address, targets))
+        self.transport.write(dxl_id, address, targets)
 
     # ------------------------------------------------------------------ activate / deactivate
 
@@ -706,7 +1059,7 @@ class DynamixelBus(MotorBus):
                 )
 
     def _do_disarm_watchdogs(self) -> None:
-        if self._port is not None:
+        if self.transport.is_open:
             self._sync_write("Bus_Watchdog", {i: 0 for i in self._ids})
 
     def _do_deactivate(self) -> None:
@@ -719,20 +1072,14 @@ class DynamixelBus(MotorBus):
 
     def _do_cleanup(self) -> None:
         self.supervisor.reset()
-        port, self._port = self._port, None
-        self._lean = None
-        if port is not None and self._given_port is None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError) as exc:
-                log.warning("bus %s: closing port failed: %s", self.name, exc)
+        self.transport.close()
 
     # ------------------------------------------------------------------ cyclic read / write
 
     def _do_read(self) -> dict[str, MotorReading | None]:
         if not self.supervisor.poll():
             return {}  # every joint missing: stale, then faulted, by the base class
-        if self._port is None:
+        if not self.transport.is_open:
             return {}
         self._cycle += 1
         try:
@@ -810,114 +1157,27 @@ class DynamixelBus(MotorBus):
             pending = [i for i in ids if i not in result]
             if not pending:
                 break
-            self._counters["retries"] += 1
+            self.transport.counts["retries"] += 1
             result.update(self._sync_read(pending, address, length))
         return result
 
     def _fast_sync_read(
         self, ids: Sequence[int], address: int, length: int
     ) -> dict[int, bytes] | None:
-        size = 8 + len(ids) * (length + 4)  # header, id, LEN, 0x55, then ERR ID DATA CRC each
-        key = (tuple(ids), address, length)
-        request = self._fast_requests.get(key)
-        if request is None:  # the cyclic request's bytes, built once per set of servos
-            if len(self._fast_requests) >= 16:
-                self._fast_requests.clear()
-            request = dx.SyncRead(address, length, key[0], fast=True).encode()
-            self._fast_requests[key] = request
-        # One deadline for the whole exchange, as _receive keeps: the lean read's wait counts.
-        wait = self.config.timeout + size * self._byte_time
-        deadline = time.monotonic() + wait
-        lean, early, missing = self._lean_fast_reply(request, size, ids, length)
-        if lean is not None:
-            for dxl_id in self._hw_fault.keys() & lean.keys():
-                self._note_alert(dxl_id, 0)  # a status without the Alert bit clears the fault
-            return lean
-        if not early and missing == size:  # nothing at all within the port's timeout
-            self._counters["timeouts"] += 1
+        got = self.transport.fast_sync_read(ids, address, length)
+        if got is None:
             return None
-        left = max(0.0, deadline - time.monotonic())
-        replies = early or self._receive(1, missing, timeout=left)
-        if not replies or not replies[0].is_fast_reply:
-            return None
-        try:
-            entries = [
-                (e.id, e.error, e.data)
-                for e in dx.decode_fast_status(replies[0], [length] * len(ids))
-            ]
-        except ProtocolError as exc:
-            log.debug("bus %s: fast sync read reply rejected: %s", self.name, exc)
-            return None
-        out = {}
+        data, errors = got
         hw_fault = self._hw_fault
-        for (dxl_id, error, data), want in zip(entries, ids, strict=True):
-            if dxl_id != want:
-                return None
-            if error or hw_fault:  # else _note_alert has nothing to do: no bit, no fault to clear
-                self._note_alert(dxl_id, error)
-            if not error & 0x7F:  # no error number (the alert bit is tracked above)
-                out[dxl_id] = data
-        return out
-
-    def _lean_fast_reply(
-        self, request: bytes, size: int, ids: Sequence[int], length: int
-    ) -> tuple[dict[int, bytes] | None, list[dx.StatusPacket], int]:
-        """Send the cyclic Fast Sync Read; {id: data} when the reply came whole, intact and
-        plain: every slot the servo listed there, with an error byte of 0.
-
-        The cycle's hot path: the request's bytes made once, one read of exactly the expected
-        reply, every slot's running CRC checked in one pass (the packet CRC is the last of
-        them). Anything else (short, late, damaged, not a fast reply, an error number or the
-        Alert bit in a slot) goes to the general stream parser with the bytes read, which
-        counts and skips what is wrong exactly as for any other reply, and the caller decodes
-        the slots one by one. Returns ({id: data}, or None; the status packets the parser found
-        in those bytes; how many bytes are still missing).
-        """
-        self._counters["transactions"] += 1
-        self._send_bytes(request)
-        port = self._port
-        assert port is not None
-        lean = self._lean
-        try:
-            raw = port.read(size) if lean is None else lean.read(size, self.config.timeout)
-        except (serial.SerialException, OSError) as exc:
-            raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
-        if raw and self.wire_tap is not None:
-            self.wire_tap("rx", raw)
-        if (
-            len(raw) == size
-            and raw[:4] == dx.HEADER
-            and raw[4] == dx.BROADCAST_ID
-            and raw[5] | raw[6] << 8 == size - 7
-            and raw[7] == dx.Instruction.STATUS
-        ):
-            out = {}
-            crc = done = 0
-            pos = 8  # each slot: ERR, ID, DATA, CRC (running over the packet, CRCs left out)
-            crc16 = dx.crc16_fast
-            for want in ids:
-                end = pos + 2 + length
-                crc = crc16(raw[done:end], crc)
-                if crc != raw[end] | raw[end + 1] << 8 or raw[pos + 1] != want or raw[pos]:
-                    break
-                out[want] = raw[pos + 2 : end]
-                done, pos = end, end + 2
-            else:
-                return out, [], 0
-        # Not the plain case: the parser decides, and counts what was wrong.
-        found = [p for p in self._parser.feed(raw) if isinstance(p, dx.StatusPacket)]
-        return None, found, size - len(raw) if len(raw) < size else 1
+        if hw_fault:  # a status without the Alert bit clears the fault
+            for dxl_id in hw_fault.keys() & data.keys() - errors.keys():
+                self._note_alert(dxl_id, 0)
+        for dxl_id, error in errors.items():
+            self._note_alert(dxl_id, error)
+        return data
 
     def _sync_read(self, ids: Sequence[int], address: int, length: int) -> dict[int, bytes]:
-        size = len(ids) * (11 + length)
-        replies = self._transact(dx.SyncRead(address, length, tuple(ids)), len(ids), size)
-        out = {}
-        for status in replies:
-            if status.id in ids and len(status.params) == length:
-                self._note_alert(status.id, status.error)
-                if not status.error & 0x7F:
-                    out[status.id] = status.params
-        return out
+        return self.transport.sync_read(ids, address, length)  # alerts noted by on_status
 
     def _read_housekeeping(self) -> None:
         """One read of every polled servo's Indirect Data 1-5: Torque Enable (a servo that lost
@@ -997,7 +1257,7 @@ class DynamixelBus(MotorBus):
         self._refresh_details(dxl_id)
 
     def _do_write(self, goals: Mapping[str, float]) -> None:
-        if self.supervisor.dead or self._port is None:
+        if self.supervisor.dead or not self.transport.is_open:
             return  # nothing to write to; the joints are already stale
         try:
             self._write_goals(goals)
@@ -1006,11 +1266,7 @@ class DynamixelBus(MotorBus):
             self.supervisor.mark_dead(str(exc))
 
     def _drop_port(self) -> None:
-        port, self._port = self._port, None
-        self._lean = None
-        if port is not None and self._given_port is None:  # a given port is not ours to close
-            with contextlib.suppress(serial.SerialException, OSError):  # it is already gone
-                port.close()
+        self.transport.close(quiet=True)  # it is already gone
 
     def _rebuild(self) -> None:
         """Reopen the port, find every servo again and restore its settings; if the bus was
@@ -1018,9 +1274,7 @@ class DynamixelBus(MotorBus):
         self._drop_port()
         self._rebooting.clear()  # the rebuild restores every servo, a rebooting one included
         self._device_fault.clear()
-        if self._given_port is not None and not getattr(self._given_port, "is_open", True):
-            raise BusUnavailableError(f"bus {self.name!r}: the given port is closed")
-        self._open()
+        self.transport.open(reopen=True)
         self.scan(missing_ok=True)  # the bus has run: a servo that died with the cable stays out
         self._sync_write("Torque_Enable", {i: 0 for i in self._ids})
         for dxl_id in self._ids:
@@ -1059,15 +1313,14 @@ class DynamixelBus(MotorBus):
             reg = self._goal_codecs[reg_name][5]
             params = struct.pack("<HH", reg.address, reg.size) + b"".join(chunks)
             packet = dx.InstructionPacket(dx.BROADCAST_ID, dx.Instruction.SYNC_WRITE, params)
-            self._counters["transactions"] += 1
-            self._send_bytes(packet.encode(), reply=False)  # a Sync Write has no status packet
+            self.transport.transact_bytes(packet.encode(), 0, 0)  # a Sync Write: no status packet
 
     # ------------------------------------------------------------------ safety and recovery
 
     def _do_torque_off(self, names: list[str]) -> list[str]:
-        if self._port is None:
+        if not self.transport.is_open:
             try:
-                self._open()
+                self.transport.open()
             except DriverError:
                 return names
         ids = [self._cfg[n].device_id for n in names]
@@ -1083,8 +1336,8 @@ class DynamixelBus(MotorBus):
         return [self._by_id[i] for i in ids if got.get(i) != b"\x00"]
 
     def _do_clear_faults(self, names: list[str]) -> dict[str, str]:
-        if self._port is None:
-            self._open()
+        if not self.transport.is_open:
+            self.transport.open()
         result = {}
         for name in names:
             dxl_id = self._cfg[name].device_id
@@ -1093,7 +1346,7 @@ class DynamixelBus(MotorBus):
                 continue
             try:
                 self._torque_expected.discard(dxl_id)  # a reboot turns torque off
-                self._call(dx.Reboot(dxl_id))
+                self.transport.reboot(dxl_id)
                 self._counters["reboots"] += 1
                 self._wait_for_boot(dxl_id)
                 self._hw_fault.pop(dxl_id, None)
@@ -1111,13 +1364,13 @@ class DynamixelBus(MotorBus):
         pings it (once, no retry: a booting servo does not answer) until it answers, then its
         RAM settings, a goal where it is, torque on and its watchdog, and the fault is gone."""
         dxl_id = self._cfg[name].device_id
-        if self._port is None:
+        if not self.transport.is_open:
             return "the port is closed (the bus is being rebuilt)"
         if dxl_id in self._rebooting:
             return "already rebooting"
         self._torque_expected.discard(dxl_id)  # a reboot turns torque off
         try:
-            self._call(dx.Reboot(dxl_id))
+            self.transport.reboot(dxl_id)
         except DriverError as exc:
             return f"the Reboot instruction failed: {exc}"
         self._counters["reboots"] += 1
@@ -1131,8 +1384,7 @@ class DynamixelBus(MotorBus):
             name = self._by_id[dxl_id]
             # One ping, the cyclic timeout, no retry: a booting servo is silent, and the loop
             # must not wait for it (the others keep their rate).
-            replies = self._transact(dx.Ping(dxl_id), 1, 14, self.config.timeout)
-            if not any(r.id == dxl_id for r in replies):
+            if not self.transport.ping(dxl_id, timeout=self.config.timeout):
                 if time.monotonic() > deadline:
                     del self._rebooting[dxl_id]
                     self._device_fault[dxl_id] = (
@@ -1169,7 +1421,7 @@ class DynamixelBus(MotorBus):
         deadline = time.monotonic() + limit
         while True:
             try:
-                self._call(dx.Ping(dxl_id), 3)
+                self.transport.call(dx.Ping(dxl_id), 3)
                 return
             except DriverError:
                 if time.monotonic() > deadline:

@@ -9,7 +9,8 @@
     │   ├── BusTimeoutError        a device did not answer within its timeout
     │   ├── DriverProtocolError    a reply was malformed or not the one expected
     │   ├── DeviceMismatchError    the start-up scan found missing ids or wrong models
-    │   └── LifecycleError         a call that the bus's lifecycle state does not allow
+    │   ├── LifecycleError         a call that the bus's lifecycle state does not allow
+    │   └── SetupError             a setup tool could not do, or confirm, what was asked
     └── SafetyError            a goal was refused, or a safety fault stopped a part
 
 Wire-format errors of ``protocol/`` are :class:`hubotd.protocol.errors.ProtocolError`; the drivers
@@ -54,6 +55,11 @@ class DeviceMismatchError(DriverError):
 
 class LifecycleError(DriverError):
     """An operation the current lifecycle state does not allow (e.g. a goal while inactive)."""
+
+
+class SetupError(DriverError):
+    """A setup step (a scan, an id or rate change, a calibration, an ODrive's node id) could
+    not be done or confirmed; the message says what, and what to do."""
 
 
 class SafetyError(HubotError):

@@ -414,6 +414,13 @@ class Message:
     dlc: ClassVar[int]
     _struct: ClassVar[struct.Struct]
 
+    def payload(self) -> bytes:
+        """The frame's data: ``dlc`` bytes. ParameterError for a value out of its range."""
+        data = self._pack()
+        if len(data) != self.dlc:  # pragma: no cover - guards the table above
+            raise LengthError(f"{self.command.name} encoded to {len(data)} bytes, not {self.dlc}")
+        return data
+
     def _pack(self) -> bytes:
         raise NotImplementedError
 
@@ -421,13 +428,12 @@ class Message:
     def _unpack(cls, data: bytes) -> Self:
         raise NotImplementedError
 
-
-def _pack(message: Message, *values: object) -> bytes:
-    """``message._struct.pack(*values)`` with range/type problems reported as ParameterError."""
-    try:
-        return message._struct.pack(*values)
-    except (struct.error, OverflowError, TypeError) as exc:
-        raise ParameterError(f"cannot encode {message!r} as {message.command.name}: {exc}") from exc
+    def _packed(self, *values: object) -> bytes:
+        """``self._struct.pack(*values)`` with range/type problems reported as ParameterError."""
+        try:
+            return self._struct.pack(*values)
+        except (struct.error, OverflowError, TypeError) as exc:
+            raise ParameterError(f"cannot encode {self!r} as {self.command.name}: {exc}") from exc
 
 
 def _to_i16_counts(message: Message, name: str, value: float) -> int:
@@ -472,8 +478,7 @@ class Version(Message):
     fw_unreleased: int
 
     def _pack(self) -> bytes:
-        return _pack(
-            self,
+        return self._packed(
             self.protocol_version,
             self.hw_major,
             self.hw_minor,
@@ -508,7 +513,7 @@ class Heartbeat(Message):
 
     def _pack(self) -> bytes:
         flags = 1 if self.trajectory_done else 0
-        return _pack(self, self.axis_error, self.axis_state, self.procedure_result, flags)
+        return self._packed(self.axis_error, self.axis_state, self.procedure_result, flags)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -549,7 +554,7 @@ class GetError(Message):
     disarm_reason: int
 
     def _pack(self) -> bytes:
-        return _pack(self, self.active_errors, self.disarm_reason)
+        return self._packed(self.active_errors, self.disarm_reason)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -573,7 +578,7 @@ class RxSdo(Message):
     value: bytes = b"\x00\x00\x00\x00"
 
     def _pack(self) -> bytes:
-        return _pack(self, self.opcode, self.endpoint_id, _check_sdo_value(self, self.value))
+        return self._packed(self.opcode, self.endpoint_id, _check_sdo_value(self, self.value))
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -596,7 +601,7 @@ class TxSdo(Message):
     value: bytes
 
     def _pack(self) -> bytes:
-        return _pack(self, self.endpoint_id, _check_sdo_value(self, self.value))
+        return self._packed(self.endpoint_id, _check_sdo_value(self, self.value))
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -627,7 +632,7 @@ class Address(Message):
                 f"{self.command.name} serial_number must be a 48-bit unsigned integer, got"
                 f" {serial!r}"
             )
-        return _pack(self, self.node_id, serial & 0xFFFFFFFF, serial >> 32)
+        return self._packed(self.node_id, serial & 0xFFFFFFFF, serial >> 32)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -647,7 +652,7 @@ class SetAxisState(Message):
     requested_state: AxisState | int
 
     def _pack(self) -> bytes:
-        return _pack(self, self.requested_state)
+        return self._packed(self.requested_state)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -667,7 +672,7 @@ class EncoderEstimates(Message):
     vel: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.pos, self.vel)
+        return self._packed(self.pos, self.vel)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -686,7 +691,7 @@ class SetControllerMode(Message):
     input_mode: InputMode | int
 
     def _pack(self) -> bytes:
-        return _pack(self, self.control_mode, self.input_mode)
+        return self._packed(self.control_mode, self.input_mode)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -714,7 +719,7 @@ class SetInputPos(Message):
     def _pack(self) -> bytes:
         vel_counts = _to_i16_counts(self, "vel_ff", self.vel_ff)
         torque_counts = _to_i16_counts(self, "torque_ff", self.torque_ff)
-        return _pack(self, self.pos, vel_counts, torque_counts)
+        return self._packed(self.pos, vel_counts, torque_counts)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -734,7 +739,7 @@ class SetInputVel(Message):
     torque_ff: float = 0.0
 
     def _pack(self) -> bytes:
-        return _pack(self, self.vel, self.torque_ff)
+        return self._packed(self.vel, self.torque_ff)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -752,7 +757,7 @@ class SetInputTorque(Message):
     torque: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.torque)
+        return self._packed(self.torque)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -771,7 +776,7 @@ class SetLimits(Message):
     current_limit: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.velocity_limit, self.current_limit)
+        return self._packed(self.velocity_limit, self.current_limit)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -789,7 +794,7 @@ class SetTrajVelLimit(Message):
     vel_limit: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.vel_limit)
+        return self._packed(self.vel_limit)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -808,7 +813,7 @@ class SetTrajAccelLimits(Message):
     decel: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.accel, self.decel)
+        return self._packed(self.accel, self.decel)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -826,7 +831,7 @@ class SetTrajInertia(Message):
     inertia: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.inertia)
+        return self._packed(self.inertia)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -845,7 +850,7 @@ class Iq(Message):
     measured: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.setpoint, self.measured)
+        return self._packed(self.setpoint, self.measured)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -864,7 +869,7 @@ class Temperature(Message):
     motor: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.fet, self.motor)
+        return self._packed(self.fet, self.motor)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -882,7 +887,7 @@ class Reboot(Message):
     action: RebootAction | int = RebootAction.REBOOT
 
     def _pack(self) -> bytes:
-        return _pack(self, self.action)
+        return self._packed(self.action)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -902,7 +907,7 @@ class BusVoltageCurrent(Message):
     current: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.voltage, self.current)
+        return self._packed(self.voltage, self.current)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -920,7 +925,7 @@ class ClearErrors(Message):
     identify: bool = False
 
     def _pack(self) -> bytes:
-        return _pack(self, 1 if self.identify else 0)
+        return self._packed(1 if self.identify else 0)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -939,7 +944,7 @@ class SetAbsolutePosition(Message):
     pos: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.pos)
+        return self._packed(self.pos)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -957,7 +962,7 @@ class SetPosGain(Message):
     pos_gain: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.pos_gain)
+        return self._packed(self.pos_gain)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -976,7 +981,7 @@ class SetVelGains(Message):
     vel_integrator_gain: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.vel_gain, self.vel_integrator_gain)
+        return self._packed(self.vel_gain, self.vel_integrator_gain)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -995,7 +1000,7 @@ class Torques(Message):
     estimate: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.target, self.estimate)
+        return self._packed(self.target, self.estimate)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -1014,7 +1019,7 @@ class Powers(Message):
     mechanical: float
 
     def _pack(self) -> bytes:
-        return _pack(self, self.electrical, self.mechanical)
+        return self._packed(self.electrical, self.mechanical)
 
     @classmethod
     def _unpack(cls, data: bytes) -> Self:
@@ -1191,11 +1196,7 @@ def encode(node_id: int, message: Message | Query) -> Frame:
         return query(node_id, message.command)
     if not isinstance(message, Message):
         raise ParameterError(f"not a CANSimple message: {message!r}")
-    arb_id = arbitration_id(node_id, message.command)
-    data = message._pack()
-    if len(data) != message.dlc:  # pragma: no cover - guards the table above
-        raise LengthError(f"{message.command.name} encoded to {len(data)} bytes, not {message.dlc}")
-    return Frame(arb_id, data)
+    return Frame(arbitration_id(node_id, message.command), message.payload())
 
 
 def is_query(frame: Frame) -> bool:

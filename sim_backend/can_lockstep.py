@@ -92,22 +92,26 @@ class LockstepCanLink:
             end.shutdown()
 
     # ------------------------------------------------------------------ for the ends
+    # (what a LockstepCanBus calls on its link as it opens, sends and shuts down)
 
-    def _attach(self, end: LockstepCanBus) -> None:
+    def attach(self, end: LockstepCanBus) -> None:
+        """Add an end: from now on it gets every frame another end sends."""
         with self._lock:
             self._ends.append(end)
 
-    def _detach(self, end: LockstepCanBus) -> None:
+    def detach(self, end: LockstepCanBus) -> None:
+        """Remove an end (it shut down); idempotent."""
         with self._lock:
             if end in self._ends:
                 self._ends.remove(end)
 
-    def _deliver(self, sender: LockstepCanBus, msg: can.Message) -> None:
+    def deliver(self, sender: LockstepCanBus, msg: can.Message) -> None:
+        """Hand a frame that ``sender`` sent to every other end, before returning."""
         with self._lock:
             others = [e for e in self._ends if e is not sender]
             self.frames += 1
         for end in others:  # outside the lock: a receiver may send in turn (a reply)
-            end._receive(msg)
+            end.accept(msg)
 
 
 class LockstepCanBus(can.BusABC):
@@ -126,7 +130,7 @@ class LockstepCanBus(can.BusABC):
         self._receiver: Receiver | None = None
         self.channel_info = f"hubotd lockstep CAN link {channel}"
         super().__init__(channel=channel, **kwargs)
-        link._attach(self)
+        link.attach(self)
 
     def serve_inline(self, receiver: Receiver | None) -> None:
         """Deliver every frame for this end by calling ``receiver`` (None: queue for recv()).
@@ -145,9 +149,11 @@ class LockstepCanBus(can.BusABC):
         del timeout  # delivery is a function call: it never waits for the wire
         if self._is_shutdown:
             raise can.CanOperationError(f"{self.channel_info} is shut down")
-        self._link._deliver(self, msg)
+        self._link.deliver(self, msg)
 
-    def _receive(self, msg: can.Message) -> None:
+    def accept(self, msg: can.Message) -> None:
+        """A frame from the link for this end: a call of its receiver (:meth:`serve_inline`),
+        in the sender's thread, or queued for ``recv()``."""
         with self._ready:
             receiver = self._receiver
             if receiver is None:
@@ -167,7 +173,7 @@ class LockstepCanBus(can.BusABC):
     def shutdown(self) -> None:
         if self._is_shutdown:
             return
-        self._link._detach(self)
+        self._link.detach(self)
         super().shutdown()
         with self._ready:
             self._receiver = None

@@ -211,8 +211,15 @@ class _Config:
         "watchdog_period",
     )  # fmt: skip
 
-    def __init__(self, servo: EmulatedServo, key: bytes) -> None:
-        get = servo._get
+    def __init__(
+        self,
+        key: bytes,
+        get: Callable[[str], int],
+        table: ControlTable,
+        profile: Callable[[float | None], tuple[float, float]],
+    ) -> None:
+        """``get`` reads a raw register of the servo's memory, ``profile`` is its velocity
+        profile (``EmulatedServo._profile``): the servo hands its own readers in."""
         self.key = key
         drive = get("Drive_Mode")
         self.direction = -1 if drive & DRIVE_REVERSE else 1
@@ -227,12 +234,12 @@ class _Config:
         self.hardware_error = get("Hardware_Error_Status")
         self.torque_on = get("Torque_Enable") == 1
         self.watchdog = get("Bus_Watchdog")
-        self.watchdog_period = servo._reg("Bus_Watchdog").to_si(self.watchdog)
+        self.watchdog_period = table["Bus_Watchdog"].to_si(self.watchdog)
         self.level = get("Status_Return_Level")
-        minimum = servo.table.fast_read_min_firmware
+        minimum = table.fast_read_min_firmware
         self.fast_capable = minimum is not None and get("Firmware_Version") >= minimum
         # The profile of a velocity-based move (a time-based one depends on the distance).
-        self.profile = None if self.time_based else servo._profile(None)
+        self.profile = None if self.time_based else profile(None)
         self.min_position = get("Min_Position_Limit")
         self.max_position = get("Max_Position_Limit")
 
@@ -385,7 +392,8 @@ class EmulatedServo:
         # The key is exactly the bytes below Goal_Position, so startswith compares in place.
         if cfg is not None and self.fast_paths and self._mem.startswith(cfg.key):
             return cfg
-        cfg = self._cfg = _Config(self, bytes(self._mem[: self._config_end]))
+        key = bytes(self._mem[: self._config_end])
+        cfg = self._cfg = _Config(key, self._get, self.table, self._profile)
         return cfg
 
     def _goal_raw(self) -> int:

@@ -113,6 +113,12 @@ class MotorBank:
             else:
                 self._drive[index] = (_VELOCITY, max(-vmax, min(vmax, cmd.velocity)), vmax, amax)
 
+    def goal(self, index: int) -> float:
+        """What shaft ``index``'s last command drives it to: the position (rad) in position
+        mode, the velocity (rad/s, within its limit) in velocity mode, 0.0 when it is off."""
+        with self._lock:
+            return self._drive[index][1]
+
     def set_position(self, index: int, position: float) -> None:
         with self._lock:
             self._integrate()

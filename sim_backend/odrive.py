@@ -222,11 +222,11 @@ class _BusFanout(can.Listener):
         if node == cs.UNADDRESSED_NODE_ID:
             # The broadcast id: every axis hears it (the axis keeps only the Address exchange).
             for listener in [*self.axes.values(), *self.unaddressed]:
-                listener._on_message(msg)
+                listener.on_frame(msg)
             return
         axis = self.axes.get(node)
         if axis is not None:
-            axis._on_message(msg)
+            axis.on_frame(msg)
 
     def on_error(self, exc: Exception) -> None:
         # Implemented so that the reader thread survives; a closed bus raises on every recv().
@@ -452,7 +452,9 @@ class EmulatedODriveAxis:
 
     # ------------------------------------------------------------------ received frames
 
-    def _on_message(self, msg: can.Message) -> None:
+    def on_frame(self, msg: can.Message) -> None:
+        """One frame from the bus, as the bus's fan-out hands it over: the frames of this
+        axis's node id and the broadcast ones. Answered here, in the caller's thread."""
         if self.silent:
             return
         try:

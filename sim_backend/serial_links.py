@@ -361,7 +361,14 @@ class PtyPort:
         with contextlib.suppress(OSError):
             os.write(self._wake_w, b"x")
 
-    def _release(self) -> None:
+    def release(self, *fds: int) -> None:
+        """After :meth:`close`: close ``fds`` (its link's, the one this port reads among them)
+        once no reader is inside :meth:`read`, then the port's own wake-up pipe."""
+        # Under the lock: a reader still inside read() finishes before its fd goes.
+        with self._lock:
+            for fd in fds:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
         for fd in (self._wake_r, self._wake_w):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -409,12 +416,7 @@ class PtyLink:
             return
         self._closed = True
         self.device.close()
-        # Take the device lock so a reader still inside read() finishes before its fd goes.
-        with self.device._lock:
-            for fd in (self._master, self._slave):
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self.device._release()
+        self.device.release(self._master, self._slave)
 
     def __enter__(self) -> PtyLink:
         return self

@@ -46,6 +46,7 @@ import threading
 import time
 import tty
 from collections import Counter
+from collections.abc import Callable
 
 import can
 
@@ -70,17 +71,19 @@ def _is_bitrate_command(text: str) -> bool:
 
 
 class _Bridge(can.Listener):
-    """Frames from the bus to the host."""
+    """Frames from the bus to the host: each one to ``to_host`` (the emulator's own writer),
+    each receive error counted in ``counters``."""
 
-    def __init__(self, emulator: SlcanEmulator) -> None:
-        self._emulator = emulator
+    def __init__(self, to_host: Callable[[can.Message], None], counters: Counter[str]) -> None:
+        self._to_host = to_host
+        self._counters = counters
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._emulator._from_bus(msg)
+        self._to_host(msg)
 
     def on_error(self, exc: Exception) -> None:
         # Implemented so that the Notifier's thread survives a bus error (python-can #907).
-        self._emulator.counters["bus_errors"] += 1
+        self._counters["bus_errors"] += 1
         log.debug("slcan emulator: bus receive error: %s", exc)
         time.sleep(0.02)
 
@@ -141,7 +144,9 @@ class SlcanEmulator:
             if self._reader is not None:
                 return
             self._stop.clear()
-            self._notifier = can.Notifier(self.bus, [_Bridge(self)], timeout=0.05)
+            self._notifier = can.Notifier(
+                self.bus, [_Bridge(self._from_bus, self.counters)], timeout=0.05
+            )
             self._reader = threading.Thread(
                 target=self._read_host, name=f"slcan-emulator {self.path}", daemon=True
             )

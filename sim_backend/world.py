@@ -123,7 +123,8 @@ class JointActuator:
 
     # Called by the world, under its lock ----------------------------------------------
 
-    def _apply(self, dt: float) -> None:
+    def before_step(self, dt: float) -> None:
+        """Before a physics step of ``dt`` s: the latest command as PyBullet motor control."""
         cmd, m = self._cmd, self.model
         client, robot = self.world.client, self.world.robot
         if not cmd.enabled or cmd.mode is DriveMode.CURRENT:
@@ -167,7 +168,9 @@ class JointActuator:
             positionGain=m.position_gain, velocityGain=m.velocity_gain, physicsClientId=client,
         )  # fmt: skip
 
-    def _observe(self, dt: float) -> None:
+    def after_step(self, dt: float) -> None:
+        """After a physics step of ``dt`` s (0: none yet): the joint's state as PyBullet has
+        it, and the motor's temperature carried forward."""
         pos, vel, _reaction, torque = p.getJointState(
             self.world.robot, self.index, physicsClientId=self.world.client
         )
@@ -233,7 +236,7 @@ class HubotWorld:
                     raise KeyError(f"Hubot's URDF has no joint {name!r}")
                 model = WHEEL_MODEL if name.startswith("wheel_") else JointModel()
                 act = JointActuator(self, name, self.joint_index[name], model)
-                act._observe(0.0)
+                act.after_step(0.0)
                 self.actuators[name] = act
             return self.actuators[name]
 
@@ -252,11 +255,11 @@ class HubotWorld:
             dt = self.time_step
             for _ in range(n):
                 for act in self.actuators.values():
-                    act._apply(dt)
+                    act.before_step(dt)
                 p.stepSimulation(physicsClientId=self.client)
                 self.steps += 1
                 for act in self.actuators.values():
-                    act._observe(dt)
+                    act.after_step(dt)
                 for hook in self.step_hooks:
                     hook(self.sim_time)
             self._t += n * dt

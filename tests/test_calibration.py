@@ -17,15 +17,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hubotd.cli.hubotd.calibration import (
-    CalibrationError,
-    calibrate,
-    dynamixel_bus,
-    homing_offset,
-    write_calibration,
-)
+from hubotd.cli.hubotd.calibration import dynamixel_bus, write_calibration
 from hubotd.config import load_config
 from hubotd.config.loader import HOMING_OFFSET_MAX, ConfigFileError, calibration_path
+from hubotd.drivers.dynamixel_calibration import CalibrationError, calibrate, homing_offset
 from hubotd.planning.kinematics import parse_joints
 from hubotd.sim_backend.robot import EmulatedRobot, build_robot
 
@@ -101,7 +96,8 @@ def _calibrate(robot: EmulatedRobot, config: Path, sweep: dict[str, tuple[float,
     bus = dynamixel_bus(load_config(config))
     bus.configure()
     try:
-        return calibrate(bus, list(ARM), ScriptedPerson(robot, sweep), URDF), bus
+        person = ScriptedPerson(robot, sweep)
+        return calibrate(bus, list(ARM), person, URDF, offset_max=HOMING_OFFSET_MAX), bus
     finally:
         bus.shutdown()
 
@@ -170,9 +166,9 @@ def test_a_joint_barely_moved_is_refused(twin: tuple[EmulatedRobot, Path]) -> No
 
 
 def test_an_offset_beyond_the_xm430s_range_is_refused() -> None:
-    assert homing_offset(2148, 2048, "j") == -100
+    assert homing_offset(2148, 2048, "j", HOMING_OFFSET_MAX) == -100
     with pytest.raises(CalibrationError, match="reboot it"):
-        homing_offset(2048 + HOMING_OFFSET_MAX + 1, 2048, "j")
+        homing_offset(2048 + HOMING_OFFSET_MAX + 1, 2048, "j", HOMING_OFFSET_MAX)
 
 
 def test_a_calibration_file_may_set_only_calibration_keys(tmp_path: Path) -> None:

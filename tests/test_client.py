@@ -379,14 +379,14 @@ def test_the_candidate_awaiting_a_score_follows_the_events() -> None:
     done: set[tuple[int, int]] = set()
     ev = {"schema": 1, "event": "candidate", "trial": 7, "h": 2, "H": 5, "unit": 3,
           "awaiting_score": True}  # fmt: skip
-    pending = evaluate._follow(evaluate.Candidate(7, 2), ev, done)  # from the stats, now with H
+    pending = evaluate.follow(evaluate.Candidate(7, 2), ev, done)  # from the stats, now with H
     assert pending == evaluate.Candidate(7, 2, 5, 3)
     assert "trial 7, round 2/5 (SOM unit 3)" in pending.describe()
-    assert evaluate._follow(pending, {"event": "scored", "trial": 7, "h": 2}, done) is None
-    assert evaluate._follow(pending, {"event": "aborted", "trial": 7, "h": 2}, done) is None
-    assert evaluate._follow(pending, {"event": "scored", "trial": 6, "h": 2}, done) == pending
+    assert evaluate.follow(pending, {"event": "scored", "trial": 7, "h": 2}, done) is None
+    assert evaluate.follow(pending, {"event": "aborted", "trial": 7, "h": 2}, done) is None
+    assert evaluate.follow(pending, {"event": "scored", "trial": 6, "h": 2}, done) == pending
     done.add((7, 2))
-    assert evaluate._follow(None, ev, done) is None  # answered already: not again
+    assert evaluate.follow(None, ev, done) is None  # answered already: not again
     assert evaluate.candidate_of({**ev, "awaiting_score": False}) is None
     assert evaluate.candidate_of({**ev, "trial": "7"}) is None
     assert evaluate.describe_event({"event": "finished", "trial": 7, "best_score": 0}) == (
@@ -396,7 +396,7 @@ def test_the_candidate_awaiting_a_score_follows_the_events() -> None:
         evaluate.describe_event({"event": "started", "trial": 8, "unit": 3,
                                  "target": [0.35, -0.25, 1.0]})
     )  # fmt: skip
-    assert evaluate._refusal("eval: stale: trial 9 h 1 is not awaiting a score").startswith(
+    assert evaluate.refusal("eval: stale: trial 9 h 1 is not awaiting a score").startswith(
         "refused (stale trial): stale: trial 9"
     )
 
@@ -406,7 +406,7 @@ def test_keys_from_a_pipe_wait_for_their_candidate() -> None:
     try:
         os.write(write, b"3\n\nbogus\nq\n")
         os.close(write)
-        with evaluate._Keys(read, tty=False) as keys:
+        with evaluate.Keys(read, tty=False) as keys:
             assert keys.next(False, 0.1) is None  # the 3 waits for a candidate
             assert keys.next(False, 0.1) is None
             assert keys.next(True, 0.1) == "3"

@@ -230,10 +230,8 @@ def test_check_config_reports_every_problem_and_exits_2(
 def test_check_config_is_a_hubotd_subcommand_once_wired() -> None:
     from hubotd.cli import hubotd as cli
 
-    parser = cli.build_parser()
-    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    if "check-config" not in commands.choices:
-        pytest.skip("hubotd/cli.py does not register config_cli.add_parser yet")
+    args = cli.build_parser().parse_args(["check-config", str(REAL)])
+    assert args.command == "check-config" and args.handler is config_cli.run
     assert cli.main(["check-config", str(REAL)]) == 0
 
 

@@ -94,7 +94,8 @@ def test_a_bus_opened_by_path_reads_and_writes_through_the_fd() -> None:
     bus = DynamixelBus("dxl", joints, DynamixelBusConfig(port=link.path))
     try:
         assert bus.configure() and bus.activate(), bus.last_error
-        assert bus._lean is not None and bus._lean.fd == bus._port.fd  # type: ignore[union-attr]
+        fd = bus.transport.lean_fd
+        assert fd is not None and fd == bus.transport.port.fd  # type: ignore[union-attr]
         before = bus.counters()["transactions"]
         for _ in range(20):
             assert all(s.ok for s in bus.read().values())
@@ -108,4 +109,4 @@ def test_a_bus_opened_by_path_reads_and_writes_through_the_fd() -> None:
         bus.shutdown()
         emulator.stop()
         link.close()
-    assert bus._lean is None  # the fd went with the port
+    assert bus.transport.lean_fd is None  # the fd went with the port

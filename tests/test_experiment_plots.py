@@ -197,13 +197,14 @@ class SavedFigures:
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.figures: dict[str, Figure] = {}
-        save = handover_plots._save
+        savefig = Figure.savefig
 
-        def keep(fig: Figure, path: Path) -> None:
-            save(fig, path)
-            self.figures[Path(path).name] = fig
+        # Caught where every figure is written to its file: matplotlib's own savefig.
+        def keep(fig: Figure, fname: Any, *args: Any, **kwargs: Any) -> None:
+            savefig(fig, fname, *args, **kwargs)
+            self.figures[Path(fname).name] = fig
 
-        monkeypatch.setattr(handover_plots, "_save", keep)
+        monkeypatch.setattr(Figure, "savefig", keep)
 
     def texts(self, name: str) -> list[str]:
         fig = self.figures[name]

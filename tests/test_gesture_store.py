@@ -49,6 +49,11 @@ NEURONS = 25
 ROUNDS = 5
 
 
+def own_db(store: KnowledgeStore) -> Any:
+    """The store's own connection: these tests inject faults into the statements it runs."""
+    return store._db  # noqa: SLF001 - white-box: faults are injected where the store writes
+
+
 def gesture_inputs(k: int) -> dict[str, Any]:
     """The ``record_gesture`` arguments of the k-th gesture, a function of ``k`` alone.
 
@@ -146,7 +151,7 @@ class InjectedFault(Exception):
 
 def fail_at_statement(store: KnowledgeStore, k: int) -> Callable[[], int]:
     """Make the store's k-th SQL statement (0-based) raise; returns a counter of statements."""
-    db = store._db
+    db = own_db(store)
     real = type(db).execute
     calls = [0]
 
@@ -206,7 +211,7 @@ def test_stats_keep_every_key_and_count_gestures(store: KnowledgeStore) -> None:
 
 def test_the_schema_itself_refuses_what_the_api_refuses(store: KnowledgeStore) -> None:
     gid = record(store, 1, unit=4)
-    conn = store._db.conn
+    conn = own_db(store).conn
     bad = [
         "UPDATE gestures SET error = -1.0",
         "UPDATE gestures SET unit = -1",
@@ -414,7 +419,7 @@ def test_a_read_only_store_refuses_to_record(store: KnowledgeStore, db_path: Pat
 def test_a_fault_at_any_statement_of_record_gesture_leaves_the_database_unchanged(
     store: KnowledgeStore, db_path: Path
 ) -> None:
-    real_execute = store._db.execute
+    real_execute = own_db(store).execute
     record(store, 1, unit=4, error=10.0)
     # Without and with a trajectory replacement, which writes one table more.
     for k, overrides in ((2, {"unit": 4, "error": 20.0}), (3, {"unit": 4, "error": 1.0})):
@@ -426,11 +431,11 @@ def test_a_fault_at_any_statement_of_record_gesture_leaves_the_database_unchange
                 gid = record(store, k, **overrides)
             except InjectedFault:
                 assert snapshot(db_path) == before, f"statement {fault} left a partial write"
-                assert not store._db.conn.in_transaction
+                assert not own_db(store).conn.in_transaction
                 fault += 1
                 continue
             finally:
-                store._db.execute = real_execute
+                own_db(store).execute = real_execute
             assert count() == fault  # succeeded only once the fault lay past its last statement
             assert gid == k  # the failed attempts used up no id
             break

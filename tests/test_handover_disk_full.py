@@ -34,6 +34,16 @@ FULL = "the knowledge database could not store the trial: database or disk is fu
 WAIT_S = 30.0  # an upper bound for the loop's thread to get somewhere, never a speed claim
 
 
+def own_db(store: KnowledgeStore) -> Any:
+    """The store's own connection: these tests inject faults into the statements it runs."""
+    return store._db  # noqa: SLF001 - white-box: faults are injected where the store writes
+
+
+def own_lock(store: KnowledgeStore) -> Any:
+    """The lock the store holds around every statement (a test's statements take it too)."""
+    return store._lock  # noqa: SLF001 - white-box: as own_db
+
+
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[tuple[HandoverLoop, KnowledgeStore, Path]]:
     """A trial loop on the lockstep twin whose target's unit has no FSVF yet while another unit
@@ -116,8 +126,8 @@ def test_the_idle_loop_marks_the_trial_aborted_once_the_database_takes_the_write
     program holds the file's write lock at that moment); the idle loop retries until it can."""
     loop, store, db = rig
     loop.abort_retry_s = 0.05
-    with store._lock:
-        store._db.conn.execute("PRAGMA busy_timeout = 100")  # ms: a locked file fails fast
+    with own_lock(store):
+        own_db(store).conn.execute("PRAGMA busy_timeout = 100")  # ms: a locked file fails fast
     blocker = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
     events: queue.Queue[dict[str, Any]] = queue.Queue()
 

@@ -67,7 +67,7 @@ def test_bank_equals_one_actuator_per_shaft_to_the_bit(seed: int) -> None:
         for i in range(12):
             a, b = bank.joint(i).state(), objects[i].state()
             assert a == b, f"step {k}, shaft {i}: bank {a} != object {b}"
-            resting += a.velocity == 0.0 and a.position == bank._drive[i][1]
+            resting += a.velocity == 0.0 and a.position == bank.goal(i)
             moving += a.velocity != 0.0
     # Both regimes were exercised: shafts on the move and shafts resting on their goals.
     assert resting > 200 and moving > 1000, (resting, moving)

@@ -14,8 +14,9 @@ import dynamixel_sdk as sdk
 import pytest
 
 from hubotd.cli.hubotd.motor_setup import setup
-from hubotd.cli.hubotd.motors import MotorPort, MotorsError
 from hubotd.config import load_config
+from hubotd.drivers.dynamixel_setup import ServoPort
+from hubotd.drivers.errors import SetupError
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import XM430_W350
 from hubotd.sim_backend.dynamixel import DynamixelBusEmulator, EmulatedServo
@@ -77,7 +78,7 @@ def test_setup_gives_each_new_servo_its_joints_id_and_the_buss_rate(tmp_path: Pa
         assert len(lines) == 3 and all("was id 1 at 57600" in line for line in lines)
         # Now plug them all in: each answers at its own id, at 1 Mbit/s only.
         bus.servos[:] = person.plugged
-        with MotorPort(link.path) as p:
+        with ServoPort(link.path) as p:
             found = p.scan(range(dx.MAX_ID + 1), (FACTORY_BAUD, 1_000_000)).found
         assert sorted((f.id, f.baud) for f in found) == [(i, 1_000_000) for i in (1, 2, 4)]
         # The official SDK agrees.
@@ -105,11 +106,11 @@ def test_setup_refuses_to_go_on_while_two_servos_are_connected(tmp_path: Path) -
             nonlocal asked
             asked += 1
             if asked > 2:
-                raise MotorsError("the person gave up")  # the test's way out of the retry loop
+                raise SetupError("the person gave up")  # the test's way out of the retry loop
             Plugger.wait(person)
 
         person.wait = wait  # type: ignore[method-assign]
-        with pytest.raises(MotorsError, match="gave up"):
+        with pytest.raises(SetupError, match="gave up"):
             setup(load_config(_config(tmp_path, link.path)), None, person)
         assert any("2 servos answer" in s and "connect only one" in s for s in person.said)
         assert stray.peek("ID") == 9 and all(s.peek("ID") == FACTORY_ID for s in person.plugged)

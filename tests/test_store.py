@@ -38,6 +38,11 @@ TARGET = np.array([0.35, -0.2, 0.95])
 # ---------------------------------------------------------------------- helpers
 
 
+def own_db(store: KnowledgeStore) -> Any:
+    """The store's own connection: these tests inject faults into the statements it runs."""
+    return store._db  # noqa: SLF001 - white-box: faults are injected where the store writes
+
+
 @pytest.fixture
 def db_path(tmp_path: Path) -> Path:
     return tmp_path / "knowledge.db"
@@ -98,7 +103,7 @@ class InjectedFault(Exception):
 
 def fail_at_statement(store: KnowledgeStore, k: int) -> Callable[[], int]:
     """Make the store's k-th SQL statement (0-based) raise; returns a counter of statements."""
-    db = store._db
+    db = own_db(store)
     real = type(db).execute
     calls = [0]
 
@@ -126,7 +131,7 @@ def test_a_new_file_gets_the_current_schema_wal_full_sync_and_foreign_keys(
     logged = conn.execute("SELECT version, name FROM schema_migrations").fetchall()
     assert logged == [(m.version, m.name) for m in MIGRATIONS]
     conn.close()
-    own = store._db.conn
+    own = own_db(store).conn
     assert own.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
     assert own.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     meta = store.meta()
@@ -316,7 +321,7 @@ def test_a_fault_at_any_statement_of_any_write_leaves_the_database_unchanged(
 ) -> None:
     path = tmp_path / "k.db"
     store = KnowledgeStore(path)
-    real_execute = store._db.execute
+    real_execute = own_db(store).execute
     for name, step in _write_steps(store):
         k = 0
         while True:
@@ -326,11 +331,11 @@ def test_a_fault_at_any_statement_of_any_write_leaves_the_database_unchanged(
                 step()
             except InjectedFault:
                 assert snapshot(path) == before, f"{name}: statement {k} left a partial write"
-                assert not store._db.conn.in_transaction
+                assert not own_db(store).conn.in_transaction
                 k += 1
                 continue
             finally:
-                store._db.execute = real_execute
+                own_db(store).execute = real_execute
             assert count() == k, name  # succeeded only once the fault lay past its last statement
             assert snapshot(path) != before, f"{name} wrote nothing"
             break

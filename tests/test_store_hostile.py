@@ -51,6 +51,16 @@ TARGET = np.array([0.35, -0.2, 0.95])
 # ---------------------------------------------------------------------- helpers
 
 
+def own_db(store: KnowledgeStore) -> Any:
+    """The store's own connection: these tests inject faults into the statements it runs."""
+    return store._db  # noqa: SLF001 - white-box: faults are injected where the store writes
+
+
+def own_lock(store: KnowledgeStore) -> Any:
+    """The lock the store holds around every statement (a test's statements take it too)."""
+    return store._lock  # noqa: SLF001 - white-box: as own_db
+
+
 def learned_file(path: Path, trials: int = 40, gestures: int = 12) -> Path:
     """A knowledge database like a robot's after some learning (370 KB): an FSVF per
     unit, trials with five scores each, gestures; closed, so no log is beside it."""
@@ -127,8 +137,8 @@ def disk_full(store: KnowledgeStore) -> Iterator[None]:
     free pages: every write that needs another page fails with SQLITE_FULL, "database or disk
     is full", the very error a full disk gives. On leaving, the limit is lifted (space returns).
     """
-    conn = store._db.conn
-    with store._lock:
+    conn = own_db(store).conn
+    with own_lock(store):
         lifted = int(conn.execute("PRAGMA max_page_count").fetchone()[0])
         conn.execute("VACUUM")
         pages = int(conn.execute("PRAGMA page_count").fetchone()[0])
@@ -137,7 +147,7 @@ def disk_full(store: KnowledgeStore) -> Iterator[None]:
     try:
         yield
     finally:
-        with store._lock:
+        with own_lock(store):
             conn.execute(f"PRAGMA max_page_count = {lifted}")
 
 
@@ -470,7 +480,7 @@ def test_a_write_the_full_disk_refuses_leaves_the_file_as_it_was(tmp_path: Path)
             before = store.export_json()
             with disk_full(store), pytest.raises(sqlite3.OperationalError, match="disk is full"):
                 write()
-            assert not store._db.conn.in_transaction, name
+            assert not own_db(store).conn.in_transaction, name
             assert store.export_json() == before, name  # nothing of the step was written
             write()  # space returned: the same step goes through
         assert store.evaluation_count() == 2 and store.gesture_count() == 1

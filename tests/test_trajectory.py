@@ -348,12 +348,12 @@ def test_the_per_period_sample_is_the_segment_formula_to_the_bit(
 ) -> None:
     # sample() evaluates _Segment.travelled's terms on plain floats (it runs once per control
     # period); it must give the very floats of the array form, or runs would drift apart.
-    for segment in trajectory._segments:
+    for segment in trajectory.segments:
         for tau in np.linspace(0.0, segment.duration, 9)[:-1]:
             t = segment.begin + float(tau)
             if t <= 0.0 or t >= trajectory.duration:
                 continue
-            if trajectory._segment_at(t) is not segment:
+            if trajectory.segment_at(t) is not segment:
                 continue  # a zero-length neighbour shares this time
             expected = segment.q0 + segment.sign * segment.travelled(t - segment.begin)
             got = trajectory.sample(t)

@@ -462,7 +462,7 @@ class BehaviourThread:
             asked = self.get_mode()
             if asked != c.mode.value:
                 c.machine.force(asked)
-            if c.mode is Mode.MANUAL or not c._running():
+            if c.mode is Mode.MANUAL or c.daemon.state is not DaemonState.RUNNING:
                 self._stop.wait(0.1)
                 continue
             c.interrupted = self._interrupted_unless(asked)

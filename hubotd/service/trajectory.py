@@ -286,9 +286,14 @@ class JointTrajectory:
         """The same waypoints and limits, starting from another configuration."""
         return JointTrajectory(start, self.waypoints, self._limits)
 
+    @property
+    def segments(self) -> tuple[_Segment, ...]:
+        """The planned segments in time order (each joint's travel between two knots)."""
+        return self._segments
+
     # -- sampling ----------------------------------------------------------------------------
 
-    def _segment_at(self, t: float) -> _Segment | None:
+    def segment_at(self, t: float) -> _Segment | None:
         """The segment under way at ``t``, None before the first or after the last."""
         if not self._segments or t <= 0.0 or t >= self.duration:
             return None
@@ -328,7 +333,7 @@ class JointTrajectory:
 
     def velocity(self, t: float) -> dict[str, float]:
         """The commanded joint velocities (rad/s) ``t`` seconds after the start."""
-        segment = self._segment_at(t)
+        segment = self.segment_at(t)
         if segment is None:
             return dict.fromkeys(self._joints, 0.0)
         return self._as_dict(segment.sign * segment.speed(t - segment.begin))

@@ -1,9 +1,9 @@
 """``hubot eval``: the evaluation client of the hand-to-hand trials.
 
 It follows ``trial/events`` and the liveliness token of one robot (:class:`_Trials`), keeps the
-candidate that awaits a score (:func:`_follow`), and sends the person's score through ``eval``.
+candidate that awaits a score (:func:`follow`), and sends the person's score through ``eval``.
 Interactively it reads one key 0-9 without Enter on a terminal, or one line each from a pipe
-(:class:`_Keys`); ``eval --score N`` scores the given candidate, or the next ones, without asking.
+(:class:`Keys`); ``eval --score N`` scores the given candidate, or the next ones, without asking.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def describe_event(event: Mapping[str, Any]) -> str | None:
     return None
 
 
-def _refusal(error: str) -> str:
+def refusal(error: str) -> str:
     """The daemon's refusal of a score in words: what kind, then its own text."""
     error = error.removeprefix("eval: ")
     for word, kind in (("stale", "stale trial"), ("out of range", "out of range")):
@@ -135,7 +135,7 @@ def _send(
             max(args.timeout, _EVAL_REPLY_S),
         )
     except DaemonError as exc:
-        return False, _refusal(str(exc))
+        return False, refusal(str(exc))
     return True, (
         f"accepted: trial {answer.get('trial')} round {answer.get('h')} "
         f"score {answer.get('score')} (committed)"
@@ -225,7 +225,7 @@ def _trials(args: argparse.Namespace) -> Iterator[_Trials]:
             trials.close()
 
 
-def _follow(
+def follow(
     pending: Candidate | None, event: Mapping[str, Any], done: set[tuple[int, int]]
 ) -> Candidate | None:
     """The candidate awaiting a score after ``event``: a new one, or none once it is settled."""
@@ -259,7 +259,7 @@ def _eval_scripted(args: argparse.Namespace) -> int:
             deadline = time.monotonic() + args.wait
             while True:
                 for event in trials.poll():
-                    pending = _follow(pending, event, done)
+                    pending = follow(pending, event, done)
                 if pending is not None:
                     break
                 if trials.gone:
@@ -279,7 +279,7 @@ def _eval_scripted(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-class _Keys:
+class Keys:
     """What the person types: one key at a time without Enter on a terminal (termios raw
     input: non-canonical, no echo; ISIG is kept, so Ctrl-C still interrupts, and output
     processing too, so lines still end where they should over ssh), else one line at a time.
@@ -297,7 +297,7 @@ class _Keys:
         self._lines: deque[str] = deque()
         self.eof = False
 
-    def __enter__(self) -> _Keys:
+    def __enter__(self) -> Keys:
         if self.tty:
             self._saved = termios.tcgetattr(self.fd)
             raw = termios.tcgetattr(self.fd)
@@ -371,7 +371,7 @@ def _eval_interactive(args: argparse.Namespace) -> int:
     )
     prompt = f"  score {SCORE_HELP}, s skip, q quit" + (": " if tty else "")
     done: set[tuple[int, int]] = set()
-    with _trials(args) as trials, _Keys(fd, tty) as keys:
+    with _trials(args) as trials, Keys(fd, tty) as keys:
         pending = trials.start()
         say(f"hubot eval: robot {args.robot_id} at {', '.join(endpoints(args))} ({how})")
         if pending is None:
@@ -379,7 +379,7 @@ def _eval_interactive(args: argparse.Namespace) -> int:
         shown: Candidate | None = None  # the candidate whose prompt is on screen
         while True:
             for event in trials.poll():
-                pending = _follow(pending, event, done)
+                pending = follow(pending, event, done)
                 words = describe_event(event)
                 if words is not None:
                     if shown is not None and tty:
@@ -416,7 +416,7 @@ def _eval_interactive(args: argparse.Namespace) -> int:
                 if at_prompt:
                     say(prompt, end="")
                 continue
-            if pending is None:  # only a terminal's key: a script's waits (_Keys.next)
+            if pending is None:  # only a terminal's key: a script's waits (Keys.next)
                 say(f"  ignored {raw!r}: no candidate is awaiting a score")
                 continue
             if tty:

@@ -6,6 +6,9 @@ id. As LeRobot's setup-motors does, this walks the configuration's Dynamixel joi
 may be new, or come from another robot), refuses unless exactly one servo answers, and gives it
 the joint's id and the bus's rate with ``set-id`` and ``set-baud`` (each refuses a taken target
 and confirms by reading back). A joint whose servo already has both is left as it is.
+
+The walk is :func:`hubotd.drivers.dynamixel_setup.setup_servos`; this module finds the
+configuration's bus, port, rate and joints for it, and prints what it does.
 """
 
 from __future__ import annotations
@@ -14,11 +17,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from hubotd.cli.hubotd.calibration import Person, TerminalPerson
-from hubotd.cli.hubotd.motors import BAUD_RATES, MotorPort, MotorsError, set_baud, set_id
+from hubotd.cli.hubotd.calibration import TerminalPerson
+from hubotd.cli.hubotd.motors import print_change
 from hubotd.config import HubotConfig, load_config
-from hubotd.drivers.errors import HubotError
-from hubotd.protocol import dynamixel as dx
+from hubotd.drivers.dynamixel_setup import Person, StepFailed, setup_servos
+from hubotd.drivers.errors import HubotError, SetupError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -43,13 +46,13 @@ def _bus(config: HubotConfig, port: str | None) -> tuple[str, str, int]:
     """(bus name, port, rate) of the configuration's Dynamixel bus."""
     dxl = [(n, b) for n, b in config.buses.items() if b.kind == "dynamixel"]
     if len(dxl) != 1:
-        raise MotorsError(f"{config.source}: expected one Dynamixel bus, found {len(dxl)}")
+        raise SetupError(f"{config.source}: expected one Dynamixel bus, found {len(dxl)}")
     name, settings = dxl[0]
     own = config.dynamixel_settings(name)
     # An endpoints file's port is the twin's pty: as good as a serial port here.
     path = port or (None if settings.twin else own.port)
     if not path:
-        raise MotorsError(
+        raise SetupError(
             f"{config.source}: bus {name} is the in-process twin, with no serial port: give "
             "--port (a hubotd twin's pty, or the robot's adapter)"
         )
@@ -59,40 +62,8 @@ def _bus(config: HubotConfig, port: str | None) -> tuple[str, str, int]:
 def setup(config: HubotConfig, port: str | None, person: Person) -> list[str]:
     """The walk of the module docstring; the lines it reports, one per joint."""
     bus, path, baud = _bus(config, port)
-    joints = [j for j in config.joints.values() if j.bus == bus]
-    done: list[str] = []
-    for j in joints:
-        want = j.config.device_id
-        while True:
-            person.say(
-                f"Connect only {j.name}'s servo to {path} (unplug every other servo), then "
-                f"press Enter. It will get id {want} at {baud} bit/s."
-            )
-            person.wait()
-            with MotorPort(path) as p:
-                found = p.scan(range(dx.MAX_ID + 1), BAUD_RATES).found
-            if len(found) == 1:
-                break
-            person.say(
-                "no servo answers at any id or rate: check its cable and power"
-                if not found
-                else f"{len(found)} servos answer ("
-                + ", ".join(f"id {f.id} at {f.baud}" for f in found)
-                + "): connect only one"
-            )
-        servo = found[0]
-        if servo.id != want:
-            ns = argparse.Namespace(port=path, from_id=servo.id, to_id=want, baud=servo.baud)
-            if set_id(ns) != EXIT_OK:
-                raise MotorsError(f"{j.name}: set-id {servo.id} → {want} failed (above)")
-        if servo.baud != baud:
-            ns = argparse.Namespace(port=path, dxl_id=want, to_baud=baud, baud=servo.baud)
-            if set_baud(ns) != EXIT_OK:
-                raise MotorsError(f"{j.name}: set-baud {servo.baud} → {baud} failed (above)")
-        line = f"{j.name}: id {want} at {baud} bit/s (was id {servo.id} at {servo.baud})"
-        person.say(line)
-        done.append(line)
-    return done
+    joints = [(j.name, j.config.device_id) for j in config.joints.values() if j.bus == bus]
+    return setup_servos(path, baud, joints, person, report=print_change)
 
 
 def cmd_setup(args: argparse.Namespace) -> int:
@@ -103,7 +74,11 @@ def cmd_setup(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     try:
         lines = setup(config, args.port, TerminalPerson())
-    except (MotorsError, HubotError) as exc:
+    except StepFailed as exc:  # the step's own words first, as the step's command prints them
+        print(f"hubotd motors {exc.step}: {exc.cause}", file=sys.stderr)
+        print(f"hubotd motors setup: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except HubotError as exc:
         print(f"hubotd motors setup: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except (KeyboardInterrupt, EOFError):
