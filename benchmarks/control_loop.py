@@ -22,6 +22,7 @@ from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.append(str(_HERE.parent))  # benchmarks.api_flood writes the configuration
 
 import argparse
 import json
@@ -31,12 +32,13 @@ import subprocess
 import tempfile
 import time
 
-from hubotd.drivers.base import ControlMode, JointConfig, JointLimits
-from hubotd.drivers.cansimple import ODriveBus
-from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
+from benchmarks import api_flood
+from hubotd.app import App, AppConfig
+from hubotd.config import load_config
 from hubotd.service.control_loop import FixedRateTimer
-from hubotd.service.daemon import Daemon, MoveJoints, SetTwist
-from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS
+from hubotd.service.daemon import MoveJoints, SetTwist
+
+REPO = _HERE.parent
 
 
 def start_twin(tmp: Path) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, object]]]:
@@ -57,31 +59,12 @@ def start_twin(tmp: Path) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, 
     return proc, json.loads(endpoints.read_text())
 
 
-def make_daemon(endpoints: dict[str, dict[str, object]], rate: float) -> Daemon:
-    arm = JointLimits(-0.8, 2.4, velocity_max=2.0)
-    dxl = DynamixelBus(
-        "dxl",
-        [JointConfig(n, i, limits=arm) for n, i in HUBOT_SERVOS.items()],
-        DynamixelBusConfig(port=str(endpoints["serial"]["dxl"])),
-    )
-    can_kwargs = dict(endpoints["can"]["can"])  # type: ignore[call-overload]
-    wheels = ODriveBus(
-        "can",
-        [
-            JointConfig(n, i, mode=ControlMode.VELOCITY, limits=JointLimits(velocity_max=20.0))
-            for n, i in HUBOT_WHEELS.items()
-        ],
-        can_kwargs={**can_kwargs, "sleep_after_open": 0},
-    )
-    return Daemon([dxl, wheels], rate_hz=rate, stop_policy="park_then_torque_off")
-
-
-def measure(
-    endpoints: dict[str, dict[str, object]], rate: float, seconds: float
-) -> dict[str, float]:
-    daemon = make_daemon(endpoints, rate)
-    daemon.startup()
-    try:
+def measure(config_path: Path, rate: float, seconds: float) -> dict[str, float]:
+    """The loop at ``rate`` for ``seconds``, the daemon built as ``hubotd run --config`` does
+    from ``config/sim.toml`` with its buses on the separate twin (its endpoints file)."""
+    with App(AppConfig(load_config(config_path), source=config_path, rate_hz=rate)) as app:
+        daemon = app.daemon_
+        app.start_buses()
         daemon.submit(
             MoveJoints(({"r_elbow": 1.2, "l_elbow": 1.2}, {"r_elbow": 0.2, "l_elbow": 0.2}))
         )
@@ -102,8 +85,6 @@ def measure(
             "cpu_ms_per_cycle": 1e3 * cpu / max(stats.cycles, 1),
             "max_cycle_ms": 1e3 * stats.max_cycle_s,
         }
-    finally:
-        daemon.shutdown()
 
 
 def baseline(rate: float, seconds: float) -> float:
@@ -120,10 +101,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="run length per rate")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        proc, endpoints = start_twin(Path(tmp))
+        proc, _ = start_twin(Path(tmp))
+        config = api_flood.write_config(REPO, Path(tmp), 100.0, Path(tmp) / "endpoints.json")
         try:
-            at100 = measure(endpoints, 100.0, args.seconds)
-            at200 = measure(endpoints, 200.0, args.seconds)
+            at100 = measure(config, 100.0, args.seconds)
+            at200 = measure(config, 200.0, args.seconds)
         finally:
             proc.send_signal(signal.SIGTERM)
             proc.wait(15)

@@ -1,6 +1,6 @@
 """How well the robot locates a hand held out to it: 3-D error by camera distance and depth source.
 
-Issue 16 asks for the hand-to-hand target from vision with a median error of at most 20 mm for
+The goal for the hand-to-hand target from vision is a median error of at most 20 mm for
 hands 0.5–1.0 m from the camera. This runs the daemon's own locator
 (:class:`hubotd.behaviours.hand_target.HandLocator`: SSGA-1 on the head camera, the depth, the
 head's kinematics through the URDF) on the lockstep PyBullet twin, against a simulated person who
@@ -68,26 +68,24 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
 
+    from hubotd.app import App, AppConfig, TwinOptions
     from hubotd.behaviours.hand_target import HandLocator
     from hubotd.behaviours.handover import LockstepWaiter
     from hubotd.config import load_config, sim_config_path
-    from hubotd.config.buses import build_buses
     from hubotd.perception.locate import HandTargetParams
     from hubotd.perception.sources import TwinCameraSource
     from hubotd.perception.ssga1 import HandDetector
-    from hubotd.service.daemon import Daemon
     from hubotd.sim_backend.camera import HeadCamera
     from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
-    from hubotd.sim_backend.robot import build_robot
 
     config = load_config(sim_config_path())
     im = config.imitation
-    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=1 / 50)
-    robot.start()
-    world = robot.world
+    app = App(AppConfig(config, twin=TwinOptions(), rate_hz=50, paced=False)).open()
+    assert app.robot is not None
+    world = app.robot.world
     assert world is not None
-    daemon = Daemon(build_buses(config, robot), rate_hz=50, paced=False)
-    daemon.startup()
+    daemon = app.daemon_
+    app.start_buses()
     waiter = LockstepWaiter(daemon)
     source = TwinCameraSource(HeadCamera(world, 160, 120))
     rng = np.random.default_rng(args.seed)
@@ -151,8 +149,7 @@ def main() -> None:
                 f"  (goal median <= {GOAL_MEDIAN_MM:g} mm)"
             )
     finally:
-        daemon.shutdown()
-        robot.stop()
+        app.close()
     out["wall_s_per_locate"] = round(wall / max(locates, 1), 4)
     print(json.dumps(out))
 

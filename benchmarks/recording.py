@@ -1,4 +1,4 @@
-"""Session recording (issue 18): what it costs the control loop, what it writes, what it drops.
+"""Session recording: what it costs the control loop, what it writes, what it drops.
 
 Three measurements, each against a baseline in the same run:
 
@@ -76,22 +76,18 @@ from collections import Counter
 from typing import Any
 
 from benchmarks import api_flood
-from hubotd.api.server import ZenohApi
-from hubotd.api.session import loopback_config
-from hubotd.cli.hubotd.run import _start_recorder
-from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
-from hubotd.config.buses import build_buses
+from hubotd.app import App, AppConfig, TwinOptions
+from hubotd.config import load_config, sim_config_path
 from hubotd.recording.reader import iter_files, read_recording
 from hubotd.service.control_loop import FixedRateTimer
-from hubotd.service.daemon import Daemon, MoveJoints, SetTwist
-from hubotd.sim_backend.robot import build_robot
+from hubotd.service.daemon import MoveJoints, SetTwist
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 REPO = _HERE.parent
 ROBOT = "rec"
-#: The issue's goal for ``cpu_ratio``, printed beside the figure.
+#: The goal set for ``cpu_ratio`` in this benchmark, printed beside the figure.
 GOAL_CPU_RATIO = 1.2
 #: The motion the loop runs in every round: the arms between two poses, the base turning.
 POSES = (
@@ -121,21 +117,6 @@ def _writer_cpu() -> float:
     return math.nan
 
 
-def _daemon(config: HubotConfig, robot: Any) -> Daemon:
-    """The daemon as ``hubotd run`` builds it (without the systemd watchdog)."""
-    return Daemon(
-        build_buses(config, robot),
-        rate_hz=config.control.rate_hz,
-        stop_policy=(
-            "hold" if config.control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
-        ),
-        park_timeout=config.control.park_timeout_s,
-        estop_policy=config.control.estop_policy,
-        realtime_priority=config.control.realtime_priority,
-        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-    )
-
-
 def loop_round(recording: bool, cycles: int, directory: Path) -> dict[str, Any]:
     """``cycles`` paced cycles of the whole twin with the API publishing, recording or not."""
     path = sim_config_path()
@@ -143,23 +124,15 @@ def loop_round(recording: bool, cycles: int, directory: Path) -> dict[str, Any]:
     if recording:
         config = config.override(record=directory)
     rate = config.control.rate_hz
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1.0 / rate)
-    robot.start()
-    recorder: Any = None
-    api: ZenohApi | None = None
-    daemon: Daemon | None = None
+    config = config.override(zenoh_listen=[f"tcp/127.0.0.1:{free_port()}"])
     out: dict[str, Any] = {"recording": recording}
-    try:
-        daemon = _daemon(config, robot)
-        args = argparse.Namespace(sim=True, person=None, offer=None)
-        recorder = _start_recorder(config, daemon, args, path)  # None when not recording
-        daemon.startup()
-        api = ZenohApi(
-            daemon,
-            config.robot_id,
-            loopback_config("peer", listen=[f"tcp/127.0.0.1:{free_port()}"]),
-        )
-        api.recorder = recorder
+    # The daemon as ``hubotd run --sim`` builds it (without the systemd watchdog), on the twin
+    # without physics: the figure is the recorder's cost, not PyBullet's.
+    with App(AppConfig(config, source=path, twin=TwinOptions(physics="none"))) as app:
+        daemon = app.daemon_
+        recorder = app.recorder  # None when not recording
+        app.start_buses()
+        api = app.open_api()
         api.start()
         daemon.on_cycle = api.publish
         timer = FixedRateTimer(rate)
@@ -187,14 +160,6 @@ def loop_round(recording: bool, cycles: int, directory: Path) -> dict[str, Any]:
             while recorder.stats()["queued"] and time.monotonic() < deadline:
                 time.sleep(0.01)
             out["writer_cpu_per_cycle_us"] = 1e6 * (_writer_cpu() - writer0) / cycles
-    finally:
-        if api is not None:
-            api.close()
-        if daemon is not None:
-            daemon.shutdown()
-        robot.stop()
-        if recorder is not None:
-            recorder.close()
     if recorder is not None:
         out["stats"] = recorder.stats()
         out.update(files_summary(directory))

@@ -11,10 +11,27 @@ import pytest
 from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
 from hubotd.drivers.cansimple import ODriveBus
 from hubotd.drivers.dynamixel import DynamixelBus, DynamixelBusConfig
-from hubotd.service.daemon import Daemon, DaemonState, Estop, MoveJoints, Reset, SetTwist
+from hubotd.service.daemon import (
+    BaseGeometry,
+    Daemon,
+    DaemonState,
+    Estop,
+    MoveJoints,
+    Reset,
+    SetTwist,
+)
 from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, EmulatedRobot, Fault, build_robot
 
 PERIOD = 0.01
+#: Hubot's parts, as config/sim.toml names them: the daemon takes the robot as data.
+PARTS = {
+    "right_arm": ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow"),
+    "left_arm": ("l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow"),
+    "grippers": ("r_gripper", "l_gripper"),
+    "head": ("head_pan", "head_tilt"),
+    "base": ("wheel_left", "wheel_right"),
+}
+BASE = BaseGeometry(wheels=("wheel_left", "wheel_right"))
 
 
 def make(robot: EmulatedRobot, **kw: object) -> Daemon:
@@ -28,7 +45,14 @@ def make(robot: EmulatedRobot, **kw: object) -> Daemon:
         "dxl", servos, DynamixelBusConfig(port="memory", fault_after=3), port=robot.serial_port
     )
     can = ODriveBus("can", wheels, can_kwargs=robot.can_kwargs)
-    return Daemon([dxl, can], rate_hz=1 / PERIOD, paced=False, **kw)  # type: ignore[arg-type]
+    return Daemon(
+        [dxl, can],
+        rate_hz=1 / PERIOD,
+        paced=False,
+        parts=PARTS,
+        base=BASE,
+        **kw,  # type: ignore[arg-type]
+    )
 
 
 @pytest.fixture
@@ -112,7 +136,7 @@ def test_base_twist_drives_the_wheels(robot: EmulatedRobot) -> None:
         assert world.base_pose()[0] - x0 == pytest.approx(0.3 * 2.0, abs=0.15)
         d.submit(Estop())
         run(d, 0.5)
-        assert abs(d._wheels[0]) == 0.0
+        assert abs(d.wheel_goals[0]) == 0.0
     finally:
         d.shutdown()
 

@@ -20,12 +20,12 @@ from typing import Any
 import pytest
 
 from hubotd.api.server import ZenohApi
+from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.behaviours.handover import LockstepWaiter
 from hubotd.cli.hubot.status import device_problems
 from hubotd.config import load_config, sim_config_path
-from hubotd.config.buses import build_buses
 from hubotd.service.daemon import Daemon, DaemonState
-from hubotd.sim_backend.robot import EmulatedRobot, Fault, build_robot
+from hubotd.sim_backend.robot import EmulatedRobot, Fault
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -36,17 +36,13 @@ RATE_HZ = 50.0
 @pytest.fixture
 def rig() -> Iterator[tuple[EmulatedRobot, Daemon, LockstepWaiter]]:
     config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
-    robot.start()
-    daemon = Daemon(build_buses(config, robot), rate_hz=RATE_HZ, paced=False)
-    try:
-        daemon.startup()
-        waiter = LockstepWaiter(daemon)
+    spec = AppConfig(config, twin=TwinOptions(physics="none"), rate_hz=RATE_HZ, paced=False)
+    with App(spec) as app:
+        assert app.robot is not None
+        app.start_buses()
+        waiter = LockstepWaiter(app.daemon_)
         waiter.wait_until(lambda: False, 1.0)  # a first round of every housekeeping read
-        yield robot, daemon, waiter
-    finally:
-        daemon.shutdown()
-        robot.stop()
+        yield app.robot, app.daemon_, waiter
 
 
 def health(daemon: Daemon) -> dict[str, Any]:
@@ -54,7 +50,7 @@ def health(daemon: Daemon) -> dict[str, Any]:
     return {
         "state": daemon.state.value,
         "faults": daemon.health.faults,
-        "joints": ZenohApi._joint_health(daemon),
+        "joints": ZenohApi.joint_health(daemon),
     }
 
 
@@ -166,15 +162,15 @@ def test_cmd_reboot_brings_one_servo_back_while_the_others_keep_their_torque(
     robot, daemon, waiter = rig
     api = _api(daemon)
     with pytest.raises(PayloadError, match="not faulted"):
-        api._on_reboot({"joint": "r_elbow"})  # a healthy servo would only drop its arm
+        api.handle("cmd/reboot", {"joint": "r_elbow"})  # a healthy servo would only drop its arm
     with pytest.raises(PayloadError, match="not a Dynamixel servo"):
-        api._on_reboot({"joint": "wheel_left"})
+        api.handle("cmd/reboot", {"joint": "wheel_left"})
     with pytest.raises(PayloadError, match="expected one of"):
-        api._on_reboot({"joint": "r_knee"})
+        api.handle("cmd/reboot", {"joint": "r_knee"})
     robot.apply(Fault.parse("torque-loss:4"))
     assert shown_within(waiter, daemon, lambda h: h["faults"].get("r_elbow"))
     reboots = daemon.health.buses["dxl"]["reboots"]
-    assert api._on_reboot({"joint": "r_elbow"})["joint"] == "r_elbow"
+    assert api.handle("cmd/reboot", {"joint": "r_elbow"})["joint"] == "r_elbow"
     took = shown_within(
         waiter, daemon,
         lambda h: not h["faults"] and h["joints"]["r_elbow"]["torque_enabled"], 2.0,
@@ -196,7 +192,7 @@ def test_cmd_clear_errors_brings_an_odrive_axis_back_to_closed_loop(
     node = robot.axes["wheel_left"].node_id
     robot.apply(Fault.parse(f"axis-error:{node}:motor_over_temp"))
     assert shown_within(waiter, daemon, lambda h: h["joints"]["wheel_left"]["axis_error"])
-    assert api._on_clear_errors({"axis": "wheel_left"})["axis"] == "wheel_left"
+    assert api.handle("cmd/clear_errors", {"axis": "wheel_left"})["axis"] == "wheel_left"
     took = shown_within(
         waiter, daemon,
         lambda h: not h["joints"]["wheel_left"]["axis_error"]

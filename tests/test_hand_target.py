@@ -117,22 +117,15 @@ def test_a_bad_hand_target_key_in_the_config_is_named(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def twin() -> Iterator[Any]:
     """The whole robot in PyBullet, lockstep, behind a daemon (as the experiments run it)."""
+    from hubotd.app import App, AppConfig, TwinOptions
     from hubotd.behaviours.handover import LockstepWaiter
     from hubotd.config import load_config, sim_config_path
-    from hubotd.config.buses import build_buses
-    from hubotd.service.daemon import Daemon
-    from hubotd.sim_backend.robot import build_robot
 
     config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=1 / 50)
-    robot.start()
-    daemon = Daemon(build_buses(config, robot), rate_hz=50, paced=False)
-    daemon.startup()
-    try:
-        yield config, robot, daemon, LockstepWaiter(daemon)
-    finally:
-        daemon.shutdown()
-        robot.stop()
+    with App(AppConfig(config, twin=TwinOptions(), rate_hz=50, paced=False)) as app:
+        assert app.robot is not None
+        app.start_buses()
+        yield config, app.robot, app.daemon_, LockstepWaiter(app.daemon_)
 
 
 def test_back_projection_agrees_with_the_twins_own_camera(twin: Any) -> None:

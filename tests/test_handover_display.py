@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.behaviours.handover import ARM_JOINTS, HandoverLoop, LockstepWaiter
 from hubotd.config import load_config, sim_config_path
-from hubotd.config.buses import build_buses
 from hubotd.knowledge.store import KnowledgeStore
 from hubotd.planning.iga import IGAParams
 from hubotd.service.daemon import Daemon
-from hubotd.sim_backend.robot import EmulatedRobot, build_robot
+from hubotd.sim_backend.robot import EmulatedRobot
 
 RATE_HZ = 50.0
 
@@ -27,22 +27,13 @@ def lockstep_daemon(
 ) -> Iterator[tuple[EmulatedRobot, Daemon, KnowledgeStore]]:
     """The in-process lockstep twin (physics none) under a started daemon, and a store."""
     config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=1 / RATE_HZ)
-    robot.start()
-    daemon = Daemon(
-        build_buses(config, robot),
-        rate_hz=RATE_HZ,
-        paced=False,
-        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-    )
-    store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
-    try:
-        daemon.startup()
-        yield robot, daemon, store
-    finally:
-        daemon.shutdown()
-        store.close()
-        robot.stop()
+    spec = AppConfig(config, twin=TwinOptions(physics="none"), rate_hz=RATE_HZ, paced=False)
+    with App(spec) as app:
+        assert app.robot is not None
+        store = KnowledgeStore(tmp_path / "k.db", robot_id=config.robot_id)
+        app.callback(store.close)
+        app.start_buses()
+        yield app.robot, app.daemon_, store
 
 
 @pytest.fixture

@@ -22,16 +22,15 @@ import pytest
 from mcap.reader import make_reader
 from test_run import HUBOTD, NotifySocket, _client, start
 
+from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.cli.hubotd import main as hubotd_main
 from hubotd.cli.hubotd.replay import run_replay
 from hubotd.config import load_config, sim_config_path
-from hubotd.config.buses import build_buses
 from hubotd.drivers.cansimple import message_to_frame
 from hubotd.protocol import cansimple as cs
 from hubotd.recording.reader import iter_files, read_recording
 from hubotd.recording.recorder import Recorder, RecordSettings
 from hubotd.service.daemon import Daemon, MoveJoints
-from hubotd.sim_backend.robot import build_robot
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -225,15 +224,11 @@ def test_replay_of_a_lockstep_session_is_exact(tmp_path: Path) -> None:
     """A session recorded in lockstep (the loop's clock is its cycle count) replays bit for bit:
     the replay itself adds nothing (physics none, the twin's own motor model)."""
     config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=0.01).start()
     recorder = Recorder(RecordSettings(tmp_path / "rec")).start()
+    spec = AppConfig(config, twin=TwinOptions(physics="none"), rate_hz=100.0, paced=False)
+    app = App(spec).open()
     try:
-        daemon = Daemon(
-            build_buses(config, robot),
-            rate_hz=100.0,
-            paced=False,
-            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-        )
+        daemon = app.daemon_
         daemon.on_command = lambda cycle, command: recorder.record_object(
             "daemon/commands",
             {"cycle": cycle, "t": daemon.now(), "command": type(command).__name__,
@@ -258,7 +253,7 @@ def test_replay_of_a_lockstep_session_is_exact(tmp_path: Path) -> None:
             daemon.cycle()
         daemon.shutdown()
     finally:
-        robot.stop()
+        app.close()
         recorder.close()
     rec = read_recording(next(iter_files(tmp_path / "rec")))
     moved = [m.json()["joints"]["r_elbow"]["position"] for m in rec.of("state/joints")]
@@ -335,9 +330,9 @@ def test_replay_refuses_what_is_not_a_recording(tmp_path: Path) -> None:
 def test_a_failing_recording_hook_never_holds_back_an_estop() -> None:
     """The safety path does not depend on the recorder: on_command raising is logged."""
     config = load_config(sim_config_path())
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=0.01).start()
-    try:
-        daemon = Daemon(build_buses(config, robot), rate_hz=100.0, paced=False)
+    spec = AppConfig(config, twin=TwinOptions(physics="none"), rate_hz=100.0, paced=False)
+    with App(spec) as app:
+        daemon = app.daemon_
         calls: list[str] = []
 
         def broken(cycle: int, command: object) -> None:
@@ -352,6 +347,3 @@ def test_a_failing_recording_hook_never_holds_back_an_estop() -> None:
         daemon.cycle()
         assert daemon.estopped
         assert calls == ["MoveJoints", "Estop"]
-        daemon.shutdown()
-    finally:
-        robot.stop()

@@ -384,5 +384,6 @@ def test_sender_budgets_are_per_sender_and_bounded() -> None:
     for t in threads:
         t.join()
     assert errors == []
-    assert len(limits._buckets) <= _MAX_SENDERS
-    assert "a" not in limits._buckets  # the oldest went first
+    senders = limits.senders()
+    assert len(senders) <= _MAX_SENDERS
+    assert "a" not in senders  # the oldest went first

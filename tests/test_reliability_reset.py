@@ -15,7 +15,7 @@ from test_faults import rig  # noqa: F401  (the fixture: the whole robot's locks
 
 from hubotd.behaviours.handover import LockstepWaiter
 from hubotd.drivers.base import LifecycleState
-from hubotd.service.daemon import PARTS, Daemon, DaemonState, MoveJoints, SetTwist
+from hubotd.service.daemon import Daemon, DaemonState, MoveJoints, SetTwist
 from hubotd.sim_backend.robot import EmulatedRobot, Fault
 
 
@@ -38,7 +38,7 @@ def test_a_reset_with_a_silent_servo_keeps_the_daemon_and_the_other_joints(
     assert set(daemon.health.faults) == {"head_pan"}
     # Every other position joint moves: goals a little away from where each joint is.
     start = dict(daemon.positions)
-    movable = [n for p, names in PARTS.items() if p not in ("head", "base") for n in names]
+    movable = [n for p, names in daemon.parts.items() if p not in ("head", "base") for n in names]
     goals = {n: start[n] + 0.1 for n in movable}
     daemon.submit(MoveJoints((goals,)))
     daemon.submit(SetTwist(0.2, 0.0))

@@ -7,13 +7,13 @@ import threading
 
 import pytest
 
-from hubotd.config.buses import build_buses
+from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.config.loader import load_config
 from hubotd.config.schema import sim_config_path
 from hubotd.drivers.dynamixel import DynamixelBus
 from hubotd.drivers.errors import ConfigError
 from hubotd.protocol import dynamixel as dx
-from hubotd.service.daemon import Daemon, SetTwist
+from hubotd.service.daemon import SetTwist
 from hubotd.sim_backend.robot import HUBOT_SERVOS, Fault, build_robot
 
 ARM = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
@@ -57,11 +57,11 @@ def _drive_the_base(cycles: int) -> tuple[dict[str, float], set[str]]:
     """The whole lockstep twin under the daemon, the base driven forward: (wheel positions
     after ``cycles`` cycles, the names of the threads that ran meanwhile beyond the test's)."""
     before = {t.name for t in threading.enumerate()}
-    robot = build_robot(link="memory", physics="none", clock="lockstep", period=0.02).start()
     config = load_config(sim_config_path())
-    daemon = Daemon(build_buses(config, robot), rate_hz=50, paced=False)
+    app = App(AppConfig(config, twin=TwinOptions(physics="none"), rate_hz=50, paced=False)).open()
+    daemon = app.daemon_
     try:
-        daemon.startup()
+        app.start_buses()
         daemon.submit(SetTwist(0.2, 0.3))
         seen: set[str] = set()
         for _ in range(cycles):
@@ -72,8 +72,7 @@ def _drive_the_base(cycles: int) -> tuple[dict[str, float], set[str]]:
         assert daemon.odometry.x > 0.0  # the base went forward: the ODrives took the goals
         return {n: daemon.positions[n] for n in ("wheel_left", "wheel_right")}, seen
     finally:
-        daemon.shutdown()
-        robot.stop()
+        app.close()
 
 
 def test_the_whole_lockstep_twin_runs_no_thread_and_repeats_its_wheels_to_the_bit() -> None:

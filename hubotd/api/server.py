@@ -42,7 +42,7 @@ from hubotd.api.payloads import (
     show,
 )
 from hubotd.drivers.base import ControlMode
-from hubotd.service.daemon import PARTS, Brake, Daemon, MoveJoints, Recover, SetTwist
+from hubotd.service.daemon import Brake, Daemon, MoveJoints, Recover, SetTwist
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -137,6 +137,11 @@ class SenderLimits:
             buckets[sender] = bucket
             return bucket.allow()
 
+    def senders(self) -> list[str]:
+        """The senders that have a bucket now, least recently used first."""
+        with self._lock:
+            return list(self._buckets)
+
 
 def _sender_id(query: zenoh.Query) -> str:
     """The Zenoh id a query says it comes from, or "" when it says none."""
@@ -197,16 +202,9 @@ class ZenohApi:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self) -> ZenohApi:
-        self._session = zenoh.open(self.config)
-        s = self._session
-        for name in ("state/joints", "state/base", "state/health", "state/mode", "trial/events"):
-            self._publishers[name] = s.declare_publisher(
-                f"{self.prefix}/{name}",
-                encoding=zenoh.Encoding.APPLICATION_JSON,
-                congestion_control=zenoh.CongestionControl.DROP,
-            )
-        handlers: dict[str, tuple[Callable[..., dict[str, Any]], tuple[str, ...]]] = {
+    def _handlers(self) -> dict[str, tuple[Callable[..., dict[str, Any]], tuple[str, ...]]]:
+        """Each queryable's key, its handler and the payload fields it reads."""
+        return {
             "cmd/estop": (self._on_estop, ()),
             "cmd/reset": (self._on_reset, ()),
             "cmd/mode": (self._on_mode, ("mode",)),
@@ -218,7 +216,27 @@ class ZenohApi:
             "eval": (self._on_eval, ("trial", "h", "score")),
             "knowledge/stats": (self._on_knowledge_stats, ()),
         }
-        for name, (handler, fields) in handlers.items():
+
+    def handle(self, key: str, obj: dict[str, Any]) -> dict[str, Any]:
+        """Run the handler of ``key`` (e.g. ``"cmd/reboot"``) on a decoded payload, as its
+        queryable does once the query has passed the addressing, rate and size checks; its
+        reply, or :class:`PayloadError` naming what is wrong. For in-process callers."""
+        entry = self._handlers().get(key)
+        if entry is None:
+            known = ", ".join(self._handlers())
+            raise PayloadError(f"no command {key!r}: expected one of {known}")
+        return entry[0](obj)
+
+    def start(self) -> ZenohApi:
+        self._session = zenoh.open(self.config)
+        s = self._session
+        for name in ("state/joints", "state/base", "state/health", "state/mode", "trial/events"):
+            self._publishers[name] = s.declare_publisher(
+                f"{self.prefix}/{name}",
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+        for name, (handler, fields) in self._handlers().items():
             self._entities.append(
                 s.declare_queryable(f"{self.prefix}/{name}", self._queryable(name, handler, fields))
             )
@@ -490,8 +508,9 @@ class ZenohApi:
         if not isinstance(target, list) or len(target) != 3:
             raise PayloadError(f"field 'target' = {show(target)}: expected [x, y, z] in metres")
         point = tuple(number({f"target[{i}]": v}, f"target[{i}]") for i, v in enumerate(target))
-        self._refuse_when_part_stopped(PARTS["right_arm"])
-        self._loop().submit_target(point)
+        loop = self._loop()
+        self._refuse_when_part_stopped(loop.joints)
+        loop.submit_target(point)
         return {"target": list(point)}
 
     def _recover(self, obj: dict[str, Any], field: str, kind: type, what: str) -> dict[str, Any]:
@@ -558,8 +577,10 @@ class ZenohApi:
 
     def _on_base(self, obj: dict[str, Any]) -> dict[str, Any]:
         self._refuse_when_stopped()
-        self._refuse_when_part_stopped(("wheel_left", "wheel_right"))
         b = self.daemon.base
+        if b is None:
+            raise PayloadError("this robot has no base: expected a [base] table in its config")
+        self._refuse_when_part_stopped(b.wheels)
         # Clamped here as the loop will: the reply says what will actually be driven.
         v = max(-b.max_linear, min(b.max_linear, number(obj, "v")))
         w = max(-b.max_angular, min(b.max_angular, number(obj, "w")))
@@ -641,12 +662,12 @@ class ZenohApi:
             "faults": h.faults,
             "stopped_parts": h.stopped_parts,
             "refused": dict(self.refused),
-            "joints": self._joint_health(daemon),
+            "joints": self.joint_health(daemon),
             **({"recording": self.recorder.stats()} if self.recorder is not None else {}),
         }
 
     @staticmethod
-    def _joint_health(daemon: Daemon) -> dict[str, Any]:
+    def joint_health(daemon: Daemon) -> dict[str, Any]:
         """Per joint what its device reports (once a second, with the health): the fault, the
         temperature, and the driver's details (a servo's voltage, torque and hardware error
         bits in words; an ODrive axis's error, state, disarm reason, procedure result)."""

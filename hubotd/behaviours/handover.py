@@ -40,7 +40,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -195,6 +195,9 @@ _SETTLE_TIMEOUT_S = 1.0
 
 class HandoverLoop:
     """Runs handover trials against ``daemon``, keeping what it learns in ``store``."""
+
+    #: The joints a trial moves: the right arm's chain, the one the learner plans for.
+    joints: ClassVar[tuple[str, ...]] = ARM_JOINTS
 
     def __init__(
         self,
@@ -431,7 +434,7 @@ class HandoverLoop:
 
     def _start_from(self, unit: int) -> tuple[StateValueFunction, np.ndarray | None, int | None]:
         """``unit``'s FSVF and the trajectory to seed the GA with; a unit never trained starts
-        from its nearest trained unit's FSVF, scores and trajectory (issue 15: most units
+        from its nearest trained unit's FSVF, scores and trajectory (measured: most units
         were used once or twice in 100 trials, each starting from nothing)."""
         stored = self.store.best_trajectory(unit)
         if stored is not None:

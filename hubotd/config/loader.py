@@ -43,6 +43,7 @@ from hubotd.config.schema import (
     ROBOT_ID_PATTERN,
     TWIN,
     TWIN_BUSES,
+    BaseSettings,
     BusSettings,
     CANSimpleBusSettings,
     ControlSettings,
@@ -250,6 +251,80 @@ def _control(top: Table) -> ControlSettings:
         park_timeout_s=d.park_timeout_s if park is None else park,
         estop_policy=d.estop_policy if estop is None else estop,
         realtime_priority=d.realtime_priority if rt is None else rt,
+    )
+
+
+def _parts(top: Table, joints: Mapping[str, JointSettings]) -> dict[str, tuple[str, ...]]:
+    """``[parts]``: part name = [joint, ...]; each joint of the configuration in one part at
+    most (a joint no part names is a part of its own)."""
+    t = top.table("parts")
+    if t is None:
+        return {}
+    out: dict[str, tuple[str, ...]] = {}
+    owner: dict[str, str] = {}
+    for name in list(t.data):
+        if not BUS_NAME_PATTERN.fullmatch(name):
+            t.report.bad(t.dotted(name), name, "a part name of letters, digits, '_' or '-'")
+            t.known.append(name)
+            continue
+        members = t.list_of(
+            name,
+            (),
+            "a list of joint names",
+            lambda v: isinstance(v, str) and v in joints,
+            f"a joint of [joints] ({', '.join(joints)})",
+        )
+        for joint in members:
+            if joint in owner:
+                t.report.bad(
+                    t.dotted(name),
+                    joint,
+                    f"a joint in one part only ({joint} is in {owner[joint]})",
+                )
+            owner.setdefault(joint, name)
+        if members:
+            out[name] = tuple(dict.fromkeys(members))
+    t.finish()
+    return out
+
+
+def _base(top: Table, joints: Mapping[str, JointSettings]) -> BaseSettings | None:
+    """``[base]``: the differential-drive base's wheel joints (left, right) and geometry."""
+    t = top.table("base")
+    if t is None:
+        return None
+    velocity = [n for n, j in joints.items() if j.config.mode is ControlMode.VELOCITY]
+    wheels = t.value(
+        "wheels",
+        REQUIRED,
+        lambda v: (
+            isinstance(v, list)
+            and len(v) == 2
+            and len(set(v)) == 2
+            and all(isinstance(w, str) and w in velocity for w in v)
+        ),
+        tuple,
+        f"[left, right]: two velocity joints of [joints] ({', '.join(velocity) or 'none'})",
+    )
+    d = BaseSettings(wheels=("", ""))
+    positive = "a length in m, 0 < x <= 10"
+    radius = t.number("wheel_radius", d.wheel_radius, positive, lambda v: 0 < v <= 10)
+    track = t.number("track", d.track, positive, lambda v: 0 < v <= 10)
+    linear = t.number(
+        "max_linear", d.max_linear, "a speed in m/s, 0 < v <= 10", lambda v: 0 < v <= 10
+    )
+    angular = t.number(
+        "max_angular", d.max_angular, "a rate in rad/s, 0 < w <= 20", lambda v: 0 < v <= 20
+    )
+    t.finish()
+    if wheels is None:
+        return None
+    return BaseSettings(
+        wheels=(wheels[0], wheels[1]),
+        wheel_radius=d.wheel_radius if radius is None else radius,
+        track=d.track if track is None else track,
+        max_linear=d.max_linear if linear is None else linear,
+        max_angular=d.max_angular if angular is None else angular,
     )
 
 
@@ -1104,6 +1179,8 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     learning = _learning(top)
     imitation = _imitation(top)
     record = _record(top, base_dir)
+    parts = _parts(top, joints)
+    base = _base(top, joints)
     top.finish()
     _check_watchdogs(report, control, buses)
     _raise_if_any(report, source)
@@ -1119,4 +1196,6 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         learning=learning,
         imitation=imitation,
         record=record,
+        parts=types.MappingProxyType(parts),
+        base=base,
     )

@@ -67,6 +67,7 @@ __all__ = [
     "ROBOT_ID_PATTERN",
     "TWIN",
     "TWIN_BUSES",
+    "BaseSettings",
     "BusSettings",
     "CANSimpleBusSettings",
     "ControlSettings",
@@ -150,6 +151,20 @@ class ControlSettings:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class BaseSettings:
+    """``[base]``: the differential-drive base (``cmd/base``), or None in a robot without one.
+
+    ``wheels`` names the left and the right wheel joint (velocity joints of the configuration);
+    the geometry turns a twist into wheel speeds and bounds it."""
+
+    wheels: tuple[str, str]
+    wheel_radius: float = 0.08  # m, the URDF's wheels
+    track: float = 0.46  # m between the wheels' contact points, the URDF's
+    max_linear: float = 0.5  # m/s: a walking pace near people
+    max_angular: float = 1.5  # rad/s
 
 
 @dataclass(frozen=True, slots=True)
@@ -328,6 +343,20 @@ class HubotConfig:
     imitation: ImitationSettings = field(default_factory=ImitationSettings)
     #: ``[record]``: the session recording (``docs/recording.md``), None when not recorded.
     record: RecordSettings | None = None
+    #: ``[parts]``: which joints move and stop together (a fault stops its whole part), by
+    #: part name; a joint no part names is a part of its own (its name).
+    parts: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    #: ``[base]``: the differential-drive base, None when the robot has none.
+    base: BaseSettings | None = None
+
+    def part_map(self) -> dict[str, tuple[str, ...]]:
+        """Every joint in exactly one part: the named parts, then each other joint alone."""
+        out = {name: tuple(joints) for name, joints in self.parts.items()}
+        named = {j for joints in out.values() for j in joints}
+        for joint in self.joints:
+            if joint not in named:
+                out[joint] = (joint,)
+        return out
 
     # -------------------------------------------------------------- for the drivers
 
@@ -494,6 +523,8 @@ class HubotConfig:
             "zenoh": _plain(self.zenoh),
             "buses": buses,
             "joints": joints,
+            "parts": {name: list(j) for name, j in self.part_map().items()},
+            "base": None if self.base is None else _plain(self.base),
             "learning": {
                 "iga": _plain(self.learning.iga),
                 "som": _plain(self.learning.som),

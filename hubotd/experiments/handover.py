@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from hubotd import resources
+from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.behaviours.handover import (
     ARM_JOINTS,
     HandoverLoop,
@@ -319,22 +320,15 @@ def _run(
     mode: str,
     rate_hz: float,
 ) -> int:
-    from hubotd.config.buses import build_buses  # the daemon's own bus construction
-    from hubotd.sim_backend.robot import build_robot  # pybullet prints on import: load it only here
-
     out: Path = args.out
     done_before = store.trial_count()
     person_model: PersonModel = args.person_model
     person = SyntheticPerson(person_model, seed=derived_seed(args.seed, done_before, 1))
     arm_only = args.twin == "arm"
-    robot = build_robot(
-        link="memory",
-        physics=args.physics,
-        clock="lockstep",
-        period=1.0 / rate_hz,
-        servos=ARM_JOINTS if arm_only else None,
-        wheels=not arm_only,
-    ).start()
+    twin = TwinOptions(
+        physics=args.physics, servos=ARM_JOINTS if arm_only else None, wheels=not arm_only
+    )
+    app = App(AppConfig(config, twin=twin, rate_hz=rate_hz, paced=False))
     daemon: Daemon | None = None
     loop: HandoverLoop | None = None
     som_before = np.empty((0, 3))
@@ -346,15 +340,10 @@ def _run(
     seen_offers: list[Any] = []  # SeenOffer with --target-from vision
     refused = 0  # located targets outside the workspace (the daemon refuses them too)
     try:
-        daemon = Daemon(
-            build_buses(config, robot),
-            rate_hz=rate_hz,
-            paced=False,
-            park_timeout=config.control.park_timeout_s,
-            estop_policy=config.control.estop_policy,
-            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-        )
-        daemon.startup()
+        robot = app.open().robot
+        assert robot is not None
+        daemon = app.daemon_
+        app.start_buses()
         waiter = LockstepWaiter(daemon)
         offers = None
         if args.target_from == "vision":
@@ -364,13 +353,8 @@ def _run(
             offers = VisionOffers(
                 robot.world, daemon, waiter, config, derived_seed(args.seed, done_before, 7)
             )
-        loop = HandoverLoop(
-            daemon,
+        loop = app.handover_loop(
             store,
-            iga=config.iga_params(),
-            som=config.som_params(),
-            fsvf=config.fsvf_params(),
-            trials=config.trial_params(),
             seed=derived_seed(args.seed, done_before, 2),
             waiter=waiter,
             single_fsvf=args.single_fsvf,
@@ -461,9 +445,7 @@ def _run(
         return EXIT_FAILED
     finally:
         sim_s = daemon.now() if daemon is not None else 0.0
-        if daemon is not None:
-            daemon.shutdown()
-        robot.stop()
+        app.close()
 
     if loop is None:  # interrupted before the first trial
         return EXIT_INTERRUPTED

@@ -155,32 +155,25 @@ def run_imitation(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: float) -> int:
+    from hubotd.app import CAMERA_SIZE, App, AppConfig, TwinOptions
     from hubotd.behaviours.coordinator import BehaviourCoordinator
     from hubotd.behaviours.handover import LockstepWaiter
     from hubotd.behaviours.imitation import GestureMemory, imitation_error
-    from hubotd.config.buses import build_buses
     from hubotd.perception.ssga1 import HandDetector
-    from hubotd.service.daemon import Daemon
     from hubotd.sim_backend.camera import HeadCamera
     from hubotd.sim_backend.people import SimulatedPerson
-    from hubotd.sim_backend.robot import build_robot
 
     out: Path = args.out
     rng = np.random.default_rng(derived_seed(args.seed, store.gesture_count(), 3))
-    robot = build_robot(link="memory", physics="pybullet", clock="lockstep", period=1 / rate_hz)
-    robot.start()
-    world = robot.world
+    # The service's assembly, so the e-stop and stop policies are the configuration's too.
+    app = App(AppConfig(config, twin=TwinOptions(), rate_hz=rate_hz, paced=False)).open()
+    assert app.robot is not None
+    world = app.robot.world
     assert world is not None
-    camera = HeadCamera(world, 160, 120)  # §3: the paper's image size
+    camera = HeadCamera(world, *CAMERA_SIZE)  # §3: the paper's image size
     people: list[SimulatedPerson] = []
     source = _RecordingSource(camera, people)
-    daemon = Daemon(
-        build_buses(config, robot),
-        rate_hz=rate_hz,
-        paced=False,
-        park_timeout=config.control.park_timeout_s,
-        accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-    )
+    daemon = app.daemon_
     rows: list[dict[str, Any]] = []
     captures: list[Capture] = []  # what the memory learned and recognised, for snn_ablation
     timeline: list[dict[str, Any]] = []  # each mode's activity: simulated start, end, event
@@ -189,7 +182,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
     interrupted = False
     wall = time.monotonic()
     try:
-        daemon.startup()
+        app.start_buses()
         waiter = LockstepWaiter(daemon)
         im = config.imitation
         memory = GestureMemory(
@@ -275,8 +268,7 @@ def _run(args: argparse.Namespace, config: Any, store: KnowledgeStore, rate_hz: 
         return EXIT_FAILED
     finally:
         sim_s = daemon.now()
-        daemon.shutdown()
-        robot.stop()
+        app.close()
 
     summary = _summary(args, config, store, rows, all_errors, rate_hz, captures)
     write_timing(out, time.monotonic() - wall, sim_s)

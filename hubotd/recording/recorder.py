@@ -326,6 +326,15 @@ class Recorder:
         """A JSON-able object (dicts, lists, dataclasses), encoded on the writer thread."""
         self._put((_OBJECT, topic, self._epoch_ns + time.monotonic_ns(), obj))
 
+    def tap(self, wire: str, bus: str) -> Callable[[str, Any], None] | None:
+        """The tap for a bus whose raw traffic has the format ``wire`` (``MotorBus.wire``),
+        or None for a format this recorder does not write."""
+        if wire == "dynamixel":
+            return self.dynamixel_tap(bus)
+        if wire == "can":
+            return self.can_tap(bus)
+        return None
+
     def dynamixel_tap(self, bus: str) -> Callable[[str, bytes], None]:
         """The callable a Dynamixel driver calls with ("tx"|"rx", bytes) for every write and
         every read of its port (``DynamixelBus.wire_tap``)."""

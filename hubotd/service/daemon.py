@@ -28,7 +28,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -40,15 +40,6 @@ from hubotd.service.trajectory import JointLimits as MotionLimits
 from hubotd.service.trajectory import JointTrajectory, TrajectoryExecutor
 
 log = logging.getLogger(__name__)
-
-#: Which part of the robot each joint belongs to: a fault stops the whole part.
-PARTS: dict[str, tuple[str, ...]] = {
-    "right_arm": ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow"),
-    "left_arm": ("l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow"),
-    "grippers": ("r_gripper", "l_gripper"),
-    "head": ("head_pan", "head_tilt"),
-    "base": ("wheel_left", "wheel_right"),
-}
 
 
 class DaemonState(Enum):
@@ -113,8 +104,10 @@ class Park:
 
 @dataclass(frozen=True, slots=True)
 class BaseGeometry:
-    """Differential drive from the URDF: wheel radius and the distance between the wheels."""
+    """A differential-drive base: its left and right wheel joints (velocity joints), the wheel
+    radius and the distance between the wheels (the configuration's ``[base]``)."""
 
+    wheels: tuple[str, str]
     wheel_radius: float = 0.08
     track: float = 0.46
     max_linear: float = 0.5  # m/s: a walking pace near people
@@ -168,6 +161,7 @@ class Daemon:
         realtime_priority: int = 0,
         park_timeout: float = 3.0,
         base: BaseGeometry | None = None,
+        parts: Mapping[str, Sequence[str]] | None = None,
         acceleration: float = 4.0,
         accelerations: Mapping[str, float] | None = None,
         paced: bool = True,
@@ -188,7 +182,13 @@ class Daemon:
             raise ValueError(f"real-time priority {realtime_priority}: expected 0 or 1..99")
         self.realtime_priority = realtime_priority
         self.park_timeout = park_timeout
-        self.base = base or BaseGeometry()
+        #: The differential-drive base that :class:`SetTwist` drives, or None (no base: a
+        #: twist is ignored, and the API refuses it).
+        self.base = base
+        #: Which joints move and stop together, by part name (the configuration's ``[parts]``):
+        #: a faulted or stale joint stops its whole part. Each joint is in one part; a joint
+        #: no part names is a part of its own.
+        self.parts: dict[str, tuple[str, ...]] = {n: tuple(j) for n, j in (parts or {}).items()}
         #: Joint acceleration limit (rad/s²) for time-parameterising trajectories: the arms
         #: carry nothing heavy, and 4 rad/s² keeps a handover motion gentle to watch.
         self.acceleration = acceleration
@@ -231,6 +231,21 @@ class Daemon:
                     raise ValueError(f"joint {name!r} is on two buses")
                 self._joint_bus[name] = bus
                 self._configs[name] = cfg
+        self._part: dict[str, str] = {}
+        for part, names in self.parts.items():
+            for n in names:
+                if n in self._part:
+                    raise ValueError(f"joint {n!r} is in two parts ({self._part[n]}, {part})")
+                self._part[n] = part
+        for name in self._configs:
+            if name not in self._part:
+                self.parts[name] = (name,)
+                self._part[name] = name
+        if base is not None:
+            for wheel in base.wheels:
+                wheel_cfg = self._configs.get(wheel)
+                if wheel_cfg is None or wheel_cfg.mode is not ControlMode.VELOCITY:
+                    raise ValueError(f"base wheel {wheel!r}: expected a velocity joint of a bus")
         self.positions: dict[str, float] = {}
         self._hold: dict[str, float] = {}  # position goals being held
         # Streams the running motion; a new one pre-empts it without a jump in goal or speed.
@@ -308,6 +323,11 @@ class Daemon:
         self._stop.set()
 
     @property
+    def wheel_goals(self) -> tuple[float, float]:
+        """The base's wheel speeds (rad/s, left and right) the loop wrote last."""
+        return self._wheels
+
+    @property
     def joints(self) -> dict[str, JointConfig]:
         return dict(self._configs)
 
@@ -317,8 +337,8 @@ class Daemon:
         Any thread (it reads the health the loop published)."""
         h = self.health
         stopped, faults = h.stopped_parts, h.faults  # replaced each cycle, never mutated
-        for part in sorted({_part_of(n) for n in joints} & set(stopped)):
-            why = ", ".join(f"{n} {faults[n]}" for n in PARTS[part] if n in faults)
+        for part in sorted({self._part.get(n, "") for n in joints} & set(stopped)):
+            why = ", ".join(f"{n} {faults[n]}" for n in self.parts[part] if n in faults)
             return f"the {part.replace('_', ' ')} is stopped ({why or 'not answering'})"
         return None
 
@@ -368,10 +388,8 @@ class Daemon:
             return
         self._fed_at = now
         goals = dict(self._hold)
-        if "wheel_left" in self._configs:
-            goals["wheel_left"] = self._wheels[0]
-        if "wheel_right" in self._configs:
-            goals["wheel_right"] = self._wheels[1]
+        if self.base is not None:
+            goals.update(zip(self.base.wheels, self._wheels, strict=True))
         for bus in self.buses:
             if bus is busy or bus.state is not LifecycleState.ACTIVE:
                 continue
@@ -432,8 +450,13 @@ class Daemon:
         self._cycles += 1
 
     def shutdown(self) -> None:
-        """Apply the stop policy and close the buses. Safe to call twice."""
+        """Apply the stop policy and close the buses. Safe to call twice, and before startup."""
         if self.state is DaemonState.STOPPED:
+            return
+        if self.state is DaemonState.STARTING and all(
+            b.state is LifecycleState.UNCONFIGURED for b in self.buses
+        ):
+            self.state = DaemonState.STOPPED  # nothing was opened: nothing to stop or say
             return
         # E-stopped with the hold policy, the servos hold where the e-stop left them: turning
         # the torque off would let the arms fall, which is a motion too. A second stop request
@@ -513,6 +536,9 @@ class Daemon:
                 self._twist = (0.0, 0.0)
             elif isinstance(command, SetTwist):
                 b = self.base
+                if b is None:
+                    log.warning("twist ignored: this robot has no base ([base] in its config)")
+                    continue
                 v = max(-b.max_linear, min(b.max_linear, command.v))
                 w = max(-b.max_angular, min(b.max_angular, command.w))
                 self._twist = (v, w)
@@ -654,7 +680,7 @@ class Daemon:
     def _stopped_parts(self, states: Mapping[str, Any]) -> set[str]:
         """The parts with a joint that is faulted or stale in this cycle's ``states``."""
         bad = set()
-        for part, names in PARTS.items():
+        for part, names in self.parts.items():
             for n in names:
                 if n not in self._joint_bus:
                     continue
@@ -669,26 +695,22 @@ class Daemon:
     def _goals(self, now: float, stopped: set[str]) -> dict[str, float]:
         if self.state in (DaemonState.RUNNING, DaemonState.STOPPING):  # STOPPING: the park
             for name, value in (self._executor.step(now) or {}).items():
-                if _part_of(name) not in stopped:
+                if self._part.get(name) not in stopped:
                     self._hold[name] = value
         goals = dict(self._hold)
         for part in stopped:  # a part with a bad joint holds where it is
-            for n in PARTS[part]:
+            for n in self.parts[part]:
                 cfg = self._configs.get(n)
                 if n in self.positions and cfg is not None and cfg.mode is ControlMode.POSITION:
                     goals[n] = self._hold[n] = self.positions[n]
-        left, right = self._wheel_goals(stopped)
-        if "wheel_left" in self._configs:
-            goals["wheel_left"] = left
-        if "wheel_right" in self._configs:
-            goals["wheel_right"] = right
+        if self.base is not None:
+            goals.update(zip(self.base.wheels, self._wheel_goals(self.base, stopped), strict=True))
         return goals
 
-    def _wheel_goals(self, stopped: set[str]) -> tuple[float, float]:
-        if self.state is not DaemonState.RUNNING or "base" in stopped:
+    def _wheel_goals(self, b: BaseGeometry, stopped: set[str]) -> tuple[float, float]:
+        if self.state is not DaemonState.RUNNING or {self._part[n] for n in b.wheels} & stopped:
             self._wheels = (0.0, 0.0)
             return self._wheels
-        b = self.base
         v, w = self._twist
         target = ((v - w * b.track / 2) / b.wheel_radius, (v + w * b.track / 2) / b.wheel_radius)
         # Ramp the wheels within the acceleration limit (rad/s² at the wheel).
@@ -736,10 +758,12 @@ class Daemon:
                 log.exception("bus %s: write failed: %s", bus.name, exc)
 
     def _integrate_odometry(self, states: Mapping[str, Any]) -> None:
-        left, right = states.get("wheel_left"), states.get("wheel_right")
+        b, o = self.base, self.odometry
+        if b is None:
+            return
+        left, right = states.get(b.wheels[0]), states.get(b.wheels[1])
         if left is None or right is None or left.stale or right.stale:
             return
-        b, o = self.base, self.odometry
         o.v = b.wheel_radius * (left.velocity + right.velocity) / 2.0
         o.w = b.wheel_radius * (right.velocity - left.velocity) / b.track
         o.x += o.v * math.cos(o.yaw) * self.period
@@ -813,10 +837,3 @@ class Daemon:
             else:
                 log.warning("park did not finish within %.1f s", self.park_timeout)
         self.state = DaemonState.STOPPING
-
-
-def _part_of(name: str) -> str:
-    for part, names in PARTS.items():
-        if name in names:
-            return part
-    return ""

@@ -29,17 +29,17 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
-from hubotd.config.buses import build_buses
+from hubotd.app import App, AppConfig, TwinOptions, offer_point, posture
+from hubotd.config import HubotConfig, load_config, sim_config_path
 from hubotd.drivers.errors import ConfigError
 from hubotd.recording.reader import Message, Recording, read_recording
 from hubotd.service.daemon import (
     Brake,
     Command,
-    Daemon,
     Estop,
     MoveJoints,
     Park,
@@ -180,9 +180,6 @@ def run_replay(
 
     ``physics`` is the twin's (``hubotd run --sim`` records on pybullet; a test's lockstep
     session may be recorded on the emulated servos' own motor model, ``none``)."""
-    from hubotd.cli.hubotd.run import _place_person
-    from hubotd.sim_backend.robot import build_robot
-
     meta = rec.metadata.get("hubotd", {})
     commands: dict[int, list[Command | Park]] = {}
     pairs: list[tuple[int, float]] = []
@@ -205,27 +202,21 @@ def run_replay(
     last = max(max(recorded), max(commands, default=0))
     period = config.control.period_s
     clock = RecordedClock(pairs, period)
-    robot = build_robot(link="memory", physics=physics, clock="lockstep", period=period).start()
-    try:
-        if robot.world is not None:
-            person = meta.get("person", "none")
-            offer = meta.get("offer") or None
-            _place_person(robot, argparse.Namespace(person=person, offer=offer))
-        buses = build_buses(config, robot)
-        cycle_of: list[int] = [0]
-        daemon = Daemon(
-            buses,
-            rate_hz=config.control.rate_hz,
-            stop_policy=(
-                "hold" if config.control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
-            ),
-            park_timeout=config.control.park_timeout_s,
-            estop_policy=config.control.estop_policy,
-            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-            paced=False,
-            clock=lambda: clock.at(cycle_of[0]),
-        )
-        daemon.startup()
+    person = meta.get("person", "none")
+    cycle_of: list[int] = [0]
+    spec = AppConfig(
+        replace(config, record=None),  # what is replayed is not recorded again
+        twin=TwinOptions(
+            physics=physics,
+            person=posture(person) if physics != "none" else None,
+            offer=offer_point(meta.get("offer") or None) if physics != "none" else None,
+        ),
+        paced=False,
+        clock=lambda: clock.at(cycle_of[0]),
+    )
+    with App(spec) as app:
+        daemon = app.daemon_
+        app.start_buses()
         diffs: dict[str, list[float]] = {}
         start_wall = time.monotonic()
         t0 = clock.at(0)
@@ -250,9 +241,6 @@ def run_replay(
                         diffs.setdefault(name, []).append(s.position - position)
             if progress is not None and cycle % 500 == 0:
                 progress(cycle, last)
-        daemon.shutdown()
-    finally:
-        robot.stop()
     per_joint = {
         name: {
             "samples": len(d),

@@ -37,15 +37,12 @@ from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
-from hubotd.behaviours.handover import HandoverLoop, fsvf_target_problem
-from hubotd.config import HubotConfig, StopPolicy, load_config, sim_config_path
-from hubotd.config.buses import build_buses
+from hubotd.app import App, AppConfig, RecordingError, TwinOptions, offer_point, posture
+from hubotd.behaviours.handover import fsvf_target_problem
+from hubotd.config import HubotConfig, load_config, sim_config_path
 from hubotd.drivers.base import MotorBus
 from hubotd.drivers.errors import ConfigError
 from hubotd.knowledge.store import (
@@ -57,9 +54,6 @@ from hubotd.knowledge.store import (
 )
 from hubotd.service.daemon import Daemon, DaemonState
 from hubotd.service.sdnotify import SystemdNotifier
-
-if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only with --sim
-    from hubotd.sim_backend.robot import EmulatedRobot
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
@@ -238,95 +232,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.set_defaults(handler=run)
 
 
-def _start_behaviour(
-    daemon: Daemon,
-    robot: EmulatedRobot,
-    store: KnowledgeStore,
-    api: ZenohApi,
-    config: HubotConfig,
-    handover: HandoverLoop,
-) -> Any:
-    """The behaviour modes on the twin's head camera (``hubot mode search`` starts them)."""
-    import threading
-
-    from hubotd.behaviours.coordinator import BehaviourCoordinator, BehaviourThread
-    from hubotd.behaviours.handover import WallClockWaiter
-    from hubotd.behaviours.imitation import GestureMemory
-    from hubotd.perception.sources import TwinCameraSource
-    from hubotd.perception.ssga1 import HandDetector
-    from hubotd.sim_backend.camera import HeadCamera
-
-    assert robot.world is not None
-    source = TwinCameraSource(HeadCamera(robot.world, 160, 120))  # the paper's image size
-    stop = threading.Event()
-    im = config.imitation
-    try:
-        memory = GestureMemory(
-            store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping
-        )
-    except ValueError as exc:  # the hand-to-hand learning and the API still run
-        log.error("behaviour modes disabled: %s", exc)
-        return None
-    coordinator = BehaviourCoordinator(
-        daemon, source, memory, WallClockWaiter(stop), params=im.behaviour, glove=im.glove,
-        motion=im.motion, detector=HandDetector(im.ssga1, np.random.default_rng()),
-        handover=handover, hand_target=im.hand_target,
-    )  # fmt: skip
-
-    def set_mode(mode: str) -> None:
-        api.mode = mode
-
-    thread = BehaviourThread(coordinator, lambda: api.mode, set_mode, api.trial_event, stop)
-    log.info(
-        "behaviour modes on the twin's head camera; hubot mode search (or handover) starts them"
-    )
-    return thread.start()
-
-
-def _offer_point(text: str | None) -> tuple[float, float, float] | None:
-    """``--offer X,Y,Z`` as three finite floats; ValueError naming what is wrong."""
-    if text is None:
-        return None
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(np.isfinite(values)):
-        raise ValueError(f"--offer {text!r}: expected X,Y,Z in metres (the robot's base frame)")
-    return values[0], values[1], values[2]
-
-
-def _place_person(robot: EmulatedRobot, args: argparse.Namespace) -> None:
-    """``--person`` / ``--offer``: a simulated person in the twin's world, holding a hand out."""
-    if args.person in (None, "none") and args.offer is None:
-        return
-    from hubotd.sim_backend.people import Posture, SimulatedPerson, place_for_offer
-
-    world = robot.world
-    assert world is not None
-    posture: Posture = "standing" if args.person in (None, "none") else args.person
-    point = _offer_point(args.offer)
-    if point is None:
-        person = SimulatedPerson(world, distance=0.8, posture=posture)
-        log.info("simulated %s person 0.8 m in front of the robot", posture)
-        return
-    where = world.to_world_frame(point)
-    distance, bearing = place_for_offer(world, where, posture)
-    person = SimulatedPerson(world, distance=distance, bearing=bearing, posture=posture)
-    person.offer_hand(where)
-    log.info(
-        "simulated %s person holds a hand out at %s (base frame); hubot mode handover reaches "
-        "for it", posture, ",".join(f"{v:g}" for v in point),
-    )  # fmt: skip
-
-
 def run(args: argparse.Namespace) -> int:
     _setup_logging(args.log_level)
     if not args.sim and (args.person not in (None, "none") or args.offer is not None):
         print("hubotd run: --person and --offer need --sim (a person in the twin)", file=sys.stderr)
         return 2
     try:
-        _offer_point(args.offer)
+        offer_point(args.offer)
     except ValueError as exc:
         print(f"hubotd run: {exc}", file=sys.stderr)
         return 2
@@ -398,56 +310,6 @@ def _record_problem(config: HubotConfig) -> str | None:
     return None
 
 
-def _start_recorder(
-    config: HubotConfig, daemon: Daemon, args: argparse.Namespace, path: Path
-) -> Any:
-    """The session recorder wired to the buses and the loop (the API gets it too), or None."""
-    rec = config.record
-    if rec is None:
-        return None
-    from dataclasses import fields
-
-    from hubotd import __version__
-    from hubotd.drivers.cansimple import ODriveBus
-    from hubotd.drivers.dynamixel import DynamixelBus
-    from hubotd.recording.recorder import Output, Recorder
-
-    outputs: list[Output] = []
-    if rec.live:
-        from hubotd.recording.live import LiveView
-
-        outputs.append(LiveView(host=rec.live_host, port=rec.live_port).start())
-    # What hubotd replay needs to rebuild this session's twin, and what a reader wants to know.
-    metadata = {
-        "hubotd": __version__,
-        "robot_id": config.robot_id,
-        "config_path": str(Path(path).resolve()),
-        "config": Path(path).read_text(encoding="utf-8"),
-        "sim": "true" if args.sim else "false",
-        "person": args.person or "none",
-        "offer": args.offer or "",
-        "rate_hz": repr(config.control.rate_hz),
-        "started": datetime.now().astimezone().isoformat(timespec="seconds"),
-    }
-    recorder = Recorder(rec, outputs=outputs, prefix=f"hubotd-{config.robot_id}", metadata=metadata)
-    if rec.raw:
-        for bus in daemon.buses:
-            if isinstance(bus, DynamixelBus):
-                bus.wire_tap = recorder.dynamixel_tap(bus.name)
-            elif isinstance(bus, ODriveBus):
-                bus.wire_tap = recorder.can_tap(bus.name)
-
-    def on_command(cycle: int, command: Any) -> None:
-        body = {f.name: getattr(command, f.name) for f in fields(command)}
-        recorder.record_object(
-            "daemon/commands",
-            {"cycle": cycle, "t": daemon.now(), "command": type(command).__name__, **body},
-        )
-
-    daemon.on_command = on_command
-    return recorder.start()
-
-
 def _database_error(db: Path, exc: BaseException) -> str:
     """``hubotd run: knowledge database DB: REASON``, the path once (the store's messages start
     with it too)."""
@@ -517,50 +379,38 @@ def _bus_reason(bus: MotorBus) -> str:
 
 def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
     notifier = SystemdNotifier()
-    robot = None
+    twin = None
     if args.sim:
         if not config.twin_buses:
             print(f"hubotd run --sim: {path} has no bus on the twin", file=sys.stderr)
             return 2
-        from hubotd.sim_backend.robot import build_robot
-
-        robot = build_robot(
-            link="memory",
-            physics="pybullet",
-            clock="lockstep",
-            period=config.control.period_s,
-            gui=args.gui,
-        ).start()
+        twin = TwinOptions(gui=args.gui, person=posture(args.person), offer=offer_point(args.offer))
+    spec = AppConfig(
+        config,
+        source=Path(path),
+        twin=twin,
+        # Once per watchdog period, from the control loop itself: a stalled loop stops the
+        # pings and systemd restarts the service.
+        watchdog_ping=lambda: notifier.watchdog_tick(time.monotonic()),
+    )
+    app = App(spec)
     try:
-        buses = build_buses(config, robot)
-        daemon = Daemon(
-            buses,
-            rate_hz=config.control.rate_hz,
-            stop_policy=(
-                "hold" if config.control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
-            ),
-            park_timeout=config.control.park_timeout_s,
-            estop_policy=config.control.estop_policy,
-            realtime_priority=config.control.realtime_priority,
-            accelerations={name: j.acceleration_max for name, j in config.joints.items()},
-            # Once per watchdog period, from the control loop itself: a stalled loop stops
-            # the pings and systemd restarts the service.
-            watchdog_ping=lambda: notifier.watchdog_tick(time.monotonic()),
-        )
+        app.open()
     except (ConfigError, ValueError) as exc:
-        if robot is not None:
-            robot.stop()
         print(f"hubotd run: {exc}", file=sys.stderr)
         return 2
-
-    api: ZenohApi | None = None
-    try:
-        recorder = _start_recorder(config, daemon, args, path)
-    except (OSError, RuntimeError, ValueError) as exc:  # the live view's port taken, say
-        if robot is not None:
-            robot.stop()
+    except RecordingError as exc:  # the live view's port taken, say
         print(f"hubotd run: recording: {exc}", file=sys.stderr)
         return 1
+    with app:
+        return _serve_app(app, args, config, path, notifier)
+
+
+def _serve_app(
+    app: App, args: argparse.Namespace, config: HubotConfig, path: Path, notifier: SystemdNotifier
+) -> int:
+    daemon = app.daemon_
+    api: ZenohApi | None = None
 
     def on_stop(signum: int, _frame: FrameType | None) -> None:
         # Only a flag: the control loop does the work on its own thread. The first parks and
@@ -599,106 +449,68 @@ def _serve(args: argparse.Namespace, config: HubotConfig, path: Path) -> int:
     if not made_later:
         store = _open_store(config, new=args.new)
         if store is None:
-            if robot is not None:
-                robot.stop()
             return 1
-    handover: HandoverLoop | None = None
-    behaviour: Any = None
-    try:
-        notifier.status("starting: opening buses")
-        # Daemon.startup logs each bus that did not come up; when none did, the one summary
-        # line below says it all, so those lines are held back and only logged otherwise.
-        with _held_errors(logging.getLogger(Daemon.__module__)) as held:
-            try:
-                daemon.startup()
-                up = True
-            except RuntimeError:
-                up = False
-        if not up:
-            summary = "no bus came up: " + "; ".join(f"{b.name}: {_bus_reason(b)}" for b in buses)
-            print(f"hubotd run: {summary}", file=sys.stderr)
-            notifier.status(f"failed: {summary}")
-            return 1
-        for record in held:
-            logging.getLogger(record.name).handle(record)
+        app.callback(store.close)
+    notifier.status("starting: opening buses")
+    # Daemon.startup logs each bus that did not come up; when none did, the one summary line
+    # below says it all, so those lines are held back and only logged otherwise.
+    with _held_errors(logging.getLogger(Daemon.__module__)) as held:
+        try:
+            app.start_buses()
+            up = True
+        except RuntimeError:
+            up = False
+    if not up:
+        summary = "no bus came up: " + "; ".join(
+            f"{b.name}: {_bus_reason(b)}" for b in daemon.buses
+        )
+        print(f"hubotd run: {summary}", file=sys.stderr)
+        notifier.status(f"failed: {summary}")
+        return 1
+    for record in held:
+        logging.getLogger(record.name).handle(record)
+    if store is None:
+        store = _open_store(config, new=args.new)  # created now that a bus is up
         if store is None:
-            store = _open_store(config, new=args.new)  # created now that a bus is up
-            if store is None:
-                return 1
-        where = "the in-process twin" if robot is not None else str(path)
-        log.info(
-            "hubotd %s running on %s at %g Hz; knowledge database %s (%d trials so far)",
-            config.robot_id,
-            where,
-            config.control.rate_hz,
-            config.database_path,
-            store.trial_count(),
-        )
-        api = ZenohApi(
-            daemon,
-            config.robot_id,
-            loopback_config(
-                "peer",
-                listen=config.zenoh.listen,
-                connect=config.zenoh.connect,
-                extra_json5=config.zenoh.config_json5,
-            ),
-            max_payload_bytes=config.zenoh.max_payload_bytes,
-            query_rate=config.zenoh.query_rate,
-            reset_rate=config.zenoh.reset_rate,
-        )
-        # The trial loop is attached before the API starts: its queryables and liveliness token
-        # must never answer "no hand-to-hand learning loop" to an early client.
-        handover = HandoverLoop(
-            daemon,
-            store,
-            iga=config.iga_params(),
-            som=config.som_params(),
-            fsvf=config.fsvf_params(),
-            trials=config.trial_params(),
-            events=api.trial_event,
-        )
-        api.handover = handover
-        api.recorder = recorder
-        api.start()
-        daemon.feed_watchdogs()  # the API's start can take longer than a drive's watchdog
-        handover.start()
-        last_state = [daemon.state]
+            return 1
+        app.callback(store.close)
+    where = "the in-process twin" if app.robot is not None else str(path)
+    log.info(
+        "hubotd %s running on %s at %g Hz; knowledge database %s (%d trials so far)",
+        config.robot_id,
+        where,
+        config.control.rate_hz,
+        config.database_path,
+        store.trial_count(),
+    )
+    api = app.open_api()
+    # The trial loop is attached before the API starts: its queryables and liveliness token
+    # must never answer "no hand-to-hand learning loop" to an early client.
+    handover = app.handover_loop(store, events=api.trial_event)
+    api.handover = handover
+    api.start()
+    daemon.feed_watchdogs()  # the API's start can take longer than a drive's watchdog
+    handover.start()
+    last_state = [daemon.state]
 
-        def on_cycle(d: Daemon) -> None:
-            api.publish(d)
-            if d.state is not last_state[0]:  # systemd's STATUS= follows the lifecycle
-                last_state[0] = d.state
-                notifier.status(f"{d.state.value}: {len(d.joints)} joints")
+    def on_cycle(d: Daemon) -> None:
+        api.publish(d)
+        if d.state is not last_state[0]:  # systemd's STATUS= follows the lifecycle
+            last_state[0] = d.state
+            notifier.status(f"{d.state.value}: {len(d.joints)} joints")
 
-        daemon.on_cycle = on_cycle
-        if robot is not None and robot.world is not None:
-            _place_person(robot, args)
-            behaviour = _start_behaviour(daemon, robot, store, api, config, handover)
-        log.info(
-            "Zenoh API: hubot/%s/ on %s; try: hubot --connect %s --robot-id %s status",
-            config.robot_id,
-            ", ".join(config.zenoh.listen),
-            config.zenoh.listen[0] if config.zenoh.listen else "ENDPOINT",
-            config.robot_id,
-        )
-        daemon.feed_watchdogs()  # and the threads' start: the first cycle is still to come
-        notifier.ready()
-        notifier.status(f"running: {len(daemon.joints)} joints at {config.control.rate_hz:g} Hz")
-        daemon.run()
-        notifier.stopping()
-        return 0 if daemon.state is DaemonState.STOPPED else 1
-    finally:
-        if behaviour is not None:
-            behaviour.stop()
-        if handover is not None:
-            handover.stop()
-        daemon.shutdown()
-        if api is not None:
-            api.close()
-        if store is not None:
-            store.close()
-        if robot is not None:
-            robot.stop()
-        if recorder is not None:
-            recorder.close()  # last: the park and the shutdown's traffic are in the file
+    daemon.on_cycle = on_cycle
+    app.start_behaviour(store)
+    log.info(
+        "Zenoh API: hubot/%s/ on %s; try: hubot --connect %s --robot-id %s status",
+        config.robot_id,
+        ", ".join(config.zenoh.listen),
+        config.zenoh.listen[0] if config.zenoh.listen else "ENDPOINT",
+        config.robot_id,
+    )
+    daemon.feed_watchdogs()  # and the threads' start: the first cycle is still to come
+    notifier.ready()
+    notifier.status(f"running: {len(daemon.joints)} joints at {config.control.rate_hz:g} Hz")
+    daemon.run()
+    notifier.stopping()
+    return 0 if daemon.state is DaemonState.STOPPED else 1

@@ -1,0 +1,424 @@
+"""One assembly of a robot from its configuration: the twin or the buses, the daemon, the API.
+
+Everything that runs a robot — ``hubotd run``, ``hubotd replay``, both experiments and the
+benchmarks — builds it here, and nothing else constructs the :class:`Daemon`. The split is
+uvicorn's: :class:`AppConfig` says *what* to build (a validated configuration and how this run
+differs: the in-process twin, the rate, an unpaced or recorded clock), :class:`App` builds and
+starts it in order and closes it in reverse, however the run ends.
+
+``App`` is a context manager. Entering it builds what every run has: the in-process twin when
+there is one (started), the buses the configuration names (:func:`build_buses`), the daemon,
+and the session recorder when the configuration asks for one. The rest are stages a command
+takes when it needs them, each undone when the app closes: :meth:`App.start_buses` (the
+daemon's start-up), :meth:`App.open_api` (the Zenoh API), :meth:`App.handover_loop` (the
+hand-to-hand trial loop), :meth:`App.start_behaviour` (the behaviour modes on the twin's
+camera), and :meth:`App.callback` for what a command owns itself (the knowledge store, say).
+
+Closing runs in the reverse order of opening, so the behaviour and the trial loop stop before
+the daemon parks, the daemon parks while the API still publishes, the API closes before the
+store, the twin stops after every bus is closed, and the recorder — opened first — closes last,
+with the park and the shutdown's traffic in its file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from datetime import datetime
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal, Self
+
+import numpy as np
+
+from hubotd import __version__
+from hubotd.api.server import ZenohApi
+from hubotd.api.session import loopback_config
+from hubotd.behaviours.handover import HandoverLoop
+from hubotd.config import BaseSettings, HubotConfig, StopPolicy
+from hubotd.config.buses import build_buses
+from hubotd.drivers.base import MotorBus
+from hubotd.knowledge.store import KnowledgeStore
+from hubotd.service.daemon import BaseGeometry, Daemon
+
+if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only when asked for
+    from hubotd.recording.recorder import Recorder
+    from hubotd.sim_backend.robot import EmulatedRobot
+
+log = logging.getLogger("hubotd")
+
+#: The head camera's image size for the behaviour modes: the paper's (seed 2004, §3).
+CAMERA_SIZE = (160, 120)
+
+Posture = Literal["standing", "seated"]
+
+
+class RecordingError(RuntimeError):
+    """The session recorder could not start (the live view's port taken, say)."""
+
+
+@dataclass(frozen=True, slots=True)
+class TwinOptions:
+    """The in-process twin of a run (``hubotd run --sim``, the experiments, the replay).
+
+    ``servos`` limits the emulated servos to those joints (the right arm's twin of the
+    experiment), ``wheels`` includes the base. ``person`` places a simulated person with a
+    glove in front of the robot; ``offer`` (m, base frame) makes them hold the hand out there.
+    """
+
+    physics: str = "pybullet"
+    servos: Sequence[str] | None = None
+    wheels: bool = True
+    gui: bool = False
+    person: Posture | None = None
+    offer: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class AppConfig:
+    """What to build: a validated configuration and how this run differs from the service.
+
+    ``source`` is the configuration's file (recorded with the session for ``hubotd replay``),
+    ``twin`` the in-process twin (None: the buses the configuration names, hardware or a
+    separate twin), ``rate_hz`` the loop's rate when not the configuration's, ``paced`` False
+    for a loop stepped as fast as it goes (the lockstep experiments), ``clock`` the daemon's
+    clock (the replay's recorded one), ``watchdog_ping`` what the loop calls once per systemd
+    watchdog period, ``metadata`` more fields for the recording's metadata.
+    """
+
+    config: HubotConfig
+    source: Path | None = None
+    twin: TwinOptions | None = None
+    rate_hz: float | None = None
+    paced: bool = True
+    clock: Callable[[], float] | None = None
+    watchdog_ping: Callable[[], object] | None = None
+    metadata: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / (self.rate_hz or self.config.control.rate_hz)
+
+
+class App:
+    """A robot built from an :class:`AppConfig`; a context manager (see the module's text)."""
+
+    def __init__(self, spec: AppConfig) -> None:
+        self.spec = spec
+        self.config = spec.config
+        self.robot: EmulatedRobot | None = None
+        self.daemon: Daemon | None = None
+        self.recorder: Recorder | None = None
+        self.api: ZenohApi | None = None
+        self.handover: HandoverLoop | None = None
+        self._stack = contextlib.ExitStack()
+        self._recorder_slot = False
+
+    # ---------------------------------------------------------------- open and close
+
+    def __enter__(self) -> Self:
+        return self.open()
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def open(self) -> Self:
+        """Build the twin (started), the buses, the daemon and the recorder; on an error close
+        what was built and raise it (``ConfigError``/``ValueError`` for the configuration,
+        :class:`RecordingError` for the recorder). Opening an open app changes nothing."""
+        if self.daemon is not None:
+            return self
+        try:
+            # The recorder's close is the first thing pushed, so it runs last of all.
+            self._stack.callback(self._close_recorder)
+            if self.spec.twin is not None:
+                self.robot = self._start_twin(self.spec.twin)
+                self._stack.callback(self.robot.stop)
+            buses = build_buses(self.config, self.robot)
+            control = self.config.control
+            self.daemon = Daemon(
+                buses,
+                rate_hz=self.spec.rate_hz or control.rate_hz,
+                stop_policy=(
+                    "hold" if control.stop_policy is StopPolicy.HOLD else "park_then_torque_off"
+                ),
+                park_timeout=control.park_timeout_s,
+                estop_policy=control.estop_policy,
+                realtime_priority=control.realtime_priority if self.spec.paced else 0,
+                accelerations={n: j.acceleration_max for n, j in self.config.joints.items()},
+                parts=self.config.part_map(),
+                base=_base_geometry(self.config.base, buses),
+                paced=self.spec.paced,
+                watchdog_ping=self.spec.watchdog_ping,
+                clock=self.spec.clock,
+            )
+            # Closes the buses (torque off) when nothing started them; a no-op after a stop.
+            self._stack.callback(self.daemon.shutdown)
+            if self.config.record is not None:
+                self.recorder = self._start_recorder(self.daemon)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        """Undo every stage, the last first. Safe to call twice."""
+        self._stack.close()
+
+    def callback(self, fn: Callable[[], object]) -> None:
+        """Run ``fn`` when the app closes, before everything opened until now."""
+        self._stack.callback(fn)
+
+    # ---------------------------------------------------------------- stages
+
+    def start_buses(self) -> None:
+        """The daemon's start-up (configure, activate); RuntimeError when no bus came up."""
+        self.daemon_.startup()
+
+    def open_api(self) -> ZenohApi:
+        """The Zenoh API on the configuration's endpoints (loopback by default), not started:
+        attach the trial loop and the recorder, then ``start()`` it. It closes after the daemon
+        has parked, so clients see the park."""
+        z = self.config.zenoh
+        api = ZenohApi(
+            self.daemon_,
+            self.config.robot_id,
+            loopback_config("peer", listen=z.listen, connect=z.connect, extra_json5=z.config_json5),
+            max_payload_bytes=z.max_payload_bytes,
+            query_rate=z.query_rate,
+            reset_rate=z.reset_rate,
+        )
+        api.recorder = self.recorder
+        self.api = api
+        self._stack.callback(api.close)
+        # The daemon parks while the API still publishes (shutdown is safe to call twice).
+        self._stack.callback(self.daemon_.shutdown)
+        return api
+
+    def handover_loop(self, store: KnowledgeStore, **kwargs: Any) -> HandoverLoop:
+        """The hand-to-hand trial loop with the configuration's learning parameters, not
+        started; ``kwargs`` go to :class:`HandoverLoop` (a waiter, a seed, the study's
+        controls, ``events``). It stops before the daemon parks."""
+        loop = HandoverLoop(
+            self.daemon_,
+            store,
+            iga=self.config.iga_params(),
+            som=self.config.som_params(),
+            fsvf=self.config.fsvf_params(),
+            trials=self.config.trial_params(),
+            **kwargs,
+        )
+        self.handover = loop
+        self._stack.callback(loop.stop)
+        return loop
+
+    def start_behaviour(self, store: KnowledgeStore) -> bool:
+        """The behaviour modes on the twin's head camera, driven by the API's mode (``hubot
+        mode search`` starts them); False (logged) when there is no twin world or the gesture
+        memory cannot be loaded — the hand-to-hand learning and the API still run."""
+        from hubotd.behaviours.coordinator import BehaviourCoordinator, BehaviourThread
+        from hubotd.behaviours.handover import WallClockWaiter
+        from hubotd.behaviours.imitation import GestureMemory
+        from hubotd.perception.sources import TwinCameraSource
+        from hubotd.perception.ssga1 import HandDetector
+        from hubotd.sim_backend.camera import HeadCamera
+
+        api = self.api
+        if self.robot is None or self.robot.world is None or api is None:
+            return False
+        source = TwinCameraSource(HeadCamera(self.robot.world, *CAMERA_SIZE))
+        stop = threading.Event()
+        im = self.config.imitation
+        try:
+            memory = GestureMemory(
+                store, snn=im.snn, som=im.gesture_som, ssga2=im.ssga2, mapping=im.mapping
+            )
+        except ValueError as exc:
+            log.error("behaviour modes disabled: %s", exc)
+            return False
+        coordinator = BehaviourCoordinator(
+            self.daemon_, source, memory, WallClockWaiter(stop), params=im.behaviour,
+            glove=im.glove, motion=im.motion,
+            detector=HandDetector(im.ssga1, np.random.default_rng()),
+            handover=self.handover, hand_target=im.hand_target,
+        )  # fmt: skip
+
+        def set_mode(mode: str) -> None:
+            api.mode = mode
+
+        thread = BehaviourThread(coordinator, lambda: api.mode, set_mode, api.trial_event, stop)
+        self._stack.callback(thread.start().stop)
+        log.info(
+            "behaviour modes on the twin's head camera; hubot mode search (or handover) starts them"
+        )
+        return True
+
+    # ---------------------------------------------------------------- parts
+
+    @property
+    def daemon_(self) -> Daemon:
+        """The daemon (the app is open)."""
+        if self.daemon is None:
+            raise RuntimeError("the app is not open: enter it (with App(...) as app) first")
+        return self.daemon
+
+    def _start_twin(self, twin: TwinOptions) -> EmulatedRobot:
+        from hubotd.sim_backend.robot import build_robot
+
+        robot = build_robot(
+            link="memory",
+            physics=twin.physics,
+            clock="lockstep",
+            period=self.spec.period_s,
+            servos=twin.servos,
+            wheels=twin.wheels,
+            gui=twin.gui,
+        ).start()
+        try:
+            place_person(robot, twin.person, twin.offer)
+        except BaseException:
+            robot.stop()
+            raise
+        return robot
+
+    def _start_recorder(self, daemon: Daemon) -> Recorder:
+        """The session recorder wired to the buses' wire taps and the applied commands."""
+        from hubotd.recording.recorder import Output, Recorder
+
+        rec = self.config.record
+        assert rec is not None
+        try:
+            outputs: list[Output] = []
+            if rec.live:
+                from hubotd.recording.live import LiveView
+
+                outputs.append(LiveView(host=rec.live_host, port=rec.live_port).start())
+            recorder = Recorder(
+                rec,
+                outputs=outputs,
+                prefix=f"hubotd-{self.config.robot_id}",
+                metadata=self._metadata(),
+            )
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise RecordingError(str(exc)) from exc
+        if rec.raw:
+            for bus in daemon.buses:
+                tap = recorder.tap(bus.wire, bus.name)
+                if tap is not None:
+                    bus.wire_tap = tap
+
+        def on_command(cycle: int, command: Any) -> None:
+            body = {f.name: getattr(command, f.name) for f in fields(command)}
+            recorder.record_object(
+                "daemon/commands",
+                {"cycle": cycle, "t": daemon.now(), "command": type(command).__name__, **body},
+            )
+
+        daemon.on_command = on_command
+        self._recorder_slot = True
+        return recorder.start()
+
+    def _metadata(self) -> dict[str, str]:
+        """What ``hubotd replay`` needs to rebuild this session's twin, and what a reader wants
+        to know."""
+        twin = self.spec.twin
+        source = self.spec.source
+        meta = {
+            "hubotd": __version__,
+            "robot_id": self.config.robot_id,
+            "config_path": str(source.resolve()) if source is not None else "",
+            "config": source.read_text(encoding="utf-8") if source is not None else "",
+            "sim": "true" if twin is not None else "false",
+            "person": (twin.person if twin is not None and twin.person else "none"),
+            "offer": (
+                ",".join(f"{v:g}" for v in twin.offer)
+                if twin is not None and twin.offer is not None
+                else ""
+            ),
+            "rate_hz": repr(self.spec.rate_hz or self.config.control.rate_hz),
+            "started": datetime.now().astimezone().isoformat(timespec="seconds"),
+        }
+        meta.update(self.spec.metadata)
+        return meta
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def _base_geometry(base: BaseSettings | None, buses: Sequence[MotorBus]) -> BaseGeometry | None:
+    """The daemon's base, or None without one: none configured, or a twin without its wheels
+    (the experiments' right-arm twin leaves the CAN bus out)."""
+    present = {name for bus in buses for name in bus.joints}
+    if base is None or not set(base.wheels) <= present:
+        return None
+    return BaseGeometry(
+        wheels=base.wheels,
+        wheel_radius=base.wheel_radius,
+        track=base.track,
+        max_linear=base.max_linear,
+        max_angular=base.max_angular,
+    )
+
+
+def posture(text: str | None) -> Posture | None:
+    """``standing`` or ``seated`` as a posture, ``none`` (or None) as no person; ValueError
+    naming what is wrong otherwise."""
+    if text in (None, "none"):
+        return None
+    if text == "standing":
+        return "standing"
+    if text == "seated":
+        return "seated"
+    raise ValueError(f"person {text!r}: expected standing, seated or none")
+
+
+def offer_point(text: str | None) -> tuple[float, float, float] | None:
+    """``X,Y,Z`` (m, the robot's base frame) as three finite floats; ValueError naming what is
+    wrong."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise ValueError(f"--offer {text!r}: expected X,Y,Z in metres (the robot's base frame)")
+    return values[0], values[1], values[2]
+
+
+def place_person(
+    robot: EmulatedRobot,
+    posture: Posture | None,
+    offer: tuple[float, float, float] | None,
+) -> None:
+    """A simulated person in the twin's world (standing when only ``offer`` is given), holding
+    the gloved hand out at ``offer`` (m, base frame) when given; nothing when neither is."""
+    if posture is None and offer is None:
+        return
+    world = robot.world
+    if world is None:
+        raise ValueError("a simulated person needs the twin's PyBullet world (physics pybullet)")
+    from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
+
+    stance: Posture = posture or "standing"
+    if offer is None:
+        SimulatedPerson(world, distance=0.8, posture=stance)
+        log.info("simulated %s person 0.8 m in front of the robot", stance)
+        return
+    where = world.to_world_frame(offer)
+    distance, bearing = place_for_offer(world, where, stance)
+    person = SimulatedPerson(world, distance=distance, bearing=bearing, posture=stance)
+    person.offer_hand(where)
+    log.info(
+        "simulated %s person holds a hand out at %s (base frame); hubot mode handover reaches "
+        "for it", stance, ",".join(f"{v:g}" for v in offer),
+    )  # fmt: skip
