@@ -617,6 +617,12 @@ def test_a_short_command_frame_means_its_zero_filled_form(
     arb = arbitration_id(data.draw(NODES, label="node"), cls.command)
     short = Frame(arb, payload[:dlc])
     filled = Frame(arb, payload[:dlc].ljust(8, b"\x00")[: cls.dlc])
+    if cls is RxSdo and payload[0] == SdoOpcode.WRITE and dlc < 5:
+        # A write must carry its value's first byte: the firmware refuses a shorter one, even
+        # though the zero-filled frame would decode.
+        with pytest.raises(ShortFrameError, match="RxSdo write needs at least 5"):
+            decode(short)
+        return
     try:
         expected = decode(filled)
     except ProtocolError as exc:  # an RxSdo write without a value byte, an Address node > 0x3F

@@ -98,9 +98,14 @@ def test_wheels_over_slcan_drive_the_base_forward(pty_robot: EmulatedRobot) -> N
             wheels.read()
             wheels.write({"wheel_left": omega, "wheel_right": omega})
         x, y, yaw = world.base_pose()
-        # v = ω·r once the 20 rad/s² ramp (0.25 s) is done: 0.8 m, less half the ramp's share
-        expected = omega * WHEEL_RADIUS * (cycles * PERIOD - 0.5 * omega / 20.0)
-        assert x - x0 == pytest.approx(expected, abs=0.05)
+        # v = ω·r once the 20 rad/s² ramp (0.25 s) is done: 0.8 m, less at most half the ramp's
+        # share. The slcan frames reach the emulated drives on the twin's CAN thread, not in the
+        # lockstep cycle, so how many cycles the ramp spans depends on the machine's load: the
+        # bound allows anything from the whole ramp to none of it (0.05 m of wheel slip either
+        # side), which still tells a base driven at ω from one that is not.
+        full = omega * WHEEL_RADIUS * cycles * PERIOD
+        ramped = omega * WHEEL_RADIUS * (cycles * PERIOD - 0.5 * omega / 20.0)
+        assert ramped - 0.05 <= x - x0 <= full + 0.05, (x - x0, ramped, full)
         # Straight ahead. The two wheels' commands cross the slcan pty as separate frames, and
         # on a busy machine one can land a lockstep period after the other: a degree or two of
         # yaw is that, not a steering fault (which would be tens of degrees over 0.8 m).
