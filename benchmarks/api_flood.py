@@ -1,6 +1,6 @@
 """E-stop, control loop and state rate of a ``hubotd run --sim`` daemon under a query flood.
 
-Issue 13 ("hardening"): an evaluator or a teleoperation client that floods the API must not
+The hardening goal: an evaluator or a teleoperation client that floods the API must not
 delay or refuse an e-stop, nor make the control loop miss its deadlines. This script measures
 what happens today.
 
@@ -25,7 +25,7 @@ How:
   come from the counters' differences between the first and the last health sample inside each
   window (baseline, flood). ``max_cycle_ms`` is the daemon's maximum since its start.
 
-Nothing passes or fails: the issue's goals (no refused e-stop, e-stop p99 within two control
+Nothing passes or fails: the goals (no refused e-stop, e-stop p99 within two control
 periods, deadline-hit fraction >= 0.99 at 100 Hz) are printed beside the figures. The machine's
 load average at the start is recorded, since other work on the cores changes every figure.
 

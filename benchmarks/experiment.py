@@ -1,6 +1,6 @@
 """Wall time per trial of the real handover experiment: ``hubotd experiment handover`` on the twin.
 
-Issue 14 ("a faster-than-real-time twin") asks for 300 trials of the paper's experiment in two
+The goal for a faster-than-real-time twin is 300 trials of the paper's experiment in two
 minutes or less. This script runs the real command, in its own process, exactly as a user does:
 
     python -m hubotd.cli.hubotd experiment handover --trials N --seed S --out DIR --no-plots \\
@@ -33,7 +33,7 @@ Simulated seconds per trial come from the summaries' ``simulated_s`` (N-trial ru
 run, over N) and daemon cycles per trial from them and the run's control rate: in lockstep,
 simulated time advances one control period per daemon cycle.
 
-Nothing passes or fails: issue 14's goals (``trials_per_minute`` >= 150, i.e. 300 trials in
+Nothing passes or fails: the goals (``trials_per_minute`` >= 150, i.e. 300 trials in
 <= 120 s) are printed beside the figures. The machine's load average at the start is recorded,
 since other work on the cores changes every figure.
 
@@ -72,7 +72,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 REPO = _HERE.parent
-#: Issue 14's goals, printed beside the figures (not asserted).
+#: The goals set for this benchmark, printed beside the figures (not asserted).
 GOAL_TRIALS_PER_MINUTE = 150.0
 GOAL_300_TRIALS_S = 120.0
 #: One progress-bar line of ``hubotd.experiments.common.Progress``: ``[###   ] 3/20 ...``.

@@ -7,7 +7,7 @@ FSVF that has learned a few random scores (so its weights are not uniform):
    population of 200 re-scored in one batch, then T internal evaluations (1,000 by default;
    Table 1 gives 200) in batches of ``children_per_step`` (24 genes, FK + FSVF + eq. 11, with
    the round's via-point immigrants and the final reach refinement) — the robot's thinking time
-   between two human scores (issue 15's bound: ≤ 50 ms). Baseline: the
+   between two human scores (the bound set for it: ≤ 50 ms). Baseline: the
    same steady-state GA written with DEAP's operators (``deap_*``): DEAP has no steady-state
    driver, so the loop is written here, as DEAP's maintainers advise, one child and one
    evaluation per step: ``selWorst`` deleted, ``selRandom`` parent, elite crossover with the

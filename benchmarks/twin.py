@@ -13,7 +13,7 @@ Camera: TinyRenderer frames of the head camera at 160×120 and 320×240, with a 
 in view.
 
 The last line is a JSON object with at least ``lockstep_speed`` (simulated seconds per wall
-second with ``physics="none"``, the same as ``lockstep_speed_physics_none``; issue 14's goal is
+second with ``physics="none"``, the same as ``lockstep_speed_physics_none``; the goal is
 >= 20, printed beside it, not asserted), ``lockstep_speed_pybullet`` (the same with PyBullet;
 also under its older name ``lockstep_sim_s_per_wall_s``), ``camera_fps_160x120`` and
 ``camera_fps_320x240``.
@@ -46,7 +46,7 @@ from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, build_robot
 from hubotd.sim_backend.world import HubotWorld
 
 PERIOD = 0.01
-#: Issue 14's goal for ``lockstep_speed`` (``physics="none"``), printed beside the figure.
+#: The goal set for ``lockstep_speed`` (``physics="none"``), printed beside the figure.
 GOAL_LOCKSTEP_SPEED = 20.0
 
 

@@ -66,7 +66,7 @@ class SOMParams:
     # the mean. 1.0 → 0.3 keeps 0.63 / 0.69 / 0.67 with the same 32-33 units in use and a lower
     # quantization error (3.7 against 4.0 cm); 0.7 → 0.3 left units outside the targets
     # (ratios up to 1.7, 26 units used). At 0.3 a direct neighbour gets exp(−1/0.18) ≈ 0.004 of
-    # the winner's step: late in a run each unit specialises (issue 15, docs/learning.md).
+    # the winner's step: late in a run each unit specialises (docs/learning.md).
     neighbourhood_start: float = 1.0
     neighbourhood_end: float = 0.3
     init_box: WorkspaceBox = HANDOVER_TARGETS  # random initial reference vectors (Fig. 7)
@@ -105,7 +105,7 @@ class FSVFParams:
     # the per-axis Σμ stays >= 1 everywhere inside the box).
     width_factor: float = 1.0 / (4.0 * float(np.log(2.0)))
     # What eq. 9 learns: "score" = S/10 (the paper); "baseline" = initial_value + (S − b)/10,
-    # b the mean of the unit's last baseline_window scores. Issue 15 found an exposure bias in
+    # b the mean of the unit's last baseline_window scores. Trials showed an exposure bias in
     # the paper's target with a pessimistic start (0.9, the worst score): any score below 9 made
     # a place look better than the untried, so v recorded where the robot had been, not what
     # scored well (only 18 of 343 rules moved below 0.85, and the busiest units rated the
@@ -142,7 +142,7 @@ class TrialParams:
     # experiment it halved the multi-FSVF advantage (docs/learning.md).
     stored_trajectory: str = "latest"
     # A unit never trained starts from the FSVF, recent scores and stored trajectory of the
-    # trained unit whose SOM reference vector is nearest (issue 15: in 100 trials 29 units
+    # trained unit whose SOM reference vector is nearest (measured: in 100 trials 29 units
     # were used, 11 of them once, each starting from nothing). Not in the single-FSVF arm.
     share_with_nearest: bool = True
     # s a candidate waits for its score before the trial is aborted: a person who walked away.

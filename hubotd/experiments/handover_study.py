@@ -1,5 +1,5 @@
 """``hubotd experiment handover-study``: the hand-to-hand experiment over seeds and arms, with
-intervals (issue 15's study).
+intervals (the learning study, docs/learning.md).
 
 One ``hubotd experiment handover`` per arm and seed, each in its own process (``--jobs`` at a
 time), each writing its usual outputs under ``DIR/ARM/seed-S/``. The arms are the paper

@@ -18,7 +18,7 @@ in for the person::
     until termination            ← the caller: S = 0 or H = 5 scores
 
 Fitness (minimised, eq. 11) is ``f = w1·fp + w2·fd + w3·fV``, with fp's two parts weighted
-apart (``w_penalty`` on the reach, the much smaller ``w_zone`` on the zone; issue 15):
+apart (``w_penalty`` on the reach, the much smaller ``w_zone`` on the zone; docs/learning.md):
 
 - ``fp`` (m): the final reach error ``|P_m − g|``; plus, for each configuration r = 1…m, how far
   the hand is outside a sphere centred at ``P0 + (r/m)(g − P0)`` on the segment from the initial
@@ -31,7 +31,7 @@ apart (``w_penalty`` on the reach, the much smaller ``w_zone`` on the zone; issu
 Each steady-state step deletes the ``k`` least fit individuals (never the best), draws ``k``
 parents at random from the rest, takes each configuration from the best individual with the
 crossover rate (elite crossover), mutates by eq. 12 with the parent's fitness, and evaluates the
-``k`` children in one batch. Beyond the paper (issue 15, docs/learning.md "Planner choices"): a
+``k`` children in one batch. Beyond the paper (docs/learning.md, "Planner choices"): a
 stored trajectory is first retargeted onto the new target (IK on its last configuration, the
 correction spread over the waypoints), each round's best is refined onto the target the same way,
 and :meth:`InteractiveGA.best_distinct` gives a trial's later displays that differ from the
@@ -78,7 +78,7 @@ class IGAParams:
     joints: int = 4  # Table 1: n DOF of the arm
     configurations: int = 6  # Table 1: m intermediate configurations (24 genes)
     population: int = 200  # Table 1: gn
-    # Table 1 gives T = 200 evaluations between two human ones. Issue 15: a person takes
+    # Table 1 gives T = 200 evaluations between two human ones. This uses more: a person takes
     # seconds to watch and score a display, an internal evaluation microseconds; 1,000 is a
     # round of ~15-30 ms on this machine (≤ 50 ms), and with T = 200 the search, not the
     # person, had set the ceiling (docs/learning.md, "Planner choices").
@@ -109,7 +109,7 @@ class IGAParams:
     # the error linear in metres the optimum then reaches the target exactly.
     w_penalty: float = 20.0
     # The zone's own weight (per metre outside the spheres of Fig. 6), apart from and much
-    # smaller than the reach's (issue 15): the zone keeps the hand from wandering, but a
+    # smaller than the reach's: the zone keeps the hand from wandering, but a
     # person's preferred path may leave it by 10-20 cm in sum, and at w1 that cost 2-4 fitness
     # units, more than any FSVF contrast along a path (~0.15-1): the learned preference could
     # never be followed. Chosen by measurement (docs/learning.md, "Planner choices").
@@ -148,7 +148,7 @@ class IGAParams:
     # A stored trajectory reached another target of the unit, 5-15 cm away: before seeding, its
     # last configuration is moved onto the new target by damped least-squares IK and the
     # correction spread over the waypoints (r/m of it at the r-th), so the seed starts on
-    # target and keeps its shape (issue 15). 0 turns it off.
+    # target and keeps its shape. 0 turns it off.
     retarget_iterations: int = 8
     # After each round the best is refined the same way onto the target, kept only when its
     # fitness improves: the GA's mutations refine the reach slowly (β ≈ 5 mm at the hand).
@@ -160,7 +160,7 @@ class IGAParams:
     # of the m hand positions (m): the best of those that do, else the best. Without it a round
     # after a good score showed nearly the same path again, and the FSVF saw no contrast.
     display_spacing: float = 0.04
-    # Via-point paths (issue 15: the planner set the ceiling). Eq. 10's population lies around
+    # Via-point paths (measured: the planner set the ceiling). Eq. 10's population lies around
     # one stored trajectory, and mutation refines it locally: given the person's own noiseless
     # score (the oracle), 5 rounds from a cold start still ended at fitness 1.8 where the path
     # along the preferred corridor has 0.3 (measured, docs/learning.md). So this share of the
