@@ -20,11 +20,13 @@ per unit + IGA, against a scoring person) and calls these functions to draw its 
   paths of its last trials over it, and those trials' scores (the paper's Fig. 16 is only the
   scores).
 
-Every function writes one PNG to the ``path`` it is given (creating its parent directory) and
-closes its figure, so a long run can draw many without memory growing. Units are numbered from 0
-in the code (C order over the grid, as :func:`grid_edges`). Figs 10, 12 and 13 show them from 1,
-as the paper counts them; Fig. 8 writes the code's index (from 0) next to each unit, and Fig. 11
-gives both; every figure says which. Robot frame: x forward, y left, z up, in metres. Scores are
+Every ``plot_*`` function writes one PNG to the ``path`` it is given (creating its parent
+directory) and closes its figure, so a long run can draw many without memory growing. It returns
+that figure, closed: its axes and artists can still be read (the tests check what is drawn
+against the data given) and the callers may ignore it. Units are numbered from 0 in the code
+(C order over the grid, as :func:`grid_edges`). Figs 10, 12 and 13 show them from 1, as the
+paper counts them; Fig. 8 writes the code's index (from 0) next to each unit, and Fig. 11 gives
+both; every figure says which. Robot frame: x forward, y left, z up, in metres. Scores are
 the human's 0 (excellent) … 9.
 
 The Agg backend is selected at import: the figures are files, never windows.
@@ -224,7 +226,7 @@ def plot_som(
     grid_shape: tuple[int, int, int],
     targets: np.ndarray,
     labels: Sequence[str],
-) -> None:
+) -> Figure:
     """Figs 7–8: the SOM's reference vectors before (top row) and after (bottom) training.
 
     Columns are the top (x–y), side (x–z) and front (y–z) views. Each unit's reference vector
@@ -363,12 +365,13 @@ def plot_som(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------- Fig. 10
 
 
-def plot_unit_history(path: Path, units: Sequence[int], n_units: int) -> None:
+def plot_unit_history(path: Path, units: Sequence[int], n_units: int) -> Figure:
     """Fig. 10: the SOM unit selected at each trial (trial from 1, unit shown from 1)."""
     u = np.asarray(list(units), dtype=np.int64)
     if u.size and (int(u.min()) < 0 or int(u.max()) >= n_units):
@@ -389,6 +392,7 @@ def plot_unit_history(path: Path, units: Sequence[int], n_units: int) -> None:
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------- Fig. 11
@@ -402,7 +406,7 @@ def plot_unit_distance(
     unit: int,
     *,
     why: str = "",
-) -> None:
+) -> Figure:
     """Fig. 11: the distance (m) of ``unit``'s reference vector to each of its grid neighbours.
 
     ``references[i]`` (n_units, 3) are the SOM's reference vectors after trial ``trials[i]``
@@ -456,6 +460,7 @@ def plot_unit_distance(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------- Fig. 12
@@ -468,7 +473,7 @@ def plot_unit_scores(
     scores: Sequence[int],
     *,
     window: int = 10,
-) -> None:
+) -> Figure:
     """Fig. 12: the human score of each evaluation that used ``unit``'s FSVF, in order.
 
     ``trials[i]`` is the trial of evaluation i and ``scores[i]`` its score (0 excellent … 9).
@@ -519,6 +524,7 @@ def plot_unit_scores(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------- Figs 13, 13d and 16
@@ -610,7 +616,7 @@ def plot_fsvf_boxes(
     keep_fraction: float = 0.25,
     min_goodness: float = 0.1,
     relative_to: float | None = None,
-) -> None:
+) -> Figure:
     """Fig. 13: one unit's FSVF at its rule centres as boxes sized by goodness, and a hand path.
 
     ``centres`` (3, k) are the per-axis set centres and ``weights`` (k, k, k) the rule
@@ -691,6 +697,7 @@ def plot_fsvf_boxes(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 def _draw_route_3d(ax: Any, route: FloatArray, goal: FloatArray, with_path: bool) -> None:
@@ -729,7 +736,7 @@ def plot_fsvf_over_time(
     fractions: Sequence[float] = (0.1, 0.4, 0.7, 1.0),
     min_goodness: float = 0.1,
     relative_to: float | None = None,
-) -> None:
+) -> Figure:
     """Fig. 13d here: ``unit``'s FSVF after about 10, 40, 70 and 100 % of its trials.
 
     ``weights[i]`` (k, k, k) is the FSVF after the unit's trial ``trials[i]`` (in run order).
@@ -780,6 +787,7 @@ def plot_fsvf_over_time(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 def plot_single_fsvf(
@@ -795,7 +803,7 @@ def plot_single_fsvf(
     keep_fraction: float = 0.25,
     min_goodness: float = 0.1,
     relative_to: float | None = None,
-) -> None:
+) -> Figure:
     """Fig. 16: the single-FSVF comparison's one FSVF with the best hand paths of its last trials.
 
     ``trials[i]`` is a trial, ``hand_paths[i]`` (m, 3) the hand path of its best evaluation,
@@ -877,12 +885,13 @@ def plot_single_fsvf(
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------- Figs 14–15
 
 
-def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -> None:
+def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -> Figure:
     """Figs 14–15: average score and average evaluations-until-best per block of trials.
 
     ``runs`` maps a run's label (e.g. "multiple FSVFs", "single FSVF") to its blocks, each a
@@ -939,6 +948,7 @@ def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -
         _save(fig, path)
     finally:
         plt.close(fig)
+    return fig
 
 
 def study_plot(path: Path, study: Mapping[str, Any]) -> str:

@@ -1,6 +1,9 @@
 """PNGs of the imitation experiment: the paper's Figs 10-11 (snapshot strips of the person's
 motion and of the robot's imitation, rendered from the twin), the hand paths against the
-robot's hand paths, and Fig. 12 (the behaviour modes over time)."""
+robot's hand paths, and Fig. 12 (the behaviour modes over time).
+
+Each ``plot_*`` function saves its PNG, closes its figure (a long run leaks none) and returns it,
+closed: its axes and artists can still be read, e.g. by the tests; the callers may ignore it."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 _CASES = {"right-to-left": "fig10_case1_right_to_left.png",
           "top-to-bottom": "fig11_case2_top_to_bottom.png"}  # fmt: skip
@@ -24,7 +28,7 @@ def plot_strip(
     human: Sequence[tuple[float, np.ndarray]],
     robot: Sequence[tuple[float, np.ndarray]],
     human_path: np.ndarray,
-) -> None:
+) -> Figure:
     """Two rows: (1)-(4) the person's motion as the head camera saw it (with the detected
     hand path drawn), (5)-(8) the robot's imitation seen from in front of it, from its first
     configuration. Each frame is ``(seconds since the row's first frame, image)``, and its
@@ -51,9 +55,10 @@ def plot_strip(
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+    return fig
 
 
-def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> Figure:
     """For the first learned gesture of each kind: the person's hand path mapped into the arm's
     workspace (mirror-like, the vertical plane in front of the shoulder) and the robot's hand
     path measured during the display, seen from in front of the robot (y, z)."""
@@ -80,8 +85,11 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
             ax.tick_params(labelsize=7)
             err = r.get("imitation_error")
             # The error's scale (docs/imitation.md): 0 the same shape, above 1 a different one.
-            title = f"{kind}\nimitation error {err:.2f} (0 same shape, >1 other)"
-            ax.set_title(title if err is not None else kind, fontsize=9)
+            if err is None:  # no error measured: the kind alone
+                ax.set_title(kind, fontsize=9)
+            else:
+                ax.set_title(f"{kind}\nimitation error {err:.2f} (0 same shape, >1 other)",
+                             fontsize=9)  # fmt: skip
             ax.set_xlabel("y (m)")
             ax.set_ylabel("z (m)")
         axes[0][0].legend(fontsize=7, loc="best")
@@ -89,12 +97,13 @@ def plot_paths(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+    return fig
 
 
 _MODE_LANES = ("search", "imitation", "interaction")
 
 
-def plot_timeline(path: Path, timeline: Sequence[Mapping[str, Any]]) -> None:
+def plot_timeline(path: Path, timeline: Sequence[Mapping[str, Any]]) -> Figure:
     """The 2004 paper's Fig. 12: the behaviour mode over (simulated) time, one lane per mode,
     each activity a bar coloured by the gesture's kind and labelled with how it ended (the
     person found, the gesture shown and imitated, recognised, then the next person searched
@@ -125,6 +134,7 @@ def plot_timeline(path: Path, timeline: Sequence[Mapping[str, Any]]) -> None:
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+    return fig
 
 
 def write_all(
