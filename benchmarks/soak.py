@@ -17,7 +17,7 @@ How:
   trial's display) and the behaviour thread looks for a hand with the head camera (there is
   none: no simulated person);
 - a scorer client (its own Zenoh session; every query numbered in its source info as ``hubot``
-  does, through ``hubotd.cli.hubot.connection.get_as_self``) keeps hand-to-hand trials going
+  does, through ``hubotd.client.connection.get_as_self``) keeps hand-to-hand trials going
   (``cmd/handover`` towards reachable targets, at most two waiting or running) and scores each
   candidate that ``trial/events`` shows (or, should an event be lost, that ``knowledge/stats``'
   ``awaiting`` names) with a seeded random score over ``eval``. Every score the daemon
@@ -107,7 +107,7 @@ from benchmarks.api_flood import (
     write_config,
 )
 from hubotd.api.session import loopback_config
-from hubotd.cli.hubot.connection import get_as_self
+from hubotd.client.connection import get_as_self
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).

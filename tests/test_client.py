@@ -23,8 +23,10 @@ import zenoh
 
 from hubotd.api import payloads as api
 from hubotd.api.session import loopback_config
-from hubotd.cli.hubot import build_parser, connection, evaluate
-from hubotd.cli.hubot.status import Snapshot, render
+from hubotd.cli.hubot import build_parser
+from hubotd.cli.hubot.evaluate import Keys
+from hubotd.client import connection, evaluate
+from hubotd.client.status import Snapshot, render
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -406,7 +408,7 @@ def test_keys_from_a_pipe_wait_for_their_candidate() -> None:
     try:
         os.write(write, b"3\n\nbogus\nq\n")
         os.close(write)
-        with evaluate.Keys(read, tty=False) as keys:
+        with Keys(read, tty=False) as keys:
             assert keys.next(False, 0.1) is None  # the 3 waits for a candidate
             assert keys.next(False, 0.1) is None
             assert keys.next(True, 0.1) == "3"

@@ -22,7 +22,7 @@ import pytest
 from hubotd.api.server import ZenohApi
 from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.behaviours.handover import LockstepWaiter
-from hubotd.cli.hubot.status import device_problems
+from hubotd.client.faults import device_problems
 from hubotd.config import load_config, sim_config_path
 from hubotd.service.daemon import Daemon, DaemonState
 from hubotd.sim_backend.robot import EmulatedRobot, Fault

@@ -26,7 +26,7 @@ from test_web_bridge import FakeDaemon, serve_web
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-from hubotd.cli.hubot.web import (
+from hubotd.web.server import (
     MAX_BODY_BYTES,
     MAX_BODY_DEPTH,
     MAX_WEBSOCKETS,

@@ -8,17 +8,20 @@ answer on one line. ``hubot eval`` is the keyboard evaluation client of the hand
 it waits for a candidate on ``trial/events``, reads one key 0-9 (no Enter) and sends the score
 through ``eval``; ``hubot eval --score N`` is its form for scripts. Every session is a Zenoh
 *client* built by :func:`hubotd.api.session.loopback_config` (scouting off); ``hubot web`` serves
-the evaluation page from such a session (:mod:`~hubotd.cli.hubot.web`). A session is closed on
+the evaluation page from such a session (:mod:`hubotd.web.server`). A session is closed on
 every path: subscribers use channels (no Python callback threads), so nothing can keep the process
 alive. Keys and payloads: ``docs/api.md``.
 
-One module per command group: :mod:`~hubotd.cli.hubot.status` (``status``, ``watch``),
-:mod:`~hubotd.cli.hubot.commands` (``estop`` .. ``base``), :mod:`~hubotd.cli.hubot.evaluate`
-(``eval``) and :mod:`~hubotd.cli.hubot.web` (``web``), sharing
-:mod:`~hubotd.cli.hubot.connection` (sessions, queries, exit codes). This module parses
-the command line (:func:`build_parser`) and maps the errors to exit codes (:func:`main`). The
-parser is built here in one piece, not by each module, because the order of the commands in
-``hubot --help`` interleaves the groups (``web`` adds its own subparser: its options are its own).
+The command line only parses and prints: reaching the daemon, the snapshots and their text, the
+faults, following the trials and recording are the library :mod:`hubotd.client`, which other
+front ends share. One module per command group: :mod:`~hubotd.cli.hubot.status` (``status``,
+``watch``, ``faults``), :mod:`~hubotd.cli.hubot.commands` (``estop`` .. ``base``),
+:mod:`~hubotd.cli.hubot.evaluate` (``eval``), :mod:`~hubotd.cli.hubot.web` (``web``) and
+:mod:`~hubotd.cli.hubot.record` (``record``), sharing :mod:`~hubotd.cli.hubot.connection` (the
+exit codes, the daemon of the global options). This module parses the command line
+(:func:`build_parser`) and maps the errors to exit codes (:func:`main`). The parser is built
+here in one piece, not by each module, because the order of the commands in ``hubot --help``
+interleaves the groups (``web`` adds its own subparser: its options are its own).
 """
 
 from __future__ import annotations
@@ -34,16 +37,9 @@ from hubotd.api.payloads import MODES
 from hubotd.api.session import DEFAULT_ENDPOINT
 from hubotd.cli import broken_pipe
 from hubotd.cli.hubot import commands, evaluate, record, status, web
-from hubotd.cli.hubot.connection import (
-    EXIT_ERROR,
-    EXIT_NO_DAEMON,
-    EXIT_USAGE,
-    DaemonError,
-    NoDaemon,
-    UsageError,
-    endpoints,
-)
-from hubotd.cli.hubot.evaluate import SCORE_HELP
+from hubotd.cli.hubot.connection import EXIT_ERROR, EXIT_NO_DAEMON, EXIT_USAGE, endpoints
+from hubotd.client.connection import DaemonError, NoDaemon, UsageError
+from hubotd.client.evaluate import SCORE_HELP
 
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]+")
 

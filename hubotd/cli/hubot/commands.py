@@ -1,14 +1,15 @@
 """The one-shot commands of ``hubot``: ``estop``, ``reset``, ``mode``, ``handover``, ``joints``
 and ``base``. Each sends one query to ``cmd/<verb>`` and prints the daemon's answer on one line
-(:func:`~hubotd.cli.hubot.connection.query`); its exit status is that of the answer.
+(:func:`~hubotd.cli.hubot.connection.query`, over :mod:`hubotd.client.commands`); its exit status
+is that of the answer.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 
-from hubotd.cli.hubot.connection import UsageError, query
+from hubotd.cli.hubot.connection import query
+from hubotd.client.commands import joint_goals
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
@@ -36,12 +37,7 @@ def cmd_handover(args: argparse.Namespace) -> int:
 
 
 def cmd_joints(args: argparse.Namespace) -> int:
-    goals: dict[str, float] = {}
-    for name, value in args.goals:
-        if name in goals:
-            raise UsageError(f"joints: {name} is given twice")
-        goals[name] = math.radians(value) if args.deg else value
-    return query(args, "joints", {"goals": goals})
+    return query(args, "joints", {"goals": joint_goals(args.goals, args.deg)})
 
 
 def cmd_base(args: argparse.Namespace) -> int:

@@ -1,0 +1,94 @@
+"""A client's recording of a robot's key space into an MCAP file, from any machine.
+
+A client session subscribes to ``hubot/<id>/**`` and writes each JSON message it receives to the
+file, on the channel named by its key under ``hubot/<id>/`` (``state/joints``, ``state/health``,
+``trial/events`` ...), with the same schemas as the daemon's own recording
+(``hubotd run --record``). It only listens: nothing is sent to the robot, so it cannot disturb
+it, and the robot's access control decides what it may see. What a client cannot see is not in
+the file: the queries other clients send, the daemon's applied commands and the raw bus
+traffic are in the daemon's own recording only. Binary payloads (the twin's camera frames) are
+counted and left out.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from hubotd import __version__
+from hubotd.client.connection import Target, open_session
+from hubotd.recording.recorder import Recorder, RecordSettings
+
+# Zenoh sessions here are built by hubotd.api.session.loopback_config (connection.py):
+# multicast and gossip scouting off, 127.0.0.1 endpoints unless the target says otherwise.
+
+#: Who made the file, in its metadata: a client, so what the daemon alone sees is not in it.
+RECORDED_BY = "hubot record (a client: no queries, no bus traffic)"
+
+
+def record(
+    target: Target,
+    out: Path,
+    duration: float | None = None,
+    stop: threading.Event | None = None,
+    on_started: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Record ``target``'s key space into ``out`` (an ``.mcap`` file in an existing directory)
+    for ``duration`` s, or until ``stop`` is set; ``on_started`` is given the key expression
+    once it is subscribed. The summary: the file(s), the messages per channel, the binary
+    payloads left out per channel and the messages the recorder dropped."""
+    prefix = f"hubot/{target.robot_id}/"
+    metadata = {
+        "hubot": __version__,
+        "robot_id": target.robot_id,
+        "recorded_by": RECORDED_BY,
+        "connect": ",".join(target.endpoints),
+        "started": datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+    settings = RecordSettings(directory=out.parent, raw=False, candump=False)
+    recorder = Recorder(settings, path=out, metadata=metadata, prefix="hubot")
+    skipped: dict[str, int] = {}
+    counts: dict[str, int] = {}
+    stop = stop if stop is not None else threading.Event()
+    lock = threading.Lock()  # Zenoh may call back from more than one thread
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        topic = key[len(prefix) :] if key.startswith(prefix) else key
+        data = sample.payload.to_bytes()
+        binary = not data.startswith(b"{")  # a camera frame, say: not a JSON message
+        with lock:
+            tally = skipped if binary else counts
+            tally[topic] = tally.get(topic, 0) + 1
+        if not binary:
+            recorder.record(topic, data)
+
+    recorder.start()
+    try:
+        with open_session(target) as session:
+            subscriber: Any = session.declare_subscriber(f"{prefix}**", on_sample)
+            if on_started is not None:
+                on_started(f"{prefix}**")
+            deadline = None if duration is None else time.monotonic() + duration
+            while not stop.is_set():
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    break
+                stop.wait(0.2 if left is None else min(0.2, left))
+            subscriber.undeclare()
+    finally:
+        recorder.close()
+    stats = recorder.stats()
+    return {
+        "file": str(out),
+        "files": stats["files"],
+        "messages": dict(sorted(counts.items())),
+        "skipped_binary": dict(sorted(skipped.items())),
+        "dropped": stats["dropped"],
+    }
