@@ -24,12 +24,12 @@ from test_run import HUBOTD, NotifySocket, _client, start
 
 from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.cli.hubotd import main as hubotd_main
-from hubotd.cli.hubotd.replay import run_replay
 from hubotd.config import load_config, sim_config_path
 from hubotd.drivers.cansimple import message_to_frame
 from hubotd.protocol import cansimple as cs
 from hubotd.recording.reader import iter_files, read_recording
 from hubotd.recording.recorder import Recorder, RecordSettings
+from hubotd.replay import run_replay
 from hubotd.service.daemon import Daemon, MoveJoints
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip

@@ -1,0 +1,147 @@
+"""What ``hubotd knowledge show|export|import`` do with a knowledge database file.
+
+:func:`summary` reads a database read-only into one JSON-ready object and :func:`summary_text`
+puts it in words; :func:`export_text` is the whole database as JSON text and
+:func:`write_atomically` writes it so a backup is whole or absent; :func:`parse_export` checks an
+export's text and :class:`Importer` loads it under the writer lock. The command line
+(``hubotd.cli.hubotd.knowledge``) parses the arguments, reads the input, prints, and chooses the
+exit codes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
+
+# ---------------------------------------------------------------------- show
+
+
+def summary(db: Path) -> dict[str, Any]:
+    """The database's path, file schema version, counts (:meth:`KnowledgeStore.stats`), metadata
+    and units, as one object; opened read-only, so it disturbs no running daemon."""
+    with KnowledgeStore(db, readonly=True) as store:
+        stats = store.stats()
+        meta = store.meta()
+        units = store.units()
+        file_version = store.file_version
+    doc = {"path": str(db), "file_schema_version": file_version, **stats}
+    doc.update(meta=meta, units=units)
+    return doc
+
+
+def summary_text(doc: Mapping[str, Any]) -> str:
+    """A :func:`summary` in words: one line per part, then a table of the units used."""
+    file_version, meta, units = doc["file_schema_version"], doc["meta"], doc["units"]
+    version = f"schema version {doc['schema_version']}"
+    if file_version != doc["schema_version"]:
+        version = f"schema version {file_version} (read as {doc['schema_version']})"
+    lines = [
+        f"{doc['path']}: {version}, robot {meta.get('robot_id', '?')}, "
+        f"created {meta.get('created', '?')}"
+        f", last opened by hubotd {meta.get('code_version', '?')}"
+    ]
+    by = doc["trials_by_status"]
+    lines.append(
+        f"trials: {doc['trials']} ({by['finished']} finished, {by['aborted']} aborted, "
+        f"{by['running']} running); last trial {doc['last_trial']}"
+    )
+    mean = doc["mean_score"]
+    mean_text = "" if mean is None else f", mean score {mean:.2f} (0 = excellent)"
+    lines.append(f"evaluations: {doc['evaluations']}{mean_text}")
+    som = doc["som"]
+    if som is None:
+        lines.append("SOM: not stored yet (no finished trial)")
+    else:
+        grid = "×".join(str(n) for n in som["grid"])
+        lines.append(f"SOM: {grid} grid, {som['updates']} updates")
+    lines.append(
+        f"units with an FSVF: {doc['fsvf_units']}, "
+        f"with a best trajectory: {doc['trajectory_units']}"
+    )
+    used = [u for u in units if u["trials"] or u["best_score"] is not None]
+    if used:
+        lines.append("unit  trials  best score  from trial")
+        for u in used:
+            best = "-" if u["best_score"] is None else str(u["best_score"])
+            trial = "-" if u["best_trial"] is None else str(u["best_trial"])
+            lines.append(f"{u['unit']:>4}  {u['trials']:>6}  {best:>10}  {trial:>10}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- export
+
+
+def export_text(db: Path) -> str:
+    """Everything the database holds as one line of JSON (:meth:`KnowledgeStore.export_json`),
+    read read-only."""
+    with KnowledgeStore(db, readonly=True) as store:
+        data = store.export_json()
+    return json.dumps(data, allow_nan=False) + "\n"
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write beside ``path`` and rename over it: a backup is whole or the old one stays."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+# ---------------------------------------------------------------------- import
+
+
+def parse_export(text: str) -> dict[str, Any]:
+    """An export's text as its object; ValueError if it is not JSON or not an object (its fields
+    are checked by :meth:`KnowledgeStore.import_json`)."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError("not a knowledge export (a JSON object)")
+    return data
+
+
+class Importer:
+    """An import into one database, as its one writer.
+
+    The constructor takes the writer lock (so an import beside a running daemon is refused,
+    naming its PID) and opens the database read-write, created if missing; it raises the
+    store's :class:`KnowledgeStoreError` with the lock released again. :meth:`load` is then
+    the import itself, and releases the store and the lock whatever happens.
+    """
+
+    def __init__(self, db: Path) -> None:
+        self.lock = WriterLock(db)
+        try:
+            self.lock.acquire()
+            self.store = KnowledgeStore(db)
+        except KnowledgeStoreError:
+            self.lock.release()
+            raise
+
+    def load(self, data: Mapping[str, Any], *, replace: bool = False) -> dict[str, Any]:
+        """Import ``data`` (:meth:`KnowledgeStore.import_json`); the counts afterwards.
+
+        SchemaVersionError, ImportRefusedError (a database that already holds knowledge,
+        without ``replace``), ValueError (an invalid export) or another KnowledgeStoreError."""
+        try:
+            self.store.import_json(data, replace=replace)
+            return self.store.stats()
+        finally:
+            self.store.close()
+            self.lock.release()
