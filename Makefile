@@ -38,8 +38,10 @@ typecheck: $(STAMP)
 wheel: $(STAMP)
 	scripts/check-wheel $(BIN)/python
 
+# Every core (pytest-xdist), each test file on one worker: a file's module-scoped daemon is
+# started once, and the files spread over the workers.
 pytest: $(STAMP) browser
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The `browser` tests (tests/test_web.py) drive Debian's headless Chromium through its chromedriver.
 # As root (CI) they are installed with apt when missing; this never fails the build: without them

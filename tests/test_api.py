@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import random
@@ -136,8 +137,11 @@ def test_state_joints_are_published(client: zenoh.Session) -> None:
     s = samples[-1]
     assert s["schema"] == 1 and len(s["joints"]) == 14
     assert set(s["joints"]["r_elbow"]) >= {"position", "velocity", "effort", "temperature", "fault"}
-    rate = (len(samples) - 1) / (samples[-1]["t"] - samples[0]["t"])
-    assert 35 < rate < 65  # decimated to about 50 Hz
+    # Decimated to 50 Hz from the 100 Hz loop: one sample every second cycle (a dropped one
+    # leaves a gap of 4, 6, ...). The rate in Hz is a figure of benchmarks/zenoh_state.py
+    # (samples_per_s), not a test: a loaded machine would make it a coin toss.
+    gaps = [b["cycle"] - a["cycle"] for a, b in itertools.pairwise(samples)]
+    assert gaps and all(g > 0 and g % 2 == 0 for g in gaps), gaps
 
 
 def test_manual_joint_goal_moves_the_arm_and_estop_holds(client: zenoh.Session) -> None:

@@ -53,3 +53,27 @@ def test_one_line_naming_the_file_and_exit_2(case: str, tmp_path: Path) -> None:
     lines = done.stderr.splitlines()
     assert lines == [f"{target}: {expected}" + lines[0].split(expected, 1)[1]], done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_bus_kind_no_driver_provides_is_one_line(tmp_path: Path) -> None:
+    sim = (Path(__file__).resolve().parents[1] / "config" / "sim.toml").read_text()
+    assert sim.count('kind = "dynamixel"') == 1
+    target = tmp_path / "robot.toml"
+    target.write_text(sim.replace('kind = "dynamixel"', 'kind = "feetech"'))
+    done = subprocess.run(
+        [sys.executable, "-m", "hubotd.cli.hubotd", "check-config", str(target)],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2, done
+    assert done.stderr.splitlines() == [
+        f'{target}: buses.dxl.kind = "feetech": expected a bus kind a driver module provides: '
+        '"dynamixel", "cansimple"'
+    ], done.stderr
+
+
+def test_every_bus_kind_has_its_parser_and_its_driver() -> None:
+    from hubotd.config.buses import BUILDERS
+    from hubotd.config.loader import BUS_KINDS
+
+    assert set(BUS_KINDS) == set(BUILDERS) == {"dynamixel", "cansimple"}

@@ -292,7 +292,7 @@ BAD_FILES = {
     ),
     "unknown bus kind": (
         BASE.replace('kind = "dynamixel"', 'kind = "rs485"'),
-        ['buses.dxl.kind = "rs485": expected "dynamixel" or "cansimple"'],
+        ['buses.dxl.kind = "rs485": expected a bus kind a driver module provides: "dynamixel"'],
     ),
     "bad baud rate": (
         BASE.replace('port = "/dev/ttyUSB0"', 'port = "/dev/ttyUSB0"\nbaudrate = 12345'),

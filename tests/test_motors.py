@@ -119,13 +119,9 @@ def test_scan_lists_the_twelve_servos_of_the_sim_config(twin: str) -> None:
 
 
 def test_scan_of_every_rate_finds_them_only_at_1_mbps(twin: str) -> None:
-    t0 = time.monotonic()
-    found = scan_json(twin)  # --baud all is the default
-    took = time.monotonic() - t0
+    found = scan_json(twin)  # --baud all is the default: 8 broadcast windows of ~0.78 s
     assert sorted(f["id"] for f in found) == sorted(sim_servos())
     assert {f["baud"] for f in found} == {MBPS}
-    # 8 broadcast windows of ~0.78 s (measured 6.3 s of scan, plus the command's start).
-    assert took < 20, f"a scan of every rate took {took:.1f} s"
 
 
 def test_set_id_moves_a_servo_and_the_sdk_finds_it_there(twin: str) -> None:

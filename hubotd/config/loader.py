@@ -743,6 +743,14 @@ def _cansimple_bus(t: Table, name: str, base_dir: Path) -> BusSettings | None:
     return bus
 
 
+#: The bus kinds a configuration may name, keyed by ``kind``: the parser of a ``[buses.<name>]``
+#: table of that kind (each has its driver in hubotd.config.buses.BUILDERS). A new motor family
+#: is a driver module and an entry here and there.
+BUS_KINDS: Final[Mapping[str, Callable[[Table, str, Path], BusSettings | None]]] = (
+    types.MappingProxyType({"dynamixel": _dynamixel_bus, "cansimple": _cansimple_bus})
+)
+
+
 def _buses(top: Table, base_dir: Path) -> tuple[dict[str, BusSettings], dict[str, str]]:
     """The buses that validated, and the kind of every bus named (for the joints' checks)."""
     buses: dict[str, BusSettings] = {}
@@ -761,15 +769,17 @@ def _buses(top: Table, base_dir: Path) -> tuple[dict[str, BusSettings], dict[str
         if not BUS_NAME_PATTERN.fullmatch(name):
             t.report.bad(key, name, "a bus name of letters, digits, '_' or '-'")
         b = Table(t.report, key, raw)
-        kind = b.choice("kind", REQUIRED, ("dynamixel", "cansimple"))
+        known = ", ".join(json.dumps(k) for k in BUS_KINDS)
+        kind = b.string(
+            "kind",
+            REQUIRED,
+            f"a bus kind a driver module provides: {known}",
+            lambda v: v in BUS_KINDS,
+        )
         kinds[name] = kind or ""
         if kind is None:
             continue  # its other keys cannot be checked without knowing what it is
-        bus: BusSettings | None = (
-            _dynamixel_bus(b, name, base_dir)
-            if kind == "dynamixel"
-            else _cansimple_bus(b, name, base_dir)
-        )
+        bus = BUS_KINDS[kind](b, name, base_dir)
         if bus is None:
             continue
         if bus.twin and TWIN_BUSES.get(name) != kind:
