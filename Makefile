@@ -38,10 +38,13 @@ typecheck: $(STAMP)
 wheel: $(STAMP)
 	scripts/check-wheel $(BIN)/python
 
-# Every core (pytest-xdist), each test file on one worker: a file's module-scoped daemon is
-# started once, and the files spread over the workers.
+# In parallel (pytest-xdist), each test file on one worker: a file's module-scoped daemon is
+# started once, and the files spread over the workers. One worker more than the 2 cores of the
+# CI machine: many tests wait on real-time motion and on processes starting, and a third worker
+# fills those waits (measured here: 2 workers 7.1 min, 3 workers 5.6 min, 4 workers 6.3 min).
+PYTEST_WORKERS ?= 3
 pytest: $(STAMP) browser
-	$(BIN)/python -m pytest -n auto --dist loadfile
+	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist loadfile
 
 # The `browser` tests (tests/test_web.py) drive Debian's headless Chromium through its chromedriver.
 # As root (CI) they are installed with apt when missing; this never fails the build: without them

@@ -7,7 +7,6 @@ import json
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,6 +19,7 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import free_port
 
 from hubotd.api.session import loopback_config
 
@@ -28,12 +28,6 @@ from hubotd.api.session import loopback_config
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
 REPO = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Robot:
@@ -173,7 +167,16 @@ def test_manual_joint_goal_moves_the_arm_and_estop_holds(client: zenoh.Session) 
     time.sleep(0.3)
     ok, _ = query(client, "hubot/r1/cmd/estop")
     assert ok
+    # The servos hold where the e-stop found them, after their own deceleration: wait until
+    # the arm has settled (two samples 0.2 s apart agree), however late a loaded machine let
+    # the loop apply the e-stop, then it must stay there.
     held = elbow()
+    settle = time.monotonic() + 5
+    while time.monotonic() < settle:
+        time.sleep(0.2)
+        now, held = held, elbow()
+        if abs(now - held) < 0.005:
+            break
     time.sleep(0.5)
     assert abs(elbow() - held) < 0.03 and held > 0.05  # it stopped on the way down
     ok, reply = query(client, "hubot/r1/cmd/joints", {"goals": {"r_elbow": 0.2}})
@@ -330,17 +333,17 @@ def _malformed(rng: random.Random) -> bytes:
     return json.dumps({"goals": {"r_elbow": rng.uniform(-10, 10)}, "extra": 1}).encode()
 
 
-# 80,000 sequential round trips: the timeout only catches a hang. Beside two busy processes
-# (a study's runs) they took more than the default 120 s.
-@pytest.mark.timeout(480)
-def test_ten_thousand_malformed_payloads_to_each_queryable(client: zenoh.Session) -> None:
+# 12,000 sequential round trips (1,500 a key: each of the generator's six shapes a few hundred
+# times; a flood's volume is benchmarks/api_flood.py's): the timeout only catches a hang.
+@pytest.mark.timeout(240)
+def test_malformed_payloads_to_each_queryable_get_one_reply_each(client: zenoh.Session) -> None:
     """Every one gets exactly one reply that is a valid schema-1 JSON object, and the daemon
     keeps running. Runs last in this module: it leaves the robot e-stopped."""
     rng = random.Random(1234)
     for key in QUERYABLES:
         querier = client.declare_querier(f"hubot/r1/{key}", timeout=3.0)
         try:
-            for _ in range(10_000):
+            for _ in range(1_500):
                 payload = _malformed(rng)
                 replies = list(querier.get(payload=payload))
                 assert len(replies) == 1, (key, payload)

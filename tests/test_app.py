@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import ast
-import socket
 from pathlib import Path
 
 import pytest
+from support import free_port
 
 from hubotd.app import App, AppConfig, RecordingError, TwinOptions, offer_point, posture
 from hubotd.config import load_config, sim_config_path
@@ -17,12 +17,6 @@ from hubotd.service.daemon import DaemonState
 REPO = Path(__file__).resolve().parents[1]
 #: Where product code lives (tests build daemons of their own to test the daemon itself).
 PRODUCT = ("hubotd", "protocol", "drivers", "knowledge", "sim_backend", "benchmarks")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_only_the_assembly_constructs_the_daemon() -> None:
@@ -52,7 +46,7 @@ def _torque_off_ids(data: bytes) -> list[int] | None:
 
 def test_an_error_inside_closes_in_reverse_and_the_recorder_last(tmp_path: Path) -> None:
     config = load_config(sim_config_path()).override(
-        record=tmp_path / "rec", zenoh_listen=[f"tcp/127.0.0.1:{_free_port()}"]
+        record=tmp_path / "rec", zenoh_listen=[f"tcp/127.0.0.1:{free_port()}"]
     )
     spec = AppConfig(config, twin=TwinOptions(physics="none"), paced=False)
     with pytest.raises(RuntimeError, match="the command failed"), App(spec) as app:

@@ -9,7 +9,6 @@ import pty
 import re
 import select
 import signal
-import socket
 import subprocess
 import sys
 import termios
@@ -20,6 +19,7 @@ from typing import Any
 
 import pytest
 import zenoh
+from support import free_port
 
 from hubotd.api import payloads as api
 from hubotd.api.session import loopback_config
@@ -33,12 +33,6 @@ from hubotd.client.status import Snapshot, render
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
 HUBOT = str(Path(sys.executable).parent / "hubot")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Robot:

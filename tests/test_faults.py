@@ -211,7 +211,11 @@ def test_over_pty_and_slcan_a_torque_loss_shows_and_cmd_reboot_clears_it(tmp_pat
     """The real paths: ``hubotd twin --link pty`` with a timed torque loss and an ODrive axis
     error, ``hubotd run`` against it, and a Zenoh client that sees both in ``state/health``,
     reboots the servo and clears the axis (test_run.py's helpers start the processes)."""
-    from test_run import _client, _config_for_twin, _get, _twin, start
+    from support import client as _client
+    from support import config_for_twin as _config_for_twin
+    from support import get as _get
+    from support import start
+    from support import twin as _twin
 
     twin, endpoints = _twin(
         tmp_path, "--fault", "torque-loss:4@6", "--fault", "axis-error:0:motor_over_temp@6"

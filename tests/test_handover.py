@@ -7,7 +7,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from support import free_port
 
 from hubotd.api.session import loopback_config
 from hubotd.knowledge.params import SOMParams
@@ -24,12 +24,6 @@ from hubotd.knowledge.store import KnowledgeStore
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start_daemon(tmp: Path, db: Path, endpoint: str) -> subprocess.Popen[bytes]:

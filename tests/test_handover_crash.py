@@ -26,7 +26,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from support import free_port
 
 from hubotd.api.session import loopback_config
 from hubotd.behaviours.handover import ARM_JOINTS
@@ -56,12 +56,6 @@ TARGET = (0.35, -0.25, 0.95)  # reachable by the right hand, in front of the rob
 EVENT_TIMEOUT = 60.0
 
 Acked = set[tuple[int, int, int]]  # (trial, h, score) the eval reply acknowledged
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Daemon:

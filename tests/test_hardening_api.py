@@ -333,7 +333,9 @@ def test_an_estopped_robot_is_not_parked_by_a_stop_request(daemon: Daemon) -> No
 def test_item3_a_command_to_a_faulted_part_is_refused_naming_the_fault(tmp_path: Path) -> None:
     """A wheel's ODrive reports an axis error: ``cmd/base`` used to answer ok and nothing moved.
     Now it is refused, naming the fault and the reset; the rest of the robot still moves."""
-    from test_run import _client, _config_for_twin, start
+    from support import client as _client
+    from support import config_for_twin as _config_for_twin
+    from support import start
 
     endpoints = tmp_path / "endpoints.json"
     # The driver clears axis errors when it configures the bus, so a fault injected before the

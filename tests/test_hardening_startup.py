@@ -23,6 +23,7 @@ from typing import Any
 
 import pytest
 import zenoh
+from support import free_port
 
 from hubotd.api.session import EXPOSED_LISTEN_EXPECTED, loopback_config
 from hubotd.config import load_config, sim_config_path
@@ -37,12 +38,6 @@ HUBOTD = str(Path(sys.executable).parent / "hubotd")
 START_TIMEOUT = 60.0  # s: an upper bound for a --sim daemon to come up on a loaded machine
 EXIT_TIMEOUT = 30.0
 TARGET = [0.35, -0.25, 0.95]  # reachable by the right hand (as in test_handover_crash.py)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Hubotd:

@@ -81,7 +81,7 @@ def sdk_write1(path: str, dxl_id: int, address: int, value: int) -> None:
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A ``hubotd twin --link pty`` process; yields the pty path of its Dynamixel bus."""
-    from test_run import _twin
+    from support import twin as _twin
 
     tmp = tmp_path_factory.mktemp("twin")
     proc, endpoints = _twin(tmp, "--physics", "none")

@@ -35,7 +35,7 @@ NODES = sorted(HUBOT_WHEELS.values())  # [0, 1]
 @pytest.fixture(scope="module")
 def bus_args(tmp_path_factory: pytest.TempPathFactory) -> Iterator[list[str]]:
     """The bus options of the module's twin (``--interface slcan --channel … --bitrate …``)."""
-    from test_run import _twin
+    from support import twin as _twin
 
     tmp = tmp_path_factory.mktemp("odrive-twin")
     proc, endpoints = _twin(tmp, "--physics", "none", "--fault", "axis-error:1:motor_over_temp@1")

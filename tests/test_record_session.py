@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,7 +19,8 @@ from typing import Any
 import can
 import pytest
 from mcap.reader import make_reader
-from test_run import HUBOTD, NotifySocket, _client, start
+from support import HUBOTD, NotifySocket, free_port, start
+from support import client as _client
 
 from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.cli.hubotd import main as hubotd_main
@@ -36,12 +36,6 @@ from hubotd.service.daemon import Daemon, MoveJoints
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 HUBOT = str(Path(HUBOTD).parent / "hubot")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture

@@ -24,7 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import can
-from test_run import _client, _config_for_twin, _twin, start
+from support import client as _client
+from support import config_for_twin as _config_for_twin
+from support import start
+from support import twin as _twin
 
 from hubotd.protocol import cansimple as cs
 

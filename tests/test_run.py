@@ -8,11 +8,9 @@ of the daemon stopping the servos through their own Bus Watchdog.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -21,56 +19,17 @@ from typing import Any
 
 import pytest
 import serial
-import zenoh
+from support import HUBOTD, NotifySocket, start
+from support import client as _client
+from support import config_for_twin as _config_for_twin
+from support import get as _get
+from support import twin as _twin
 
-from hubotd.api.session import loopback_config
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import XM430_W350
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
-
-BIN = Path(sys.executable).parent
-HUBOTD = str(BIN / "hubotd")
-REPO = Path(__file__).resolve().parents[1]
-
-
-class NotifySocket:
-    """A NOTIFY_SOCKET like systemd's: collects the daemon's datagrams."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(str(path))
-        self.sock.settimeout(0.2)
-        self.messages: list[str] = []
-
-    def wait_for(self, text: str, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(text in m for m in self.messages):
-                return True
-            try:
-                self.messages.append(self.sock.recv(4096).decode())
-            except TimeoutError:
-                continue
-        return any(text in m for m in self.messages)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-def start(args: list[str], tmp: Path, notify: NotifySocket | None = None) -> subprocess.Popen[str]:
-    env = dict(os.environ)
-    if notify is not None:
-        env["NOTIFY_SOCKET"] = str(notify.path)
-        env["WATCHDOG_USEC"] = "2000000"
-        env.pop("WATCHDOG_PID", None)
-    env["XDG_STATE_HOME"] = str(tmp / "state")
-    with (tmp / f"{Path(args[0]).name}-{len(list(tmp.iterdir()))}.log").open("w") as log:
-        return subprocess.Popen(
-            [HUBOTD, *args], stdout=log, stderr=subprocess.STDOUT, text=True, env=env
-        )
 
 
 @pytest.fixture
@@ -132,29 +91,6 @@ def test_bad_config_is_a_usage_error_naming_the_key(
     assert message in out.stderr and "bad.toml" in out.stderr
 
 
-def _twin(tmp: Path, *extra: str) -> tuple[subprocess.Popen[str], Path]:
-    """A ``hubotd twin --link pty`` process (``extra``: more of its options, e.g. faults) and
-    its endpoints file, once written."""
-    endpoints = tmp / "endpoints.json"
-    proc = start(
-        ["twin", "--link", "pty", "--endpoints", str(endpoints), "--camera-fps", "0", *extra], tmp
-    )
-    deadline = time.monotonic() + 30
-    while not endpoints.exists():
-        assert proc.poll() is None and time.monotonic() < deadline, "the twin did not start"
-        time.sleep(0.05)
-    return proc, endpoints
-
-
-def _config_for_twin(tmp: Path, endpoints: Path) -> Path:
-    text = (REPO / "config" / "sim.toml").read_text()
-    text = text.replace('port = "twin"', f'endpoints_file = "{endpoints}"')
-    text = text.replace('interface = "twin"', f'endpoints_file = "{endpoints}"')
-    path = tmp / "robot.toml"
-    path.write_text(text)
-    return path
-
-
 def _read_servo(path: str, dxl_id: int, register: str) -> int:
     reg = XM430_W350[register]
     with serial.Serial(path, 1_000_000, timeout=0.1) as port:
@@ -193,24 +129,6 @@ def test_kill_9_of_the_daemon_stops_the_servos_through_their_watchdog(
             daemon.kill()
         twin.send_signal(signal.SIGTERM)
         assert twin.wait(15) == 0
-
-
-def _client(endpoint: str, timeout: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(loopback_config("client", connect=[endpoint]))
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
-
-
-def _get(session: Any, key: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
-    for reply in session.get(key, payload=json.dumps(payload or {}).encode(), timeout=3.0):
-        assert reply.ok is not None, reply.err.payload.to_bytes()
-        return dict(json.loads(reply.ok.payload.to_bytes()))
-    raise AssertionError(f"no reply on {key}")
 
 
 def _latest(session: Any, key: str) -> dict[str, Any]:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,16 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import free_port
 
 from hubotd.api.camera import ZenohCameraSource
 
 HUBOTD = str(Path(sys.executable).parent / "hubotd")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_twin_camera_frames_reach_a_zenoh_camera_source(tmp_path: Path) -> None:

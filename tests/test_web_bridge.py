@@ -12,7 +12,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ from typing import Any
 
 import pytest
 import zenoh
+from support import free_port
 
 from hubotd.api.payloads import encode
 from hubotd.api.session import loopback_config
@@ -32,12 +32,6 @@ from hubotd.api.session import loopback_config
 # scouting off, 127.0.0.1 endpoints only (the network rule).
 
 BIN = Path(sys.executable).parent
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class FakeDaemon:
@@ -66,7 +60,7 @@ class FakeDaemon:
 def serve_web(directory: Path, robot: str, *web_args: str) -> Iterator[tuple[FakeDaemon, str]]:
     """A stand-in daemon and a real ``hubot web --listen 127.0.0.1:0 WEB_ARGS`` process on it,
     once the server printed its URL: (the daemon, the URL); stopped with SIGTERM (exit 0)."""
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     daemon = FakeDaemon(endpoint, robot)
     out = directory / "web.out"
     with out.open("w") as f:

@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import json
-import socket
 import threading
 
 import zenoh
+from support import free_port
 
 from hubotd.api.session import loopback_config
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_scouting_is_off_and_endpoints_are_exactly_the_given_ones() -> None:
