@@ -24,6 +24,9 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import re
+import socket
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -37,11 +40,11 @@ import numpy as np
 from hubotd import __version__
 from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
-from hubotd.behaviours.handover import HandoverLoop
+from hubotd.behaviours.handover import HandoverLoop, fsvf_target_problem
 from hubotd.config import BaseSettings, HubotConfig, StopPolicy
 from hubotd.config.buses import build_buses
 from hubotd.drivers.base import MotorBus
-from hubotd.knowledge.store import KnowledgeStore
+from hubotd.knowledge.store import EmptyDatabaseError, KnowledgeStore, KnowledgeStoreError
 from hubotd.service.daemon import BaseGeometry, Daemon
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only when asked for
@@ -352,6 +355,150 @@ class App:
     def _close_recorder(self) -> None:
         if self.recorder is not None:
             self.recorder.close()
+
+
+# ---------------------------------------------------------------- before a robot starts
+# What hubotd run refuses before anything heavy starts (the twin, the buses, the database), so
+# that another daemon is never disturbed, and how the knowledge store is opened.
+
+#: s: how long the start-up asks the Zenoh network whether the robot id is taken.
+ROBOT_ID_CHECK_TIMEOUT_S = 1.0
+
+
+class StoreRefused(RuntimeError):
+    """The knowledge database cannot be used, in one line naming it and what to do."""
+
+
+def _tcp_address(endpoint: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp/HOST:PORT`` endpoint with a fixed port, else None."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol != "tcp":
+        return None
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or int(port) == 0:
+        return None
+    return host.strip("[]"), int(port)
+
+
+def check_listen_endpoints(endpoints: list[str] | tuple[str, ...]) -> str | None:
+    """Why a tcp listen endpoint cannot be bound (e.g. another daemon listens there), or None.
+
+    Binds a socket to each tcp endpoint's host and port (as Zenoh's listener will, with
+    SO_REUSEADDR) and closes it at once, so a busy port is refused before the twin, the buses
+    and the database are opened."""
+    for endpoint in endpoints:
+        address = _tcp_address(endpoint)
+        if address is None:
+            continue
+        host, port = address
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except socket.gaierror as exc:
+            return f"Zenoh endpoint {endpoint}: cannot resolve {host!r}: {exc.strerror}"
+        family, kind, proto, _, where = infos[0]
+        with socket.socket(family, kind, proto) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.bind(where)
+            except OSError as exc:
+                return (
+                    f"Zenoh endpoint {endpoint}: cannot listen there ({exc.strerror}); "
+                    "is another hubotd (or another program) using the port? "
+                    "give this one another --zenoh-listen"
+                )
+    return None
+
+
+def check_robot_id(config: HubotConfig, timeout: float = ROBOT_ID_CHECK_TIMEOUT_S) -> str | None:
+    """Why the robot id is taken on the Zenoh network the daemon connects to, or None.
+
+    A short-lived peer session to ``zenoh.connect`` (the daemon's own settings, no listener) asks
+    for ``hubot/<id>/alive``; a reply means another daemon already runs this robot. With no
+    ``connect`` endpoint there is no network to ask: a daemon on the same listen endpoint is
+    found by :func:`check_listen_endpoints`."""
+    import zenoh
+
+    if not config.zenoh.connect:
+        return None
+    key = f"hubot/{config.robot_id}/alive"
+    cfg = loopback_config(
+        "peer", connect=config.zenoh.connect, extra_json5=config.zenoh.config_json5
+    )
+    try:
+        with zenoh.open(cfg) as session:
+            replies = list(session.liveliness().get(key, timeout=timeout))
+    except zenoh.ZError as exc:  # the daemon's own session will meet (and report) the same
+        log.warning("could not ask %s whether %s is taken: %s", config.zenoh.connect, key, exc)
+        return None
+    if any(r.ok is not None for r in replies):
+        return (
+            f"robot id {config.robot_id!r} is taken: {key} answers on the Zenoh network of "
+            f"{', '.join(config.zenoh.connect)} (another hubotd runs this robot); "
+            "stop it, or give this one another --robot-id"
+        )
+    return None
+
+
+def record_problem(config: HubotConfig) -> str | None:
+    """Why the recording asked for cannot be made, before anything starts (exit 2), or None."""
+    rec = config.record
+    if rec is None:
+        return None
+    if rec.live:
+        try:
+            import foxglove  # noqa: F401 - only whether the live extra is installed
+        except ImportError:
+            return "--live needs the live extra: pip install 'hubotd[live]' (foxglove-sdk)"
+    if rec.directory is not None:
+        try:
+            rec.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f"--record {rec.directory}: cannot create the directory ({exc.strerror})"
+        if not os.access(rec.directory, os.W_OK):
+            return f"--record {rec.directory}: the directory is not writable"
+    return None
+
+
+def database_error(db: Path, exc: BaseException) -> str:
+    """``knowledge database DB: REASON``, the path once (the store's messages start with it
+    too)."""
+    text = str(exc) if not isinstance(exc, OSError) or not exc.strerror else exc.strerror
+    prefix = f"{db}: "
+    if text.startswith(prefix):
+        text = text[len(prefix) :]
+    return f"knowledge database {db}: {text}"
+
+
+def is_empty(path: Path) -> bool:
+    """True for an existing zero-length file (what ``--new`` turns into a new store)."""
+    try:
+        return os.stat(path).st_size == 0
+    except OSError:
+        return False
+
+
+def open_store(config: HubotConfig, *, new: bool) -> KnowledgeStore:
+    """The knowledge store (created, or checked, migrated and opened for writing), or
+    :class:`StoreRefused` saying why it cannot be: an empty file without ``--new`` (``new``), a
+    damaged or foreign one (left as it was), one whose FSVFs were learned with another eq. 9
+    target."""
+    db = config.database_path
+    try:
+        store = KnowledgeStore(db, robot_id=config.robot_id, allow_empty=new)
+    except EmptyDatabaseError:
+        raise StoreRefused(
+            f"knowledge database {db}: the file is empty (0 bytes), not a knowledge database; "
+            "left as it was: if it should hold the robot's knowledge, restore it from a backup; "
+            "to start a new store in it, pass --new"
+        ) from None
+    except (OSError, KnowledgeStoreError) as exc:
+        raise StoreRefused(database_error(db, exc)) from None
+    problem = fsvf_target_problem(store, config.fsvf_params())
+    if problem is not None:
+        store.close()
+        raise StoreRefused(database_error(db, KnowledgeStoreError(problem)))
+    return store
 
 
 def _base_geometry(base: BaseSettings | None, buses: Sequence[MotorBus]) -> BaseGeometry | None:

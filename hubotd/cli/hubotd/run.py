@@ -28,9 +28,7 @@ import argparse
 import contextlib
 import logging
 import os
-import re
 import signal
-import socket
 import sys
 import time
 from collections.abc import Iterator
@@ -39,14 +37,25 @@ from pathlib import Path
 from types import FrameType
 
 from hubotd.api.server import ZenohApi
-from hubotd.api.session import loopback_config
-from hubotd.app import App, AppConfig, RecordingError, TwinOptions, offer_point, posture
-from hubotd.behaviours.handover import fsvf_target_problem
+from hubotd.app import (
+    App,
+    AppConfig,
+    RecordingError,
+    StoreRefused,
+    TwinOptions,
+    check_listen_endpoints,
+    check_robot_id,
+    database_error,
+    is_empty,
+    offer_point,
+    open_store,
+    posture,
+    record_problem,
+)
 from hubotd.config import HubotConfig, load_config, sim_config_path
 from hubotd.drivers.base import MotorBus
 from hubotd.drivers.errors import ConfigError
 from hubotd.knowledge.store import (
-    EmptyDatabaseError,
     KnowledgeStore,
     KnowledgeStoreError,
     WriterLock,
@@ -59,9 +68,6 @@ from hubotd.service.sdnotify import SystemdNotifier
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
 
 log = logging.getLogger("hubotd")
-
-#: s: how long the start-up asks the Zenoh network whether the robot id is taken.
-ROBOT_ID_CHECK_TIMEOUT_S = 1.0
 
 #: Signals that park and stop like SIGTERM (their default would end the daemon unparked).
 _STOP_SIGNALS = tuple(
@@ -92,77 +98,6 @@ def _setup_logging(level: str) -> None:
     else:
         handler.setFormatter(_IsoFormatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     logging.basicConfig(level=level, handlers=[handler])
-
-
-def _tcp_address(endpoint: str) -> tuple[str, int] | None:
-    """(host, port) of a ``tcp/HOST:PORT`` endpoint with a fixed port, else None."""
-    protocol, _, address = endpoint.partition("/")
-    if protocol != "tcp":
-        return None
-    address = re.split(r"[?#]", address, maxsplit=1)[0]
-    host, _, port = address.rpartition(":")
-    if not host or not port.isdigit() or int(port) == 0:
-        return None
-    return host.strip("[]"), int(port)
-
-
-def check_listen_endpoints(endpoints: list[str] | tuple[str, ...]) -> str | None:
-    """Why a tcp listen endpoint cannot be bound (e.g. another daemon listens there), or None.
-
-    Binds a socket to each tcp endpoint's host and port (as Zenoh's listener will, with
-    SO_REUSEADDR) and closes it at once, so a busy port is refused before the twin, the buses
-    and the database are opened."""
-    for endpoint in endpoints:
-        address = _tcp_address(endpoint)
-        if address is None:
-            continue
-        host, port = address
-        try:
-            infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-        except socket.gaierror as exc:
-            return f"Zenoh endpoint {endpoint}: cannot resolve {host!r}: {exc.strerror}"
-        family, kind, proto, _, where = infos[0]
-        with socket.socket(family, kind, proto) as sock:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                sock.bind(where)
-            except OSError as exc:
-                return (
-                    f"Zenoh endpoint {endpoint}: cannot listen there ({exc.strerror}); "
-                    "is another hubotd (or another program) using the port? "
-                    "give this one another --zenoh-listen"
-                )
-    return None
-
-
-def check_robot_id(config: HubotConfig, timeout: float = ROBOT_ID_CHECK_TIMEOUT_S) -> str | None:
-    """Why the robot id is taken on the Zenoh network the daemon connects to, or None.
-
-    A short-lived peer session to ``zenoh.connect`` (the daemon's own settings, no listener) asks
-    for ``hubot/<id>/alive``; a reply means another daemon already runs this robot. With no
-    ``connect`` endpoint there is no network to ask: a daemon on the same listen endpoint is
-    found by :func:`check_listen_endpoints`."""
-    import zenoh
-
-    if not config.zenoh.connect:
-        return None
-    key = f"hubot/{config.robot_id}/alive"
-    cfg = loopback_config(
-        "peer", connect=config.zenoh.connect, extra_json5=config.zenoh.config_json5
-    )
-    try:
-        with zenoh.open(cfg) as session:
-            replies = list(session.liveliness().get(key, timeout=timeout))
-    except zenoh.ZError as exc:  # the daemon's own session will meet (and report) the same
-        log.warning("could not ask %s whether %s is taken: %s", config.zenoh.connect, key, exc)
-        return None
-    if any(r.ok is not None for r in replies):
-        return (
-            f"robot id {config.robot_id!r} is taken: {key} answers on the Zenoh network of "
-            f"{', '.join(config.zenoh.connect)} (another hubotd runs this robot); "
-            "stop it, or give this one another --robot-id"
-        )
-    return None
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -257,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd run: {exc}", file=sys.stderr)
         return 2
-    problem = _record_problem(config)
+    problem = record_problem(config)
     if problem is not None:
         print(f"hubotd run: {problem}", file=sys.stderr)
         return 2
@@ -273,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
             raise KnowledgeStoreError(problem)
         lock.acquire()
     except (OSError, KnowledgeStoreError) as exc:
-        print(_database_error(db, exc), file=sys.stderr)
+        print(f"hubotd run: {database_error(db, exc)}", file=sys.stderr)
         return 1
     try:
         problem = check_listen_endpoints(config.zenoh.listen) or check_robot_id(config)
@@ -290,67 +225,13 @@ def run(args: argparse.Namespace) -> int:
                 signal.signal(signum, signal.SIG_IGN)
 
 
-def _record_problem(config: HubotConfig) -> str | None:
-    """Why the recording asked for cannot be made, before anything starts (exit 2), or None."""
-    rec = config.record
-    if rec is None:
-        return None
-    if rec.live:
-        try:
-            import foxglove  # noqa: F401 - only whether the live extra is installed
-        except ImportError:
-            return "--live needs the live extra: pip install 'hubotd[live]' (foxglove-sdk)"
-    if rec.directory is not None:
-        try:
-            rec.directory.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            return f"--record {rec.directory}: cannot create the directory ({exc.strerror})"
-        if not os.access(rec.directory, os.W_OK):
-            return f"--record {rec.directory}: the directory is not writable"
-    return None
-
-
-def _database_error(db: Path, exc: BaseException) -> str:
-    """``hubotd run: knowledge database DB: REASON``, the path once (the store's messages start
-    with it too)."""
-    text = str(exc) if not isinstance(exc, OSError) or not exc.strerror else exc.strerror
-    prefix = f"{db}: "
-    if text.startswith(prefix):
-        text = text[len(prefix) :]
-    return f"hubotd run: knowledge database {db}: {text}"
-
-
-def _is_empty(path: Path) -> bool:
-    """True for an existing zero-length file (what ``--new`` turns into a new store)."""
-    try:
-        return os.stat(path).st_size == 0
-    except OSError:
-        return False
-
-
 def _open_store(config: HubotConfig, *, new: bool) -> KnowledgeStore | None:
-    """The knowledge store (created, or checked, migrated and opened for writing), or None after
-    saying on stderr why it cannot be: an empty file without ``--new`` (``new``), a damaged or
-    foreign one (left as it was), one whose FSVFs were learned with another eq. 9 target."""
+    """The knowledge store, or None after saying on stderr why it cannot be opened."""
     try:
-        store = KnowledgeStore(config.database_path, robot_id=config.robot_id, allow_empty=new)
-    except EmptyDatabaseError:
-        print(
-            f"hubotd run: knowledge database {config.database_path}: the file is empty "
-            "(0 bytes), not a knowledge database; left as it was: if it should hold the "
-            "robot's knowledge, restore it from a backup; to start a new store in it, pass --new",
-            file=sys.stderr,
-        )
+        return open_store(config, new=new)
+    except StoreRefused as exc:
+        print(f"hubotd run: {exc}", file=sys.stderr)
         return None
-    except (OSError, KnowledgeStoreError) as exc:
-        print(_database_error(config.database_path, exc), file=sys.stderr)
-        return None
-    problem = fsvf_target_problem(store, config.fsvf_params())
-    if problem is not None:
-        store.close()
-        print(_database_error(config.database_path, KnowledgeStoreError(problem)), file=sys.stderr)
-        return None
-    return store
 
 
 @contextlib.contextmanager
@@ -444,7 +325,7 @@ def _serve_app(
     # lock).
     store: KnowledgeStore | None = None
     made_later = not os.path.lexists(config.database_path) or (
-        args.new and _is_empty(config.database_path)
+        args.new and is_empty(config.database_path)
     )
     if not made_later:
         store = _open_store(config, new=args.new)
