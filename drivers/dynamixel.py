@@ -73,7 +73,12 @@ from hubotd.drivers.errors import (
 )
 from hubotd.drivers.supervisor import Backoff, BusSupervisor
 from hubotd.protocol import dynamixel as dx
-from hubotd.protocol.control_table import ControlTable, model_by_name, model_by_number
+from hubotd.protocol.control_table import (
+    XM430_W350,
+    ControlTable,
+    model_by_name,
+    model_by_number,
+)
 from hubotd.protocol.errors import ProtocolError
 
 log = logging.getLogger(__name__)
@@ -236,9 +241,11 @@ class DynamixelBusConfig:
             raise ConfigError(
                 f"dynamixel setup_timeout={self.setup_timeout}: expected 0 < timeout <= 2 s"
             )
-        if not 0 <= self.bus_watchdog <= 127 * 0.02:
+        watchdog_max = XM430_W350["Bus_Watchdog"].si_max  # 127 steps of 20 ms
+        if not 0 <= self.bus_watchdog <= watchdog_max:
             raise ConfigError(
-                f"dynamixel bus_watchdog={self.bus_watchdog}: expected 0 (off) .. 2.54 s"
+                f"dynamixel bus_watchdog={self.bus_watchdog}: expected 0 (off) .. "
+                f"{watchdog_max:.2f} s"
             )
         if self.slow_every < 2:
             raise ConfigError(f"dynamixel slow_every={self.slow_every}: expected >= 2")

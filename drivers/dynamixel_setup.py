@@ -30,7 +30,7 @@ from typing import Any, Protocol
 from hubotd.drivers.dynamixel import DynamixelBusConfig, DynamixelTransport
 from hubotd.drivers.errors import BusUnavailableError, DriverError, SetupError
 from hubotd.protocol import dynamixel as dx
-from hubotd.protocol.control_table import MODELS, ControlTable, Register
+from hubotd.protocol.control_table import MODELS, XM430_W350, ControlTable, Register
 
 #: Baud Rate (8) value -> bit/s on the X series (e-manual, "Baud Rate"): index = register value.
 #: The table of ``hubotd.config.schema.DYNAMIXEL_BAUDRATES``, which this layer may not import
@@ -51,7 +51,7 @@ ADAPTER_LATENCY = 0.016
 #: within 1 ms; 4 ms covers a loaded laptop).
 MARGIN = 0.004
 #: Return Delay Time (9) at its maximum, 254 × 2 µs: a servo set up by someone else may use it.
-MAX_RETURN_DELAY = 254 * 2e-6
+MAX_RETURN_DELAY = XM430_W350["Return_Delay_Time"].si_max
 #: A broadcast Ping is answered by every servo in turn, in id order. The e-manual does not say
 #: how the turns are timed; the official SDK (broadcastPing, 4.1.0) waits 3 ms per possible id
 #: on top of the bytes, and that is the bound used here, ROBOTIS's own tools having met real

@@ -42,6 +42,23 @@ class Register:
     unit: str = ""
     scale: float = 1.0
     zero: int = 0
+    #: The raw values the firmware accepts (the e-manual's "Range"), when narrower than the
+    #: register's bytes hold; None: the whole encoding. The one source of these ranges for the
+    #: configuration's checks, the driver, the setup tools and the emulated servos.
+    valid: tuple[int, int] | None = None
+
+    @property
+    def valid_min(self) -> int:
+        return self.raw_min if self.valid is None else self.valid[0]
+
+    @property
+    def valid_max(self) -> int:
+        return self.raw_max if self.valid is None else self.valid[1]
+
+    @property
+    def si_max(self) -> float:
+        """The largest value the firmware accepts, in SI units."""
+        return self.to_si(self.valid_max)
 
     @property
     def writable(self) -> bool:
@@ -159,12 +176,14 @@ def _x_base() -> list[Register]:
         Register("Firmware_Version", 6, 1, R, EE, 48),
         Register("ID", 7, 1, RW, EE, 1),
         Register("Baud_Rate", 8, 1, RW, EE, 1),
-        Register("Return_Delay_Time", 9, 1, RW, EE, 250, unit="s", scale=2e-6),
+        Register("Return_Delay_Time", 9, 1, RW, EE, 250, unit="s", scale=2e-6, valid=(0, 254)),
         Register("Drive_Mode", 10, 1, RW, EE, 0),
         Register("Operating_Mode", 11, 1, RW, EE, 3),
         Register("Secondary_ID", 12, 1, RW, EE, 255),
         Register("Protocol_Type", 13, 1, RW, EE, 2),
-        Register("Homing_Offset", 20, 4, RW, EE, 0, True, "rad", _PULSE),
+        Register(
+            "Homing_Offset", 20, 4, RW, EE, 0, True, "rad", _PULSE, valid=(-1_044_479, 1_044_479)
+        ),
         Register("Moving_Threshold", 24, 4, RW, EE, 10, unit="rad/s", scale=_RPM_UNIT),
         Register("Temperature_Limit", 31, 1, RW, EE, 80, unit="degC"),
         Register("Max_Voltage_Limit", 32, 2, RW, EE, 160, unit="V", scale=0.1),
@@ -189,7 +208,7 @@ def _x_base() -> list[Register]:
         Register("Feedforward_2nd_Gain", 88, 2, RW, RAM, 0),
         Register("Feedforward_1st_Gain", 90, 2, RW, RAM, 0),
         # 0 = off, 1..127 × 20 ms; the servo writes -1 (0xFF) when it trips.
-        Register("Bus_Watchdog", 98, 1, RW, RAM, 0, True, "s", 0.02),
+        Register("Bus_Watchdog", 98, 1, RW, RAM, 0, True, "s", 0.02, valid=(-1, 127)),
         Register("Goal_PWM", 100, 2, RW, RAM, 0, True, "%", 100.0 / 885.0),
         Register("Goal_Current", 102, 2, RW, RAM, 0, True, "A", _MA_UNIT),
         Register("Goal_Velocity", 104, 4, RW, RAM, 0, True, "rad/s", _RPM_UNIT),

@@ -82,8 +82,8 @@ DRIVE_TORQUE_ON_BY_GOAL_UPDATE = 0x08
 _STATIC_RANGES: dict[str, tuple[int, int]] = {
     "ID": (0, dx.MAX_ID),
     "Baud_Rate": (0, 7),
-    "Return_Delay_Time": (0, 254),
-    "Homing_Offset": (-1_044_479, 1_044_479),
+    "Return_Delay_Time": (0, XM430_W350["Return_Delay_Time"].valid_max),
+    "Homing_Offset": (XM430_W350["Homing_Offset"].valid_min, XM430_W350["Homing_Offset"].valid_max),
     "Moving_Threshold": (0, 1023),
     "Temperature_Limit": (0, 100),
     "Max_Voltage_Limit": (95, 160),

@@ -140,3 +140,18 @@ def test_adding_a_model_with_overrides() -> None:
     assert custom["Velocity_Limit"].initial == 230
     assert custom["Model_Number"].initial == 4242
     assert custom["Goal_Position"] == T["Goal_Position"]
+
+
+def test_the_firmware_ranges_come_from_the_control_table_alone() -> None:
+    """The configuration's checks, the driver, the setup tools and the emulated servos take the
+    ranges the firmware accepts from the one table (the XM430 e-manual's "Range" column)."""
+    from hubotd.config.loader import HOMING_OFFSET_MAX
+    from hubotd.drivers.dynamixel_setup import MAX_RETURN_DELAY
+    from hubotd.protocol.control_table import XM430_W350
+
+    homing, delay = XM430_W350["Homing_Offset"], XM430_W350["Return_Delay_Time"]
+    assert (homing.valid_min, homing.valid_max) == (-1_044_479, 1_044_479)
+    assert homing.valid_max == HOMING_OFFSET_MAX
+    assert abs(254 * 2e-6 - MAX_RETURN_DELAY) < 1e-12
+    assert delay.si_max == pytest.approx(MAX_RETURN_DELAY)
+    assert XM430_W350["Bus_Watchdog"].si_max == pytest.approx(127 * 0.02)

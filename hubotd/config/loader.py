@@ -81,15 +81,15 @@ from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
 from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
-from hubotd.protocol.control_table import MODELS, model_by_name
+from hubotd.protocol.control_table import MODELS, XM430_W350, model_by_name
 from hubotd.recording.recorder import RecordSettings
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
 
 #: Return Delay Time is a byte in 2 µs steps; 254 steps is the most the servo takes.
-_RETURN_DELAY_MAX = 254 * 2e-6
+_RETURN_DELAY_MAX = XM430_W350["Return_Delay_Time"].si_max
 #: The Bus Watchdog register is a byte in 20 ms steps, 1..127.
-_BUS_WATCHDOG_MAX = 127 * 0.02
+_BUS_WATCHDOG_MAX = XM430_W350["Bus_Watchdog"].si_max
 #: Keys of a twin endpoints file's CAN entry that are :class:`CANSimpleBusSettings` fields.
 _CAN_LINK_KEYS = ("interface", "channel", "bitrate")
 
@@ -1088,7 +1088,7 @@ def _check_watchdogs(
 
 
 #: The XM430's Homing_Offset range (e-manual, address 20): ±1,044,479 pulses, ±255 turns.
-HOMING_OFFSET_MAX = 1_044_479
+HOMING_OFFSET_MAX = XM430_W350["Homing_Offset"].valid_max
 #: The keys a calibration file may set per joint (what ``hubotd motors calibrate`` measures).
 CALIBRATION_KEYS = ("homing_offset", "position_min", "position_max")
 
