@@ -118,7 +118,6 @@ class App:
         self.api: ZenohApi | None = None
         self.handover: HandoverLoop | None = None
         self._stack = contextlib.ExitStack()
-        self._recorder_slot = False
 
     # ---------------------------------------------------------------- open and close
 
@@ -163,7 +162,8 @@ class App:
                 watchdog_ping=self.spec.watchdog_ping,
                 clock=self.spec.clock,
             )
-            # Closes the buses (torque off) when nothing started them; a no-op after a stop.
+            # Parks and closes the buses once they started (the stop policy); a no-op before
+            # a start and after a stop.
             self._stack.callback(self.daemon.shutdown)
             if self.config.record is not None:
                 self.recorder = self._start_recorder(self.daemon)
@@ -326,7 +326,6 @@ class App:
             )
 
         daemon.on_command = on_command
-        self._recorder_slot = True
         return recorder.start()
 
     def _metadata(self) -> dict[str, str]:

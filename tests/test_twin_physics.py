@@ -64,12 +64,17 @@ def test_goal_over_a_pty_moves_the_simulated_joint_in_the_expected_time(
     try:
         assert bus.configure() and bus.activate(), bus.last_error
         goal, vmax = 1.0, ARM.velocity_max
+        world = pty_robot.world
+        assert world is not None
         t_arrive = None
-        for k in range(200):  # 2 s of simulated time, one control period per cycle
+        t0 = world.sim_time
+        for _ in range(200):  # about 2 s of simulated time, a control period per cycle
             states = bus.read()
             bus.write({"r_elbow": goal})
             if t_arrive is None and abs(true_joint(pty_robot, "r_elbow") - goal) < math.radians(1):
-                t_arrive = (k + 1) * PERIOD
+                # The twin's own clock: a read the driver retried on a loaded machine steps it
+                # once more, so counting cycles would undercount the simulated time.
+                t_arrive = world.sim_time - t0
         # The profile is capped at the joint's velocity limit (2 rad/s) with a fast ramp: about
         # goal / vmax, never faster.
         assert t_arrive is not None, "the joint never got within 1° of its goal"
@@ -92,19 +97,21 @@ def test_wheels_over_slcan_drive_the_base_forward(pty_robot: EmulatedRobot) -> N
         assert wheels.configure() and wheels.activate(), wheels.last_error
         x0, y0, _ = world.base_pose()
         start = wheels.read()
-        omega, cycles = 5.0, 200  # rad/s for 2 s of simulated time
+        omega, cycles = 5.0, 200  # rad/s for about 2 s of simulated time
+        t0 = world.sim_time
         for _ in range(cycles):
             dxl.read()  # the control cycle: advances the lockstep clock by one period
             wheels.read()
             wheels.write({"wheel_left": omega, "wheel_right": omega})
         x, y, yaw = world.base_pose()
+        elapsed = world.sim_time - t0  # a read the driver retried steps the clock once more
         # v = ω·r once the 20 rad/s² ramp (0.25 s) is done: 0.8 m, less at most half the ramp's
         # share. The slcan frames reach the emulated drives on the twin's CAN thread, not in the
         # lockstep cycle, so how many cycles the ramp spans depends on the machine's load: the
         # bound allows anything from the whole ramp to none of it (0.05 m of wheel slip either
         # side), which still tells a base driven at ω from one that is not.
-        full = omega * WHEEL_RADIUS * cycles * PERIOD
-        ramped = omega * WHEEL_RADIUS * (cycles * PERIOD - 0.5 * omega / 20.0)
+        full = omega * WHEEL_RADIUS * elapsed
+        ramped = omega * WHEEL_RADIUS * (elapsed - 0.5 * omega / 20.0)
         assert ramped - 0.05 <= x - x0 <= full + 0.05, (x - x0, ramped, full)
         # Straight ahead. The two wheels' commands cross the slcan pty as separate frames, and
         # on a busy machine one can land a lockstep period after the other: a degree or two of
