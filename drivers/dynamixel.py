@@ -509,9 +509,17 @@ class DynamixelTransport:
             # each wait out its timeouts: the other buses are fed between them.
             if self.keepalive is not None:
                 self.keepalive()
+            end = time.monotonic() + wait
             replies = self.transact(request, 1, 11 + reply_params, wait)
+            # A late reply to an earlier exchange that timed out can arrive after the flush and
+            # before this one's: it is skipped, and this request's own reply is still read
+            # within the same wait instead of costing the attempt.
+            while replies and replies[0].id != dxl_id and dxl_id != dx.BROADCAST_ID:
+                last = f"status from id {replies[0].id}, expected {dxl_id}"
+                left = end - time.monotonic()
+                replies = self.receive(1, 11 + reply_params, left) if left > 0 else []
             if not replies:
-                last = "no status packet"
+                last = last if last.startswith("status from") else "no status packet"
                 continue
             status = replies[0]
             if status.id != dxl_id:
@@ -540,7 +548,12 @@ class DynamixelTransport:
         up to ``replies`` of them (two servos sharing an id both answer). ``timeout``: the wait
         for the first byte (default: the config's ``setup_timeout``)."""
         wait = self.config.setup_timeout if timeout is None else timeout
-        got = self.transact(dx.Ping(dxl_id), replies, replies * _PING_REPLY_BYTES, wait)
+        end = time.monotonic() + wait
+        size = replies * _PING_REPLY_BYTES
+        got = self.transact(dx.Ping(dxl_id), replies, size, wait)
+        # As in call(): a late answer from another id is skipped, the wait goes on.
+        while got and not any(p.id == dxl_id for p in got) and (left := end - time.monotonic()) > 0:
+            got = self.receive(replies, size, left)
         return _ping_replies(got, dxl_id)
 
     def broadcast_ping(self, window: float) -> list[PingReply]:

@@ -8,8 +8,10 @@ The driver's behaviour over it is covered by every ``pty`` case of test_dynamixe
 from __future__ import annotations
 
 import os
+import select
 import threading
 import time
+import tty
 
 import pytest
 import serial
@@ -110,3 +112,47 @@ def test_a_bus_opened_by_path_reads_and_writes_through_the_fd() -> None:
         emulator.stop()
         link.close()
     assert bus.transport.lean_fd is None  # the fd went with the port
+
+
+def test_a_late_reply_from_another_id_is_skipped_not_taken_for_the_answer() -> None:
+    """A reply to an earlier exchange that timed out can arrive after the flush and before this
+    request's own: read, ping and write skip it and still get their servo's answer."""
+    from hubotd.drivers.dynamixel import DynamixelTransport
+    from hubotd.protocol import dynamixel as dx
+
+    servo, device = os.openpty()  # the servos on the pty's master side, the port on its tty
+    tty.setraw(device)
+    stop = threading.Event()
+
+    def the_servos() -> None:
+        parser = dx.PacketParser()
+        while not stop.is_set():
+            ready, _, _ = select.select([servo], [], [], 0.05)
+            if not ready:
+                continue
+            for request in parser.feed(os.read(servo, 256)):
+                if not isinstance(request, dx.InstructionPacket):
+                    continue
+                # id 2's answer to something long past, then id 1's own answer
+                late = dx.StatusPacket(2, 0, b"\x00\x00\x00").encode()
+                params = {
+                    dx.Instruction.PING: b"\xfc\x03\x30",  # model 1020, firmware 48
+                    dx.Instruction.READ: b"\x2a",
+                }.get(request.instruction, b"")
+                os.write(servo, late + dx.StatusPacket(1, 0, params).encode())
+
+    peer = threading.Thread(target=the_servos, daemon=True)
+    peer.start()
+    config = DynamixelBusConfig(port=os.ttyname(device), setup_retries=0, setup_timeout=0.5)
+    transport = DynamixelTransport("dxl", config)
+    try:
+        transport.open()
+        assert transport.read(1, 64, 1) == b"\x2a"
+        assert [(p.id, p.model) for p in transport.ping(1)] == [(1, 1020)]
+        transport.write(1, 64, b"\x01")  # confirmed by id 1's status, not refused for id 2's
+    finally:
+        stop.set()
+        peer.join(2)
+        transport.close()
+        os.close(device)
+        os.close(servo)
