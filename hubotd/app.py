@@ -51,6 +51,9 @@ if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only wh
     from hubotd.recording.recorder import Recorder
     from hubotd.sim_backend.robot import EmulatedRobot
 
+# The API's session is built by hubotd.api.session.loopback_config: multicast and gossip
+# scouting off, 127.0.0.1 endpoints unless the configuration says otherwise (the network rule).
+
 log = logging.getLogger("hubotd")
 
 #: The head camera's image size for the behaviour modes: the paper's (seed 2004, §3).

@@ -29,6 +29,9 @@ from hubotd.client.connection import (
     open_session,
 )
 
+# Sessions come from hubotd.client.connection.open_session (loopback_config): multicast and
+# gossip scouting off, 127.0.0.1 endpoints unless the user configures otherwise (the network rule).
+
 #: The least time a score waits for its reply: the daemon answers only once the score is
 #: committed (before the arm moves back to its start), and gives up itself after 5 s.
 EVAL_REPLY_S = 8.0

@@ -13,7 +13,6 @@ counted and left out.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
@@ -23,7 +22,7 @@ import zenoh
 
 from hubotd import __version__
 from hubotd.client.connection import Target, open_session
-from hubotd.recording.recorder import Recorder, RecordSettings
+from hubotd.recording.recorder import Recorder, RecordSettings, wait_until
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config (connection.py):
 # multicast and gossip scouting off, 127.0.0.1 endpoints unless the target says otherwise.
@@ -75,12 +74,7 @@ def record(
             subscriber: Any = session.declare_subscriber(f"{prefix}**", on_sample)
             if on_started is not None:
                 on_started(f"{prefix}**")
-            deadline = None if duration is None else time.monotonic() + duration
-            while not stop.is_set():
-                left = None if deadline is None else deadline - time.monotonic()
-                if left is not None and left <= 0:
-                    break
-                stop.wait(0.2 if left is None else min(0.2, left))
+            wait_until(stop, duration)
             subscriber.undeclare()
     finally:
         recorder.close()

@@ -32,6 +32,9 @@ from hubotd.client.connection import (
 )
 from hubotd.client.faults import device_problems
 
+# Sessions come from hubotd.client.connection.open_session (loopback_config): multicast and
+# gossip scouting off, 127.0.0.1 endpoints unless the user configures otherwise (the network rule).
+
 WATCH_PERIOD_S = 0.2  # the snapshots of :func:`watch`: about 5 Hz
 _BASE_GRACE_S = 0.3  # how long a view waits for state/base once health and joints are in
 STATS_PERIOD_S = 1.0  # how often :func:`watch` asks knowledge/stats

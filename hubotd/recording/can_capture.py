@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import signal
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +21,7 @@ import can
 
 from hubotd.drivers.cansimple import message_to_frame
 from hubotd.protocol import cansimple as cs
-from hubotd.recording.recorder import CandumpWriter
+from hubotd.recording.recorder import CandumpWriter, wait_until
 
 #: Interfaces refused: the network rule (only loopback is ever a target).
 REFUSED_INTERFACES = {"udp_multicast": "it sends every frame to the network (multicast UDP)"}
@@ -101,12 +100,7 @@ def capture(
     if started is not None:
         started()
     try:
-        deadline = None if duration is None else time.monotonic() + duration
-        while not stop.is_set():
-            left = None if deadline is None else deadline - time.monotonic()
-            if left is not None and left <= 0:
-                break
-            stop.wait(0.2 if left is None else min(0.2, left))
+        wait_until(stop, duration)
     finally:
         notifier.stop()
         log.stop()

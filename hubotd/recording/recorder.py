@@ -577,6 +577,18 @@ _BOOL = ("false", "true")
 _COMMAND_NAMES = {int(c): c.name for c in cs.Command}
 
 
+def wait_until(stop: threading.Event, duration: float | None) -> None:
+    """Return when ``stop`` is set or, with a ``duration`` (s), when that much time has passed:
+    how a recording session waits (``hubot record``, ``hubotd record can``), waking at least every
+    0.2 s so that a signal handler's flag is seen."""
+    deadline = None if duration is None else time.monotonic() + duration
+    while not stop.is_set():
+        left = None if deadline is None else deadline - time.monotonic()
+        if left is not None and left <= 0:
+            return
+        stop.wait(0.2 if left is None else min(0.2, left))
+
+
 def _plain(obj: Any) -> Any:
     """JSON for what ``json`` does not know: dataclasses, mappings, tuples, enums, paths."""
     import dataclasses

@@ -246,6 +246,8 @@ class Daemon:
                 wheel_cfg = self._configs.get(wheel)
                 if wheel_cfg is None or wheel_cfg.mode is not ControlMode.VELOCITY:
                     raise ValueError(f"base wheel {wheel!r}: expected a velocity joint of a bus")
+        #: The parts the wheels are in: the base stops when one of them is stopped.
+        self._base_parts = frozenset(self._part[w] for w in base.wheels) if base else frozenset()
         self.positions: dict[str, float] = {}
         self._hold: dict[str, float] = {}  # position goals being held
         # Streams the running motion; a new one pre-empts it without a jump in goal or speed.
@@ -708,7 +710,7 @@ class Daemon:
         return goals
 
     def _wheel_goals(self, b: BaseGeometry, stopped: set[str]) -> tuple[float, float]:
-        if self.state is not DaemonState.RUNNING or {self._part[n] for n in b.wheels} & stopped:
+        if self.state is not DaemonState.RUNNING or not self._base_parts.isdisjoint(stopped):
             self._wheels = (0.0, 0.0)
             return self._wheels
         v, w = self._twist
