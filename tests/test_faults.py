@@ -247,10 +247,17 @@ def test_over_pty_and_slcan_a_torque_loss_shows_and_cmd_reboot_clears_it(tmp_pat
                 "hubot/f1/state/health",
                 lambda s: samples.append((time.monotonic(), json.loads(s.payload.to_bytes()))),
             )
-            faulted = until(lambda h: "torque loss" in h["faults"].get("r_elbow", ""), 60.0)
+            # Both faults are injected at the same twin time, but the servo and the drive are
+            # read on different buses, so one health sample may carry the first alone.
+            faulted = until(
+                lambda h: (
+                    "torque loss" in h["faults"].get("r_elbow", "")
+                    and h["joints"]["wheel_left"]["axis_error"]
+                ),
+                60.0,
+            )
             assert faulted is not None, samples[-1][1]["joints"] if samples else "no sample"
             assert faulted["joints"]["r_elbow"]["torque_enabled"] is False
-            assert faulted["joints"]["wheel_left"]["axis_error"]  # injected with it
             _get(session, "hubot/f1/cmd/reboot", {"joint": "r_elbow"})
             back = until(
                 lambda h: "r_elbow" not in h["faults"] and h["joints"]["r_elbow"]["torque_enabled"],
