@@ -38,7 +38,7 @@ from hubotd.experiments.handover import PersonOracle, block_summary, scores_by_t
 from hubotd.knowledge.store import KnowledgeStore
 from hubotd.planning.kinematics import arm
 from hubotd.service.daemon import DaemonState, MoveJoints
-from hubotd.sim_backend.synthetic_person import SyntheticPerson, load_person
+from hubotd.sim_backend.persons import load_person_file
 
 #: Joint-space step (rad) between the stand-in's samples of a segment.
 STEP_RAD = 0.04
@@ -106,7 +106,7 @@ def run(
             single_fsvf=arm_name == "single",
             freeze_fsvf=arm_name == "frozen",
         )
-        person = SyntheticPerson(load_person(person_file), seed=seed * 1000 + 1)
+        person = load_person_file(person_file).build(seed * 1000 + 1)
         chain = arm("r")
         for _ in range(trials):
             posture, hand = person.offer()
@@ -118,9 +118,14 @@ def run(
                 path: np.ndarray,
                 posture: Any = posture,
                 hand: np.ndarray = hand,
-            ) -> int:
+            ) -> int | None:
                 shown = chain.positions(loop.last_display)
-                return person.score(posture, shown[1:] if len(shown) > 2 else shown, hand)
+                seen = shown[1:] if len(shown) > 2 else shown
+                # The stand-in daemon has no clock: one sample per 20 ms, the 50 Hz loop's.
+                t = np.arange(len(seen)) * 0.02
+                shown_trial = {"posture": posture, "target": hand, "hand": seen, "t": t,
+                               "index": person.asked}  # fmt: skip
+                return person.score(shown_trial)
 
             oracle = PersonOracle(person, posture, hand) if arm_name == "oracle" else None
             loop.run_trial(hand, scorer=scorer, label=posture, value_model=oracle)

@@ -24,7 +24,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -92,6 +92,16 @@ def load_person(path: Path) -> PersonModel:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"person file {path}: {exc}") from None
+    # [draw] holds the ranges --person-draw draws from; hubotd.sim_backend.persons checks them.
+    data.pop("draw", None)
+    return model_from_table(data, str(path))
+
+
+def model_from_table(table: dict[str, object], source: str) -> PersonModel:
+    """A :class:`PersonModel` from a person file's table (``source`` names it in errors);
+    raises ValueError as :func:`load_person` does."""
+    data = dict(table)
+    path = source
     problems = []
     kind = data.pop("kind", "path-follower")
     if kind not in PERSON_KINDS:
@@ -105,7 +115,7 @@ def load_person(path: Path) -> PersonModel:
     for key in ("standing_box", "seated_box"):
         if key not in data:
             continue
-        box = data[key]
+        box: Any = data[key]
         ok = (
             isinstance(box, list)
             and len(box) == 2
@@ -120,7 +130,7 @@ def load_person(path: Path) -> PersonModel:
     for key in ("half_score_cost", "reach_weight", "noise", "worst_cost", "smoothness_weight"):
         if key not in data:
             continue
-        v = data[key]
+        v: Any = data[key]
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             problems.append(f"{key} {v!r}: expected a number")
         elif v < 0 or (key in positive and v == 0):

@@ -278,14 +278,18 @@ def test_the_control_arms_freeze_the_fsvfs_or_plan_with_the_person_and_say_so(
 
 
 def test_the_oracle_values_every_position_of_a_path_by_the_persons_noiseless_score() -> None:
+    from hubotd import resources
     from hubotd.experiments.handover import PersonOracle
+    from hubotd.sim_backend.persons import load_person_file
     from hubotd.sim_backend.synthetic_person import SyntheticPerson
 
-    person = SyntheticPerson(seed=3)
+    spec = load_person_file(resources.person_file("path-follower"))
+    person = spec.build(3)
     posture, target = person.offer()
     paths = target + np.random.default_rng(1).normal(0.0, 0.1, (7, 6, 3))
     values = PersonOracle(person, posture, target).value(paths)
     assert values.shape == (7, 6)
+    model = SyntheticPerson(spec.model)
     for path, row in zip(paths, values, strict=True):
-        c = person.cost(posture, path, target)
-        assert np.allclose(row, 0.9 * c / (c + person.model.half_score_cost))
+        c = model.cost(posture, path, target)  # type: ignore[arg-type]
+        assert np.allclose(row, 0.9 * c / (c + model.model.half_score_cost))

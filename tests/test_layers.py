@@ -58,6 +58,11 @@ def module_files(root: Path, packages: dict[str, int]) -> dict[str, Path]:
     for top in sorted({p.split(".")[0] for p in packages}):
         for folder, dirs, files in os.walk(root / top, followlinks=True):
             dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            if Path(folder).relative_to(root).parts[:3] == ("hubotd", "resources", "config"):
+                # Package data: the synthetic persons' plug-ins are loaded by file path, as a
+                # user's own would be, and may import any layer; they are not package modules.
+                dirs[:] = []
+                continue
             for file in sorted(f for f in files if f.endswith(".py")):
                 path = Path(folder) / file
                 parts = list(path.relative_to(root).with_suffix("").parts)

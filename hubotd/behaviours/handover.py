@@ -48,6 +48,7 @@ from hubotd.knowledge.fsvf import StateValueFunction
 from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
 from hubotd.knowledge.som import SelfOrganizingMap
 from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
+from hubotd.planning.baselines import Proposer
 from hubotd.planning.iga import IGAParams, InteractiveGA, ValueModel
 from hubotd.planning.kinematics import KinematicChain, arm
 from hubotd.service.daemon import Daemon, DaemonState, MoveJoints
@@ -64,8 +65,10 @@ EventSink = Callable[[dict[str, Any]], None]
 ABORT_RETRY_S = 5.0
 
 #: A synchronous evaluator (experiments): (trial, h, displayed trajectory (m, n), its hand path
-#: (m, 3)) → the score 0–9. Without one, scores come from :meth:`HandoverLoop.submit_score`.
-Scorer = Callable[[int, int, np.ndarray, np.ndarray], int]
+#: (m, 3)) → the score 0–9, or None when the evaluator skips the candidate (it is not stored
+#: and teaches nothing; the next candidate follows). Without one, scores come from
+#: :meth:`HandoverLoop.submit_score`.
+Scorer = Callable[[int, int, np.ndarray, np.ndarray], int | None]
 
 
 class Waiter(Protocol):
@@ -461,14 +464,19 @@ class HandoverLoop:
         scorer: Scorer | None = None,
         label: str | None = None,
         value_model: ValueModel | None = None,
+        proposer: Proposer | None = None,
     ) -> TrialResult:
         """One whole trial towards ``target`` on the calling thread (see the module docstring).
 
         Scores come from ``scorer`` when given (experiments), else from :meth:`submit_score`.
         ``label`` is stored with the trial (e.g. the synthetic person's posture). The GA plans
         with the selected unit's FSVF, or with ``value_model`` when given (a study's oracle
-        bound). A trial that fails half-way is announced ``aborted`` (with the reason) and
-        aborted in the store, later if the store refuses that write too (a full disk: see
+        bound). With ``proposer`` (a study's baseline, :mod:`hubotd.planning.baselines`) neither
+        the SOM, the FSVFs nor the GA take part: it proposes every candidate and hears every
+        score, under the same display, budget and storage as the paper's learner.
+
+        A trial that fails half-way is announced ``aborted`` (with the reason) and aborted in
+        the store, later if the store refuses that write too (a full disk: see
         :meth:`write_pending_aborts`), and the exception propagates.
         """
         target = np.asarray(target, dtype=float).reshape(3)
@@ -476,7 +484,7 @@ class HandoverLoop:
         self.write_pending_aborts()
         self._round = 0
         try:
-            return self._trial(target, scorer, label, value_model)
+            return self._trial(target, scorer, label, value_model, proposer)
         except BaseException as exc:
             trial, self.current_trial = self.current_trial, None
             if trial is not None:
@@ -494,10 +502,11 @@ class HandoverLoop:
         scorer: Scorer | None,
         label: str | None,
         value_model: ValueModel | None = None,
+        proposer: Proposer | None = None,
     ) -> TrialResult:
-        unit = 0 if self.single_fsvf else int(self.som.winner(target))
+        unit = 0 if self.single_fsvf or proposer is not None else int(self.som.winner(target))
         self.current_unit = unit
-        fsvf, seed, donor = self._start_from(unit)
+        fsvf, seed, donor = self._start_from(unit) if proposer is None else (None, None, None)
         target_t = (float(target[0]), float(target[1]), float(target[2]))
         trial = self.store.start_trial(target_t, unit, label=label)
         self.current_trial = trial
@@ -513,11 +522,16 @@ class HandoverLoop:
         # scores rose with that drift (the person judges paths from the rest pose).
         q0 = self.rest.copy()
         self._move_to(q0)
-        planner_value = fsvf if value_model is None else value_model
-        ga = InteractiveGA(
-            self.iga_params, self.chain.positions, planner_value, self.limits, self.rng
-        )
-        ga.start(q0, target, seed_trajectory=seed)
+        ga: InteractiveGA | None = None
+        if proposer is None:
+            assert fsvf is not None
+            planner_value = fsvf if value_model is None else value_model
+            ga = InteractiveGA(
+                self.iga_params, self.chain.positions, planner_value, self.limits, self.rng
+            )
+            ga.start(q0, target, seed_trajectory=seed)
+        else:
+            proposer.begin(q0, target)
         started: dict[str, Any] = {"event": "started", "trial": trial, "unit": unit,
                                    "target": target.tolist()}  # fmt: skip
         if donor is not None:
@@ -529,10 +543,16 @@ class HandoverLoop:
             if self._stop.is_set():
                 break
             self._round = h
-            candidate, fitness = ga.evolve()
-            if shown:
-                candidate, fitness = ga.best_distinct(shown)
-            hand_path = ga.hand_path(candidate)
+            fitness: float | None = None
+            if ga is not None:
+                candidate, fitness = ga.evolve()
+                if shown:
+                    candidate, fitness = ga.best_distinct(shown)
+                hand_path = ga.hand_path(candidate)
+            else:
+                assert proposer is not None
+                candidate = np.asarray(proposer.propose(), dtype=float)
+                hand_path = np.asarray(self.chain.positions(candidate))
             shown.append(hand_path)
             why = self._arm_unavailable(trial)
             if why:  # a faulted arm would display nothing and be scored for it
@@ -559,8 +579,14 @@ class HandoverLoop:
                 pending = self._wait_score(trial, h)
             else:
                 score = scorer(trial, h, candidate, hand_path)
+                if score is None:  # the evaluator skipped it: nothing stored, nothing learned
+                    if proposer is not None:
+                        proposer.tell(candidate, None)
+                    self.events({"event": "skipped", "trial": trial, "h": h})
+                    self._move_to(q0)
+                    continue
                 if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
-                    raise ValueError(f"scorer gave {score!r}: expected an integer 0 .. 9")
+                    raise ValueError(f"scorer gave {score!r}: expected an integer 0 .. 9 or None")
                 pending = _Pending(trial, h, score)
             if pending is None:
                 log.warning("trial %d: no score for candidate %d; trial aborted", trial, h)
@@ -568,42 +594,37 @@ class HandoverLoop:
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
-            weights = fsvf.weights.copy()
-            recent = self._recent_scores(unit)
-            if not self.freeze_fsvf:
-                baseline = None
-                if self.fsvf_params.target == "baseline":
-                    # A unit's first score has nothing to be better or worse than.
-                    baseline = statistics.fmean(recent) if recent else float(pending.score)
-                fsvf.update(hand_path, pending.score, baseline)  # eq. 9
-            try:
-                self.store.record_evaluation(
-                    trial, h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
-                    hand_path=hand_path,
-                )  # fmt: skip
-            except BaseException as exc:
-                # Not committed: the FSVF in memory must not keep what the store never got.
-                fsvf.weights[...] = weights
-                pending.error = str(exc) or type(exc).__name__
-                if _storage_failure(exc):  # the sender hears it was not stored, and why
-                    pending.error = f"not stored: {_failure_reason(exc)}; the trial is aborted"
-                if not isinstance(exc, ValueError):
-                    pending.done.set()
-                    raise
-            finally:
-                pending.done.set()  # the sender is answered only after the commit
-            if pending.error:
-                raise RuntimeError(f"trial {trial} h {h}: {pending.error}")
+            if fsvf is None:  # a baseline: no FSVF to update or store
+                self._commit(pending, candidate, hand_path)
+                assert proposer is not None
+                proposer.tell(candidate, pending.score)
+            else:
+                weights = fsvf.weights.copy()
+                recent = self._recent_scores(unit)
+                if not self.freeze_fsvf:
+                    baseline = None
+                    if self.fsvf_params.target == "baseline":
+                        # A unit's first score has nothing to be better or worse than.
+                        baseline = statistics.fmean(recent) if recent else float(pending.score)
+                    fsvf.update(hand_path, pending.score, baseline)  # eq. 9
+
+                def undo(f: StateValueFunction = fsvf, w: np.ndarray = weights) -> None:
+                    # Not committed: the FSVF in memory must not keep what the store never got.
+                    f.weights[...] = w
+
+                self._commit(pending, candidate, hand_path, unit, fsvf, undo)
+                recent.append(pending.score)
             scores.append(pending.score)
-            recent.append(pending.score)
             self.events({"event": "scored", "trial": trial, "h": h, "score": pending.score})
             self._move_to(q0)  # back to the start for the next candidate
             if pending.score < best_score:
                 best_score, best_traj = pending.score, candidate
             if pending.score == 0:
                 break
+        if proposer is not None:
+            proposer.end()
         som_before = self.som.to_arrays()
-        if not self.single_fsvf:
+        if not self.single_fsvf and proposer is None:
             self.som.update(target)  # eq. 5, after the trial
         if best_traj is None:  # stopped before any score
             self.store.abort_trial(trial)
@@ -614,7 +635,7 @@ class HandoverLoop:
                 trial,
                 int(best_score),
                 best_traj,
-                None if self.single_fsvf else self.som,
+                None if self.single_fsvf or proposer is not None else self.som,
                 replace=self.trial_params.stored_trajectory,
             )
         except BaseException:
@@ -627,6 +648,40 @@ class HandoverLoop:
             {"event": "finished", "unit": unit, "trial": trial, "best_score": int(best_score)}
         )
         return ended(False)
+
+    def _commit(
+        self,
+        pending: _Pending,
+        candidate: np.ndarray,
+        hand_path: np.ndarray,
+        unit: int | None = None,
+        fsvf: StateValueFunction | None = None,
+        undo: Callable[[], None] | None = None,
+    ) -> None:
+        """Store a score (with ``unit``'s updated FSVF, if any: one transaction) and only then
+        answer its sender.
+
+        When the store refuses, ``undo`` takes back what memory already learned, the sender
+        hears why (a full disk: "not stored"), and the trial fails: a ValueError (the store's
+        check of a value) as a RuntimeError naming the candidate, anything else as itself.
+        """
+        try:
+            self.store.record_evaluation(
+                pending.trial, pending.h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
+                hand_path=hand_path,
+            )  # fmt: skip
+        except BaseException as exc:
+            if undo is not None:
+                undo()
+            pending.error = str(exc) or type(exc).__name__
+            if _storage_failure(exc):  # the sender hears it was not stored, and why
+                pending.error = f"not stored: {_failure_reason(exc)}; the trial is aborted"
+            if not isinstance(exc, ValueError):
+                raise
+        finally:
+            pending.done.set()  # the sender is answered only after the commit
+        if pending.error:
+            raise RuntimeError(f"trial {pending.trial} h {pending.h}: {pending.error}")
 
     def _arm_temperatures(self) -> dict[str, float]:
         temps: dict[str, float] = {}

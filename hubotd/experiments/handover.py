@@ -83,14 +83,10 @@ from hubotd.knowledge.store import (
     TrialRecord,
     WriterLock,
 )
+from hubotd.planning.baselines import BASELINES, BaselineParams, make_proposer
 from hubotd.planning.kinematics import arm
 from hubotd.service.daemon import Daemon
-from hubotd.sim_backend.synthetic_person import (
-    PersonModel,
-    Posture,
-    SyntheticPerson,
-    load_person,
-)
+from hubotd.sim_backend.persons import Person, PersonFileError, PersonSpec, load_person_file
 
 log = logging.getLogger("hubotd.experiment")
 
@@ -109,8 +105,16 @@ TARGET_SOURCES = ("truth", "vision")
 #: The synthetic person unless ``--person`` names another file (config/people/).
 DEFAULT_PERSON = resources.person_file("comfort-field")
 
-#: The arms of a study (``--arm``): the paper, its comparison, and two controls.
-ARMS = ("multi", "single", "frozen", "oracle")
+#: The arms of a study (``--arm``): the paper, its comparison, two controls, and the baselines
+#: a researcher would try instead (hubotd.planning.baselines), at the same human budget.
+ARMS = ("multi", "single", "frozen", "oracle", *BASELINES)
+#: A run stops when more than this share of its person's scores were refused (a plug-in that
+#: raises or says NaN), once it has asked for at least MIN_ASKED: a broken person is not a study.
+MAX_FAILED_SHARE = 0.10
+MIN_ASKED = 20
+#: The nominal duration (s) of a planned path when an oracle asks a plug-in person's cost of it
+#: (a display of 6 configurations takes 1.5-2.5 s on the twin; the plan has no clock).
+ORACLE_PATH_S = 2.0
 #: How the oracle arm is marked in its outputs: it is a bound, not a learner.
 ORACLE_NOTE = (
     "oracle: the GA planned with the synthetic person's own noiseless score, the bound of a "
@@ -121,15 +125,26 @@ ORACLE_NOTE = (
 class PersonOracle:
     """The oracle arm's value model: the synthetic person's noiseless score of each planned
     path, per hand position (the same for the m positions of a path, on the FSVF's scale of
-    score / 10 per position). Simulation only: the bound a learner's FSVF could reach at best."""
+    score / 10 per position). Simulation only: the bound a learner's FSVF could reach at best.
 
-    def __init__(self, person: SyntheticPerson, posture: Posture, target: np.ndarray) -> None:
+    A plug-in person is asked ``cost(trial)`` of each planned path with its m hand positions at
+    nominal times (:data:`ORACLE_PATH_S` over the path) and no joints: the plan has no clock.
+    """
+
+    def __init__(self, person: Person, posture: str, target: np.ndarray) -> None:
         self.person, self.posture, self.target = person, posture, np.asarray(target, dtype=float)
 
     def value(self, points: np.ndarray) -> np.ndarray:
         hands = np.asarray(points, dtype=float)
-        scores = self.person.noiseless_scores(self.posture, hands, self.target)
-        out: np.ndarray = np.repeat((scores / 10.0)[:, None], hands.shape[1], axis=1)
+        batch = self.person.noiseless_batch(self.posture, hands, self.target)
+        if batch is None:
+            t = np.linspace(0.0, ORACLE_PATH_S, hands.shape[1])
+            batch = np.array([
+                self.person.cost({"posture": self.posture, "target": self.target, "t": t,
+                                  "hand": path, "index": self.person.asked})
+                for path in hands
+            ])  # fmt: skip
+        out: np.ndarray = np.repeat((batch / 10.0)[:, None], hands.shape[1], axis=1)
         return out
 
 
@@ -225,12 +240,19 @@ def run_handover(args: argparse.Namespace) -> int:
     args.arm = args.arm or ("single" if args.single_fsvf else "multi")
     args.person = args.person or DEFAULT_PERSON
     try:
-        args.person_model = load_person(Path(args.person))
-    except ValueError as exc:
+        args.person_spec = load_person_file(Path(args.person))
+    except PersonFileError as exc:
         print(f"hubotd experiment handover: --person: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.arm == "oracle" and not args.person_spec.build(0).has_cost:
+        print(
+            f"hubotd experiment handover: --arm oracle plans with the person's own cost, and "
+            f"{args.person} has no cost(trial); give a person that has one, or another arm",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     args.single_fsvf = args.arm == "single"
-    mode = "single" if args.single_fsvf else "multi"
+    mode = "single" if args.single_fsvf else "baseline" if args.arm in BASELINES else "multi"
     try:
         config = load_config(args.config or sim_config_path())
     except ConfigError as exc:
@@ -300,6 +322,14 @@ def run_handover(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return EXIT_USAGE
+        if args.arm in ("cmaes", "bo") and store.trial_count() > 0:
+            print(
+                f"hubotd experiment handover: --arm {args.arm} keeps its search in memory, so "
+                f"{db_path} (with {store.trial_count()} trials) cannot be continued; give "
+                "another --db",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
         problem = fsvf_target_problem(store, config.fsvf_params())
         if problem is not None:
             print(f"hubotd experiment handover: {problem}", file=sys.stderr)
@@ -322,8 +352,9 @@ def _run(
 ) -> int:
     out: Path = args.out
     done_before = store.trial_count()
-    person_model: PersonModel = args.person_model
-    person = SyntheticPerson(person_model, seed=derived_seed(args.seed, done_before, 1))
+    spec: PersonSpec = args.person_spec
+    person_seed = derived_seed(args.seed, done_before, 1)
+    person = spec.build(person_seed, draw=args.person_draw)
     arm_only = args.twin == "arm"
     twin = TwinOptions(
         physics=args.physics, servos=ARM_JOINTS if arm_only else None, wheels=not arm_only
@@ -335,6 +366,7 @@ def _run(
     interrupted = False
     wall_start = time.monotonic()
     display_errors: list[float] = []
+    skipped = [0]  # candidates the person skipped or whose score was refused
     results: list[TrialResult] = []
     snapshots = RunSnapshots()  # for the figures
     seen_offers: list[Any] = []  # SeenOffer with --target-from vision
@@ -362,6 +394,15 @@ def _run(
         )
         chain = arm("r")
         som_before = loop.som.reference.copy()
+        proposer = None
+        if args.arm in BASELINES:
+            box = loop.fsvf_params.workspace
+            proposer = make_proposer(
+                args.arm, chain.positions, loop.limits, BaselineParams(),
+                np.random.default_rng(derived_seed(args.seed, done_before, 3)),
+                (box.lower_array, box.upper_array), m=loop.iga_params.configurations,
+                history=_memory(store) if args.arm == "memory" else (),
+            )  # fmt: skip
         csv_path = out / "trials.csv"
         new_csv = not csv_path.exists() or done_before == 0
         progress = Progress(args.trials, sys.stderr, not args.quiet)
@@ -402,23 +443,32 @@ def _run(
                     h: int,
                     trajectory: np.ndarray,
                     hand_path: np.ndarray,
-                    posture: Posture = posture,
+                    posture: str = posture,
                     target: np.ndarray = target,
                     hand: np.ndarray = hand,
                     target_error: float = target_error,
                     best: list[float] = best,
-                ) -> int:
+                ) -> int | None:
                     # The person judges the motion the twin displayed, as its encoders measured
                     # it once per control cycle (not the plan): the hand's path from the first
                     # cycle after the candidate was sent to its arrival.
                     assert loop is not None
-                    shown = chain.positions(loop.last_display)
-                    seen = shown[1:] if len(shown) > 2 else shown
+                    measured = loop.last_display
+                    joints = measured[1:] if len(measured) > 2 else measured
+                    seen = chain.positions(joints)
                     error_mm = 1000.0 * float(np.linalg.norm(seen[-1] - hand_path[-1]))
                     display_errors.append(error_mm)
                     # Against where the hand really is: a misread target costs what it would
                     # with a human.
-                    score = person.score(posture, seen, hand)
+                    index = person.asked
+                    score = person.score(
+                        {"posture": posture, "target": hand, "t": np.arange(len(seen)) / rate_hz,
+                         "hand": seen, "joints": joints, "index": index}
+                    )  # fmt: skip
+                    _check_failures(person)
+                    if score is None:
+                        skipped[0] += 1
+                        return None
                     best[0] = min(best[0], score)
                     writer.writerow(
                         [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),
@@ -428,7 +478,9 @@ def _run(
                     return score
 
                 oracle = PersonOracle(person, posture, hand) if args.arm == "oracle" else None
-                result = loop.run_trial(target, scorer=scorer, label=posture, value_model=oracle)
+                result = loop.run_trial(
+                    target, scorer=scorer, label=posture, value_model=oracle, proposer=proposer
+                )
                 if offers is not None:
                     offers.leave()
                 results.append(result)
@@ -436,11 +488,14 @@ def _run(
                     snapshots.record(result, loop)
                 f.flush()
                 recent = [s for r in results[-20:] for s in r.scores]
-                progress.update(i + 1, f"avg score {statistics.fmean(recent):.2f} (last 20)")
+                shown = (
+                    f"avg score {statistics.fmean(recent):.2f} (last 20)" if recent else "no score"
+                )
+                progress.update(i + 1, shown)
     except KeyboardInterrupt:
         interrupted = True
         print("\nhubotd experiment handover: interrupted; writing what was done", file=sys.stderr)
-    except (ConfigError, RuntimeError, OSError) as exc:
+    except (ConfigError, RuntimeError, OSError, PersonFileError) as exc:
         print(f"hubotd experiment handover: {exc}", file=sys.stderr)
         return EXIT_FAILED
     finally:
@@ -449,12 +504,14 @@ def _run(
 
     if loop is None:  # interrupted before the first trial
         return EXIT_INTERRUPTED
-    summary = _summary(args, store, db_path, mode, rate_hz, person_model, loop, results)
+    summary = _summary(args, store, db_path, mode, rate_hz, person, person_seed, loop, results)
     write_timing(out, time.monotonic() - wall_start, sim_s)
     summary["run"].update(
         {
             "simulated_s": round(sim_s, 2),
             "interrupted": interrupted,
+            "skipped": skipped[0],
+            "person_failures": person.failures,
             "display_error_mm": {
                 "median": _percentile(display_errors, 50),
                 "p95": _percentile(display_errors, 95),
@@ -481,6 +538,29 @@ def _run(
                 file=sys.stderr,
             )
     return EXIT_INTERRUPTED if interrupted else EXIT_OK
+
+
+def _check_failures(person: Person) -> None:
+    """Stop the run (RuntimeError) once too many of the person's scores were refused."""
+    if person.asked >= MIN_ASKED and person.failures > MAX_FAILED_SHARE * person.asked:
+        raise RuntimeError(
+            f"person {person.spec.name}: {person.failures} of {person.asked} scores refused "
+            f"(more than {MAX_FAILED_SHARE:.0%}; the log says why); the run stops"
+        )
+
+
+def _memory(store: KnowledgeStore) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """(target, best trajectory, best score) of every finished trial: what the memory
+    baseline of a continued database starts from."""
+    best: dict[int, EvaluationRecord] = {}
+    for e in store.evaluations():
+        if e.trial_id not in best or (e.score, e.h) < (best[e.trial_id].score, best[e.trial_id].h):
+            best[e.trial_id] = e
+    return [
+        (np.asarray(t.target), np.asarray(best[t.id].trajectory), best[t.id].score)
+        for t in store.trials()
+        if t.status == "finished" and t.id in best
+    ]
 
 
 def _target_errors(offers: Sequence[Any], refused: int) -> dict[str, Any]:
@@ -514,7 +594,8 @@ def _summary(
     db_path: Path,
     mode: str,
     rate_hz: float,
-    person_model: PersonModel,
+    person: Person,
+    person_seed: int,
     loop: HandoverLoop,
     results: Sequence[TrialResult],
 ) -> dict[str, Any]:
@@ -538,8 +619,10 @@ def _summary(
             "som": dataclasses.asdict(loop.som_params),
             "fsvf": dataclasses.asdict(loop.fsvf_params),
             "trial_loop": dataclasses.asdict(loop.trial_params),
-            "person": dataclasses.asdict(person_model),
+            "person": person.spec.parameters(person_seed, args.person_draw),
+            "person_kind": person.spec.kind,
             "person_file": Path(args.person).name,
+            "person_draw": args.person_draw,
         },
         "run": {
             "trials": len(results),
@@ -597,7 +680,12 @@ def _plots(
             return
         written.append(name)
 
-    if not args.single_fsvf:
+    baseline = args.arm in BASELINES  # no SOM, no FSVF: only the scores are drawn
+    if baseline:
+        for name in ("fig07_08_som.png", "fig10_units.png", "fig11_unit_distance.png",
+                     "fig13_fsvf.png", "fig13d_fsvf_over_time.png"):  # fmt: skip
+            skip(name, f"--arm {args.arm} is a baseline: it has no SOM and no FSVF")
+    if not args.single_fsvf and not baseline:
         draw(
             "fig07_08_som.png",
             plots.plot_som,
@@ -655,24 +743,27 @@ def _plots(
     # a few hundredths, invisible on the S/10 scale).
     params = loop.fsvf_params
     relative = params.initial_value if params.target == "baseline" else None
-    draw(
-        "fig13_fsvf.png",
-        plots.plot_fsvf_boxes,
-        fsvf.centres,
-        fsvf.weights,
-        hand_path,
-        start,
-        np.asarray(target),
-        unit,
-        relative_to=relative,
-    )
     # Fig. 13d: the same unit's FSVF over this run's trials that used it.
     own = [
         (t, w)
         for t, u, w in zip(snaps.trials, snaps.units, snaps.weights, strict=True)
         if u == unit
     ]
-    if len(own) < 2:
+    if not baseline:
+        draw(
+            "fig13_fsvf.png",
+            plots.plot_fsvf_boxes,
+            fsvf.centres,
+            fsvf.weights,
+            hand_path,
+            start,
+            np.asarray(target),
+            unit,
+            relative_to=relative,
+        )
+    if baseline:
+        pass
+    elif len(own) < 2:
         skip(
             "fig13d_fsvf_over_time.png",
             f"unit {unit + 1} (counted from 1) ran {len(own)} trial(s) in this run; the figure "
@@ -688,13 +779,15 @@ def _plots(
             unit,
             relative_to=relative,
         )
-    runs: dict[str, Any] = {
-        "single FSVF" if args.single_fsvf else "multiple FSVFs": summary["blocks"]
-    }
+    label = "single FSVF" if args.single_fsvf else args.arm if baseline else "multiple FSVFs"
+    runs: dict[str, Any] = {label: summary["blocks"]}
     if args.compare is not None:
         try:
             other = json.loads((args.compare / "summary.json").read_text())
-            label = "single FSVF" if other.get("mode") == "single" else "multiple FSVFs"
+            arm_name = other.get("parameters", {}).get("arm")
+            label = {"single": "single FSVF", "baseline": arm_name}.get(
+                other.get("mode"), "multiple FSVFs"
+            )
             if label in runs:
                 label += f" ({args.compare.name})"
             runs[label] = other["blocks"]

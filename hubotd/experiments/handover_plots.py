@@ -951,58 +951,65 @@ def plot_blocks(path: Path, runs: Mapping[str, Sequence[Mapping[str, float]]]) -
     return fig
 
 
-def study_plot(path: Path, study: Mapping[str, Any]) -> str:
-    """A study's arms side by side per block, each figure with its 95 % interval over seeds.
+def study_plot(path: Path, study: Mapping[str, Any]) -> Figure:
+    """A study's persons × arms: one row per person, its arms' learning curves on the left and
+    each arm's blocks of avg best score on the right, each with its 95 % interval over seeds.
 
-    ``study`` is ``study.json``'s content (:mod:`hubotd.experiments.handover_study`). Three
-    panels: average score, average best score of a trial (both on the fixed 0–9 axis, 0 =
-    excellent), average evaluations until the best. Each arm is a point per block with its
-    interval as an error bar, offset so that the arms do not hide each other; the oracle arm
-    is labelled as the bound. Returns the file name written.
+    ``study`` is ``study.json``'s content (:mod:`hubotd.experiments.handover_study`). The curve
+    is the mean score of every ``curve_size`` human scores (0 = excellent, on the fixed 0–9
+    axis) with a shaded interval; the blocks are a point per arm and block with an error bar.
+    The oracle arm is labelled as the bound. Returns the figure (closed, already saved).
     """
-    arms: Mapping[str, Any] = study["arms"]
-    keys = sorted({(int(b["first"]), int(b["last"])) for a in arms.values() for b in a["blocks"]})
-    position = {key: i for i, key in enumerate(keys)}
+    persons: Mapping[str, Any] = study["persons"]
+    arms = list(dict.fromkeys(a for p in persons.values() for a in p["arms"]))
     colours = plt.get_cmap("tab10")
-    panels = (
-        ("avg_score", "average score", (0.0, float(MAX_SCORE))),
-        ("avg_best_score", "average best score of a trial", (0.0, float(MAX_SCORE))),
-        ("avg_evals_to_best", "average evaluations until the best", None),
-    )
-    fig, axes = plt.subplots(1, 3, figsize=(15.0, 4.8))
+    colour = {arm: colours(i % 10) for i, arm in enumerate(arms)}
+    rows = max(len(persons), 1)
+    fig, axes = plt.subplots(rows, 2, figsize=(14.0, 3.6 * rows), squeeze=False)
     try:
-        width = 0.7 / max(len(arms), 1)
-        for a, (arm, data) in enumerate(arms.items()):
-            label = f"{arm} (bound, simulation only)" if arm == "oracle" else arm
-            offset = (a - (len(arms) - 1) / 2) * width
-            for ax, (figure, _title, _lim) in zip(axes, panels, strict=True):
+        for (curve_ax, block_ax), (name, result) in zip(axes, persons.items(), strict=False):
+            keys = sorted({(int(b["first"]), int(b["last"]))
+                           for a in result["arms"].values() for b in a["blocks"]})  # fmt: skip
+            position = {key: i for i, key in enumerate(keys)}
+            width = 0.7 / max(len(result["arms"]), 1)
+            for a, (arm, data) in enumerate(result["arms"].items()):
+                label = f"{arm} (bound, simulation only)" if arm == "oracle" else arm
+                points = data["curve"]
+                x = [p["scores"][1] for p in points]
+                mean = np.array([p["score"]["mean"] for p in points])
+                lo = np.array([p["score"]["ci95"][0] for p in points])
+                hi = np.array([p["score"]["ci95"][1] for p in points])
+                curve_ax.plot(x, mean, color=colour[arm], label=label)
+                curve_ax.fill_between(x, lo, hi, color=colour[arm], alpha=0.15)
+                offset = (a - (len(result["arms"]) - 1) / 2) * width
                 blocks = data["blocks"]
-                x = [position[(int(b["first"]), int(b["last"]))] + offset for b in blocks]
-                mean = np.array([b[figure]["mean"] for b in blocks])
-                lo = np.array([b[figure]["ci95"][0] for b in blocks])
-                hi = np.array([b[figure]["ci95"][1] for b in blocks])
-                ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="o", capsize=4,
-                            color=colours(a % 10), label=label)  # fmt: skip
-        for ax, (_figure, title, lim) in zip(axes, panels, strict=True):
-            ax.set_xticks(range(len(keys)))
-            ax.set_xticklabels([f"{a}–{b}" for a, b in keys])
-            ax.set_xlim(-0.5, max(len(keys), 1) - 0.5)
-            ax.set_xlabel("trials")
-            ax.set_title(title)
-            ax.grid(True, alpha=0.3)
-            if lim is not None:
-                ax.set_ylim(*lim)
-                ax.set_ylabel("score (0 = excellent … 9)")
-            else:
-                ax.set_ylim(bottom=0.0)
-                ax.set_ylabel("evaluations")
-        axes[0].legend(fontsize=8, loc="best")
+                bx = [position[(int(b["first"]), int(b["last"]))] + offset for b in blocks]
+                bm = np.array([b["avg_best_score"]["mean"] for b in blocks])
+                blo = np.array([b["avg_best_score"]["ci95"][0] for b in blocks])
+                bhi = np.array([b["avg_best_score"]["ci95"][1] for b in blocks])
+                block_ax.errorbar(bx, bm, yerr=[bm - blo, bhi - bm], fmt="o", capsize=3,
+                                  color=colour[arm], label=label)  # fmt: skip
+            curve_ax.set_title(f"{name}: mean score per {study['curve_size']} human scores")
+            curve_ax.set_xlabel("human scores")
+            curve_ax.set_ylabel("score (0 = excellent … 9)")
+            curve_ax.set_ylim(0.0, float(MAX_SCORE))
+            curve_ax.grid(True, alpha=0.3)
+            block_ax.set_title(f"{name}: average best score of a trial, per block")
+            block_ax.set_xticks(range(len(keys)))
+            block_ax.set_xticklabels([f"{a}–{b}" for a, b in keys])
+            block_ax.set_xlim(-0.5, max(len(keys), 1) - 0.5)
+            block_ax.set_xlabel("trials")
+            block_ax.set_ylabel("score (0 = excellent … 9)")
+            block_ax.set_ylim(0.0, float(MAX_SCORE))
+            block_ax.grid(True, alpha=0.3)
+        axes[0][0].legend(fontsize=8, loc="upper right")
+        drawn = " (parameters drawn per seed)" if study.get("person_draw") else ""
         fig.suptitle(
-            f"{len(study['seeds'])} seeds × {study['trials']} trials, person {study['person']}: "
-            "mean and 95 % interval over seeds"
+            f"{len(study['seeds'])} seeds × {study['trials']} trials{drawn}: mean and 95 % "
+            "interval over seeds"
         )
         fig.tight_layout()
         _save(fig, path)
     finally:
         plt.close(fig)
-    return Path(path).name
+    return fig

@@ -1,25 +1,39 @@
-"""``hubotd experiment handover-study``: the hand-to-hand experiment over seeds and arms, with
-intervals (the learning study, docs/learning.md).
+"""``hubotd experiment handover-study``: the hand-to-hand experiment over persons, arms and
+seeds, with intervals (the learning study, docs/learning.md).
 
-One ``hubotd experiment handover`` per arm and seed, each in its own process (``--jobs`` at a
-time), each writing its usual outputs under ``DIR/ARM/seed-S/``. The arms are the paper
-(``multi``), its comparison (``single``) and two controls: ``frozen`` (the FSVFs never updated:
-what they add) and ``oracle`` (the GA plans with the synthetic person's noiseless score: the
-bound, simulation only). A run whose ``summary.json`` shows it complete is reused, so an
-interrupted study continues where it stopped; a run directory without one is refused (its
-database would be continued, not restarted).
+One ``hubotd experiment handover`` per person, arm and seed, each in its own process
+(``--jobs`` at a time), each writing its usual outputs under ``DIR/PERSON/ARM/seed-S/``. The
+arms are the paper (``multi``), its comparison (``single``), two controls (``frozen``: the FSVFs
+never updated, what they add; ``oracle``: the GA plans with the person's own noiseless cost, the
+bound, simulation only) and the baselines a researcher would try instead (``memory``,
+``random``, ``cmaes``, ``bo``: :mod:`hubotd.planning.baselines`), all at the same number of
+human scores. A run whose ``summary.json`` shows it complete is reused, so an interrupted study
+continues where it stopped; a run directory without one is refused (its database would be
+continued, not restarted).
 
 ``DIR/study.json``::
 
-    {"trials": 300, "seeds": [1, 2, 3, 4, 5], "person": NAME, "block_size": 100,
-     "arms": {ARM: {"blocks": [{"first": 1, "last": 100,
-                                "avg_score": {"mean": m, "ci95": [lo, hi], "per_seed": [...]},
-                                "avg_best_score": {...}, "avg_evals_to_best": {...}}, ...]}}}
+    {"trials": 300, "seeds": [1, 2, 3, 4, 5], "block_size": 100, "curve_size": 25,
+     "person_draw": false,
+     "persons": {NAME: {"file": "NAME.toml",
+                        "arms": {ARM: {"blocks": [{"first": 1, "last": 100,
+                                                   "avg_score": {"mean": m, "ci95": [lo, hi],
+                                                                 "per_seed": [...]},
+                                                   "avg_best_score": {...},
+                                                   "avg_evals_to_best": {...}}, ...],
+                                       "curve": [{"scores": [1, 25], "score": {...}}, ...],
+                                       "gap_closed": {...},
+                                       "scores_to_half_gap": {"reached": k, "of": n, ...}}},
+                        "gap": {"frozen_avg_best": f, "oracle_avg_best": o, ...}}}}
 
 per block of ``--block-size`` trials, each figure of the paper's Figs 14-15 (the same
 :func:`~hubotd.experiments.handover.block_summary` as one run's summary) as the mean over seeds
-and a two-sided 95 % Student-t interval over seeds (``ci95``; equal to the mean with one seed).
-``DIR/study.png`` draws the arms side by side per block with those intervals. Wall time goes to
+and a two-sided 95 % Student-t interval over seeds (``ci95``; equal to the mean with one seed);
+the learning curve, the mean of every :data:`CURVE_SIZE` human scores; and, when the study has
+both controls, each arm's share of the frozen → oracle gap that its last block closes
+(``gap_closed``, per seed against the controls' means) and the human scores it took until its
+curve first reached half of that gap (``scores_to_half_gap``: how many seeds did, and the
+interval over those). ``DIR/study.png`` draws the persons × arms. Wall time goes to
 ``DIR/timing.json``, so a study's other outputs depend only on its arguments.
 """
 
@@ -35,18 +49,19 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from hubotd import resources
 from hubotd.experiments.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, write_json_atomic
 from hubotd.experiments.handover import (
     ARMS,
-    DEFAULT_PERSON,
     ORACLE_NOTE,
     block_summary,
     scores_by_trial,
 )
-from hubotd.knowledge.store import KnowledgeStore
+from hubotd.knowledge.store import KnowledgeStore, TrialRecord
 
 log = logging.getLogger("hubotd.experiment")
 
@@ -108,6 +123,17 @@ def parse_arms(text: str) -> list[str]:
     return list(dict.fromkeys(arms))
 
 
+#: The study's arms unless --arms says otherwise: the paper, its two controls and the baselines.
+DEFAULT_ARMS = ("multi", "frozen", "oracle", "memory", "random", "cmaes", "bo")
+#: The study's persons unless --persons says otherwise (config/people/): a positional field
+#: (the FSVF's premise), two that are not, and an inconsistent person over the first.
+DEFAULT_PERSONS = ("comfort-field", "velocity-profile", "clearance", "inconsistent")
+
+#: Candidates per point of a learning curve: 5 trials of H = 5 at most, so a point is a few
+#: trials' scores (fine enough to see where a curve flattens, coarse enough to average noise).
+CURVE_SIZE = 25
+
+
 def _complete(out: Path, arm: str, trials: int) -> bool:
     """Whether ``out`` holds a finished run of ``arm`` with ``trials`` trials."""
     try:
@@ -122,25 +148,44 @@ def _complete(out: Path, arm: str, trials: int) -> bool:
     )
 
 
-def _command(args: argparse.Namespace, arm: str, seed: int, out: Path) -> list[str]:
+def _command(args: argparse.Namespace, person: Path, arm: str, seed: int, out: Path) -> list[str]:
     cmd = [
         sys.executable, "-m", "hubotd.cli.hubotd", "experiment", "handover",
         "--arm", arm, "--seed", str(seed), "--trials", str(args.trials), "--out", str(out),
-        "--no-plots", "--quiet",
+        "--person", str(person), "--no-plots", "--quiet",
     ]  # fmt: skip
-    if args.person is not None:
-        cmd += ["--person", str(args.person)]
+    if args.person_draw:
+        cmd.append("--person-draw")
     if args.config is not None:
         cmd += ["--config", str(args.config)]
     return cmd
 
 
-def _blocks(out: Path, block_size: int) -> list[dict[str, Any]]:
+def _scores(out: Path) -> tuple[list[TrialRecord], dict[int, list[int]]]:
+    """A run's trials and each trial's scores, from its knowledge database."""
     store = KnowledgeStore(out / "knowledge.db")
     try:
-        return block_summary(store.trials(), scores_by_trial(store.evaluations()), block_size)
+        return store.trials(), scores_by_trial(store.evaluations())
     finally:
         store.close()
+
+
+def learning_curve(
+    trials: Sequence[TrialRecord], by_trial: Mapping[int, Sequence[int]], size: int = CURVE_SIZE
+) -> list[float]:
+    """The mean score of each ``size`` consecutive human scores, in the order they were given
+    (finished trials only, as the blocks; a last, shorter window is left out)."""
+    scores = [s for t in trials if t.status == "finished" for s in by_trial.get(t.id, [])]
+    return [statistics.fmean(scores[i : i + size]) for i in range(0, len(scores) - size + 1, size)]
+
+
+def scores_to_reach(curve: Sequence[float], level: float, size: int = CURVE_SIZE) -> int | None:
+    """How many human scores an arm took until a window of its curve first averaged at most
+    ``level`` (the end of that window), or None if it never did."""
+    for i, value in enumerate(curve):
+        if value <= level:
+            return (i + 1) * size
+    return None
 
 
 def run_study(args: argparse.Namespace) -> int:
@@ -162,11 +207,15 @@ def run_study(args: argparse.Namespace) -> int:
     jobs = args.jobs or os.cpu_count() or 1
     if jobs < 1:
         problems.append(f"--jobs {args.jobs}: expected >= 1")
-    if args.person is not None and not Path(args.person).is_file():
-        problems.append(f"--person {args.person}: no such file")
+    persons = _persons(args, problems)
     out: Path = args.out
-    runs = [(arm, seed, out / arm / f"seed-{seed}") for arm in arms for seed in seeds]
-    for arm, _seed, run_dir in runs:
+    runs = [
+        (person, arm, seed, out / person.stem / arm / f"seed-{seed}")
+        for person in persons
+        for arm in arms
+        for seed in seeds
+    ]
+    for _person, arm, _seed, run_dir in runs:
         if run_dir.exists() and any(run_dir.iterdir()) and not _complete(run_dir, arm, args.trials):
             problems.append(
                 f"{run_dir}: an unfinished or different run (no complete summary.json of "
@@ -177,37 +226,39 @@ def run_study(args: argparse.Namespace) -> int:
         return EXIT_USAGE
 
     wall = time.monotonic()
-    todo = [(arm, seed, d) for arm, seed, d in runs if not _complete(d, arm, args.trials)]
+    todo = [r for r in runs if not _complete(r[3], r[1], args.trials)]
     if len(todo) < len(runs) and not args.quiet:
         print(f"{name}: {len(runs) - len(todo)} of {len(runs)} runs already done", file=sys.stderr)
     failed: list[str] = []
 
-    def one(arm: str, seed: int, run_dir: Path) -> tuple[str, int, int, str]:
+    def one(person: Path, arm: str, seed: int, run_dir: Path) -> tuple[str, int, int, str]:
         run_dir.mkdir(parents=True, exist_ok=True)
         done = subprocess.run(
-            _command(args, arm, seed, run_dir), capture_output=True, text=True, check=False
-        )
-        return arm, seed, done.returncode, done.stderr
+            _command(args, person, arm, seed, run_dir), capture_output=True, text=True,
+            check=False,
+        )  # fmt: skip
+        return f"{person.stem} {arm}", seed, done.returncode, done.stderr
 
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(one, *r) for r in todo]
         for k, future in enumerate(concurrent.futures.as_completed(futures), 1):
-            arm, seed, rc, stderr = future.result()
+            what, seed, rc, stderr = future.result()
             if rc != 0:
-                failed.append(f"--arm {arm} --seed {seed} exited {rc}: {stderr.strip()[-500:]}")
+                failed.append(f"{what} --seed {seed} exited {rc}: {stderr.strip()[-500:]}")
             if not args.quiet:
-                print(f"{name}: {k}/{len(todo)} {arm} seed {seed} "
+                print(f"{name}: {k}/{len(todo)} {what} seed {seed} "
                       f"{'done' if rc == 0 else 'FAILED'}", file=sys.stderr)  # fmt: skip
     if failed:
         print("\n".join(f"{name}: {f}" for f in failed), file=sys.stderr)
         return EXIT_FAILED
 
-    study = _aggregate(args, arms, seeds, out)
+    study = _aggregate(args, persons, arms, seeds, out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.no_plots:
         from hubotd.experiments.handover_plots import study_plot
 
-        study["plots"] = [study_plot(out / "study.png", study)]
+        study_plot(out / "study.png", study)
+        study["plots"] = ["study.png"]
     write_json_atomic(out / "study.json", study)
     write_json_atomic(out / "timing.json", {"wall_s": round(time.monotonic() - wall, 2),
                                             "jobs": jobs, "runs": len(todo)})  # fmt: skip
@@ -216,19 +267,59 @@ def run_study(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _persons(args: argparse.Namespace, problems: list[str]) -> list[Path]:
+    """The study's person files (``--persons``, else ``--person``, else the default), each
+    loaded once here so that a bad file is refused before any run starts."""
+    from hubotd.sim_backend.persons import PersonFileError, load_person_file
+
+    if args.persons and args.person is not None:
+        problems.append("--person and --persons: give one of them")
+    if args.persons:
+        files = [Path(p) for p in args.persons]
+    elif args.person is not None:
+        files = [Path(args.person)]
+    else:
+        files = [resources.person_file(n) for n in DEFAULT_PERSONS]
+    stems = [f.stem for f in files]
+    if len(set(stems)) < len(stems):
+        problems.append(f"--persons {' '.join(map(str, files))}: two files share a name; each "
+                        "person's runs go to DIR/NAME/")  # fmt: skip
+    for f in files:
+        try:
+            spec = load_person_file(f)
+        except PersonFileError as exc:
+            problems.append(f"--persons: {exc}")
+            continue
+        if "oracle" in args.arms and not spec.build(0).has_cost:
+            problems.append(f"--arms oracle: {f} has no cost(trial), which the oracle plans with")
+    return files
+
+
 def _aggregate(
-    args: argparse.Namespace, arms: list[str], seeds: list[int], out: Path
+    args: argparse.Namespace, persons: list[Path], arms: list[str], seeds: list[int], out: Path
 ) -> dict[str, Any]:
-    person = Path(args.person or DEFAULT_PERSON).stem
     study: dict[str, Any] = {
         "trials": args.trials,
         "seeds": seeds,
-        "person": person,
         "block_size": args.block_size,
-        "arms": {},
+        "curve_size": CURVE_SIZE,
+        "person_draw": bool(args.person_draw),
+        "persons": {},
     }
+    for person in persons:
+        study["persons"][person.stem] = _aggregate_person(args, person, arms, seeds, out)
+    return study
+
+
+def _aggregate_person(
+    args: argparse.Namespace, person: Path, arms: list[str], seeds: list[int], out: Path
+) -> dict[str, Any]:
+    """One person's arms: blocks, learning curves, and against the frozen → oracle gap."""
+    result: dict[str, Any] = {"file": person.name, "arms": {}}
+    curves: dict[str, list[list[float]]] = {}
     for arm in arms:
-        per_seed = [_blocks(out / arm / f"seed-{s}", args.block_size) for s in seeds]
+        runs = [_scores(out / person.stem / arm / f"seed-{s}") for s in seeds]
+        per_seed = [block_summary(t, by, args.block_size) for t, by in runs]
         n_blocks = min(len(b) for b in per_seed)
         blocks = []
         for i in range(n_blocks):
@@ -236,22 +327,70 @@ def _aggregate(
             for fig in FIGURES:
                 row[fig] = t_interval([float(b[i][fig]) for b in per_seed])
             blocks.append(row)
-        study["arms"][arm] = {"blocks": blocks}
+        curves[arm] = [learning_curve(t, by) for t, by in runs]
+        n_points = min(len(c) for c in curves[arm])
+        curve = [
+            {"scores": [k * CURVE_SIZE + 1, (k + 1) * CURVE_SIZE],
+             "score": t_interval([c[k] for c in curves[arm]])}
+            for k in range(n_points)
+        ]  # fmt: skip
+        result["arms"][arm] = {"blocks": blocks, "curve": curve}
         if arm == "oracle":
-            study["arms"][arm]["bound"] = ORACLE_NOTE
-    return study
+            result["arms"][arm]["bound"] = ORACLE_NOTE
+    if "frozen" in arms and "oracle" in arms:
+        _against_the_gap(result, curves)
+    return result
+
+
+def _against_the_gap(result: dict[str, Any], curves: Mapping[str, list[list[float]]]) -> None:
+    """Each arm against the frozen → oracle gap of its person: the share of the gap its last
+    block's avg best score closes (per seed, against the two controls' means), and how many
+    human scores it took until its curve first reached half of the gap (a window's mean score
+    at most half-way between the controls' last-block mean scores)."""
+    arms = result["arms"]
+    if not arms["frozen"]["blocks"] or not arms["oracle"]["blocks"]:
+        return
+    frozen, oracle = arms["frozen"]["blocks"][-1], arms["oracle"]["blocks"][-1]
+    gap = frozen["avg_best_score"]["mean"] - oracle["avg_best_score"]["mean"]
+    half = (frozen["avg_score"]["mean"] + oracle["avg_score"]["mean"]) / 2
+    result["gap"] = {
+        "frozen_avg_best": frozen["avg_best_score"]["mean"],
+        "oracle_avg_best": oracle["avg_best_score"]["mean"],
+        "half_level_avg_score": round(half, 4),
+    }
+    for arm, data in arms.items():
+        if not data["blocks"]:
+            continue
+        last = data["blocks"][-1]["avg_best_score"]["per_seed"]
+        if gap > 0:
+            closed = [(frozen["avg_best_score"]["mean"] - v) / gap for v in last]
+            data["gap_closed"] = t_interval(closed)
+        else:
+            data["gap_closed"] = None  # the bound is no better than no learning: nothing to close
+        reached = [scores_to_reach(c, half) for c in curves[arm]]
+        hits = [float(r) for r in reached if r is not None]
+        data["scores_to_half_gap"] = {
+            "reached": len(hits),
+            "of": len(reached),
+            "per_seed": reached,
+            **({k: v for k, v in t_interval(hits).items() if k != "per_seed"} if hits else {}),
+        }
 
 
 def _print_table(study: dict[str, Any]) -> None:
     print(
-        f"{len(study['seeds'])} seeds × {study['trials']} trials, person {study['person']}; "
-        "avg best score per block, mean [95 % interval]:",
+        f"{len(study['seeds'])} seeds × {study['trials']} trials; avg best score per block, "
+        "mean [95 % interval], and the share of the frozen → oracle gap the last block closes:",
         file=sys.stderr,
     )
-    for arm, data in study["arms"].items():
-        cells = [
-            f"{b['first']}-{b['last']}: {b['avg_best_score']['mean']:.2f} "
-            f"[{b['avg_best_score']['ci95'][0]:.2f}, {b['avg_best_score']['ci95'][1]:.2f}]"
-            for b in data["blocks"]
-        ]
-        print(f"  {arm:<7} " + "; ".join(cells), file=sys.stderr)
+    for person, result in study["persons"].items():
+        print(f" {person}:", file=sys.stderr)
+        for arm, data in result["arms"].items():
+            cells = [
+                f"{b['first']}-{b['last']}: {b['avg_best_score']['mean']:.2f} "
+                f"[{b['avg_best_score']['ci95'][0]:.2f}, {b['avg_best_score']['ci95'][1]:.2f}]"
+                for b in data["blocks"]
+            ]
+            closed = data.get("gap_closed")
+            gap = f"; gap closed {closed['mean']:.0%}" if closed else ""
+            print(f"  {arm:<7} " + "; ".join(cells) + gap, file=sys.stderr)

@@ -234,6 +234,71 @@ class HandoverTask:
 _VIA_IK_STEPS = 8
 
 
+# ---------------------------------------------------------------------- inverse kinematics
+# Pure functions of the forward kinematics, the limits and the damping, so that the GA and the
+# study's baselines (hubotd/planning/baselines.py) reach their targets with the same code.
+
+
+def solve_ik_batch(
+    fk: ForwardKinematics,
+    q: FloatArray,
+    targets: FloatArray,
+    iterations: int,
+    lower: FloatArray,
+    upper: FloatArray,
+    damping: float,
+) -> FloatArray:
+    """Damped least squares from configurations (k, n) towards hands at targets (k, 3):
+    each step one FK batch (each configuration and a central difference per joint), then
+    ``Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e`` (λ = ``damping``, m), clipped to ``lower`` … ``upper``."""
+    q = np.array(q, dtype=np.float64)
+    k, n = q.shape
+    lam2 = damping**2
+    eps = 1e-5
+    probe = np.concatenate([np.zeros((1, n)), eps * np.eye(n), -eps * np.eye(n)])
+    for _ in range(iterations):
+        hands = np.asarray(fk((q[:, None, :] + probe[None]).reshape(-1, n)))
+        hands = hands.reshape(k, 2 * n + 1, 3)
+        err = np.asarray(targets) - hands[:, 0]
+        jac = ((hands[:, 1 : n + 1] - hands[:, n + 1 :]) / (2 * eps)).transpose(0, 2, 1)
+        jjt = jac @ jac.transpose(0, 2, 1) + lam2 * np.eye(3)[None]
+        step = (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[:, :, None]))[:, :, 0]
+        q = np.clip(q + step, lower, upper)
+    return q
+
+
+def retarget(
+    fk: ForwardKinematics,
+    trajectory: FloatArray,
+    target: FloatArray,
+    iterations: int,
+    lower: FloatArray,
+    upper: FloatArray,
+    damping: float,
+) -> FloatArray:
+    """``trajectory`` (m, n) with its last configuration moved onto ``target`` by damped
+    least-squares IK (``iterations`` steps), the correction spread over the waypoints: the
+    r-th configuration moves by r/m of it. Clipped to the limits."""
+    traj = np.asarray(trajectory, dtype=np.float64)
+    end = traj[-1].reshape(1, -1)
+    goal = np.asarray(target, dtype=np.float64).reshape(1, 3)
+    last = solve_ik_batch(fk, end, goal, iterations, lower, upper, damping)[0]
+    return move_end(traj, last, lower, upper)
+
+
+def move_end(
+    trajectory: FloatArray, last: FloatArray, lower: FloatArray, upper: FloatArray
+) -> FloatArray:
+    """Trajectories (..., m, n) whose last configurations become ``last`` (..., n), the r-th
+    configuration moved by r/m of that correction (the shape kept), clipped to the limits."""
+    traj = np.asarray(trajectory, dtype=np.float64)
+    m = traj.shape[-2]
+    frac = np.arange(1, m + 1, dtype=np.float64) / m
+    shift = frac[:, None] * (np.asarray(last) - traj[..., -1, :])[..., None, :]
+    out: FloatArray = np.clip(traj + shift, lower, upper)
+    return out
+
+
 class InteractiveGA:
     """Steady-state GA over joint trajectories, its fitness estimated by one FSVF (§2.5)."""
 
@@ -367,14 +432,11 @@ class InteractiveGA:
     # ------------------------------------------------------------------ reaching the target
 
     def retarget(self, trajectory: FloatArray, target: FloatArray, iterations: int) -> FloatArray:
-        """``trajectory`` (m, n) with its last configuration moved onto ``target`` by damped
-        least-squares IK (``iterations`` steps), the correction spread over the waypoints: the
-        r-th configuration moves by r/m of it. Clipped to the limits."""
-        traj = np.asarray(trajectory, dtype=np.float64)
-        m = traj.shape[0]
-        last = self.solve_ik(traj[-1], np.asarray(target, dtype=np.float64), iterations)
-        frac = np.arange(1, m + 1, dtype=np.float64) / m
-        return self._clip(traj + frac[:, None] * (last - traj[-1])[None, :])
+        """``trajectory`` (m, n) with its last configuration moved onto ``target``: see
+        :func:`retarget`, with this GA's forward kinematics, limits and damping."""
+        return retarget(
+            self.fk, trajectory, target, iterations, self.lower, self.upper, self.params.ik_damping
+        )
 
     def via_paths(self, k: int) -> FloatArray:
         """``k`` trajectories (k, m, n) of the current task through random via points: a joint
@@ -403,29 +465,15 @@ class InteractiveGA:
         return self._clip(traj)
 
     def solve_ik_batch(self, q: FloatArray, targets: FloatArray, iterations: int) -> FloatArray:
-        """Damped least squares from configurations (k, n) towards hands at targets (k, 3):
-        each step one FK batch (each configuration and a central difference per joint), then
-        ``Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e``, clipped to the limits."""
-        n = self.params.joints
-        lam2 = self.params.ik_damping**2
-        eps = 1e-5
-        q = np.array(q, dtype=np.float64)
-        k = q.shape[0]
-        probe = np.concatenate([np.zeros((1, n)), eps * np.eye(n), -eps * np.eye(n)])
-        for _ in range(iterations):
-            hands = np.asarray(self.fk((q[:, None, :] + probe[None]).reshape(-1, n)))
-            hands = hands.reshape(k, 2 * n + 1, 3)
-            err = np.asarray(targets) - hands[:, 0]
-            jac = ((hands[:, 1 : n + 1] - hands[:, n + 1 :]) / (2 * eps)).transpose(0, 2, 1)
-            jjt = jac @ jac.transpose(0, 2, 1) + lam2 * np.eye(3)[None]
-            step = (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[:, :, None]))[:, :, 0]
-            q = np.clip(q + step, self.lower, self.upper)
-        return q
+        """Damped least squares from configurations (k, n) towards hands at targets (k, 3): see
+        :func:`solve_ik_batch`, with this GA's forward kinematics, limits and damping."""
+        return solve_ik_batch(
+            self.fk, q, targets, iterations, self.lower, self.upper, self.params.ik_damping
+        )
 
     def solve_ik(self, q: FloatArray, target: FloatArray, iterations: int) -> FloatArray:
         """Damped least squares from ``q`` (n,) towards a hand at ``target`` (3,)."""
-        n = self.params.joints
-        one = np.asarray(q, dtype=np.float64).reshape(1, n)
+        one = np.asarray(q, dtype=np.float64).reshape(1, self.params.joints)
         out: FloatArray = self.solve_ik_batch(one, np.asarray(target).reshape(1, 3), iterations)[0]
         return out
 

@@ -33,7 +33,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="what learns (default multi): multi is the paper (one FSVF per SOM unit); single "
         "its comparison (one FSVF for every target, no SOM); frozen is multi with the FSVFs "
         "never updated (what they add); oracle plans with the synthetic person's noiseless "
-        "score, the bound (simulation only, marked so in the outputs)",
+        "score, the bound (simulation only, marked so in the outputs); memory, random, cmaes "
+        "and bo are baselines without FSVF or SOM at the same number of scores (docs/learning.md, "
+        "'Baselines')",
     )
     h.add_argument(
         "--single-fsvf",
@@ -47,6 +49,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="the synthetic person, a TOML file (default config/people/comfort-field.toml; the "
         "hard case is config/people/path-follower.toml; docs/learning.md, 'Synthetic persons', "
         "gives the format); the learner never reads it",
+    )
+    h.add_argument(
+        "--person-draw",
+        action="store_true",
+        help="draw the person's parameters for this seed from the ranges of its file's [draw] "
+        "table, so that no result rests on one hand-picked parameter set",
     )
     h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     h.add_argument(
@@ -117,8 +125,9 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     s.add_argument("--trials", type=int, default=300, metavar="N", help="trials per run (300)")
     s.add_argument(
         "--arms",
-        default="multi,single,frozen,oracle",
-        help="comma-separated arms of --arm (default multi,single,frozen,oracle)",
+        default=",".join(handover_study.DEFAULT_ARMS),
+        help="comma-separated arms of --arm (default %(default)s; single is the paper's "
+        "comparison)",
     )
     s.add_argument(
         "--block-size", type=int, default=100, metavar="N", help="trials per block (default 100)"
@@ -127,8 +136,20 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--person",
         type=Path,
         metavar="FILE",
-        help="the synthetic person file for every run (default config/people/comfort-field.toml; "
-        "the hard case is config/people/path-follower.toml)",
+        help="one synthetic person file for every run (the same as --persons FILE)",
+    )
+    s.add_argument(
+        "--persons",
+        type=Path,
+        nargs="+",
+        metavar="FILE",
+        help="the synthetic persons, each run for every arm and seed under DIR/NAME/ (default: "
+        "the shipped " + ", ".join(handover_study.DEFAULT_PERSONS) + ")",
+    )
+    s.add_argument(
+        "--person-draw",
+        action="store_true",
+        help="each seed draws its person's parameters from the file's [draw] ranges",
     )
     s.add_argument(
         "--jobs",
