@@ -44,10 +44,14 @@ class WorkspaceBox:
 #: shoulder. The FSVF's membership sets cover this box.
 RIGHT_HAND_WORKSPACE = WorkspaceBox(lower=(-0.10, -0.65, 0.40), upper=(0.60, 0.25, 1.40))
 
-#: Where people offer a hand to the robot: in front of it, standing (chest height) or seated
-#: (lower). The SOM's reference vectors start spread over this box (the paper's "in front of the
-#: robot's body", Fig. 7).
-HANDOVER_TARGETS = WorkspaceBox(lower=(0.20, -0.45, 0.60), upper=(0.60, 0.10, 1.30))
+#: Where the right hand reaches in front of the robot's body: the 5th–95th percentiles per axis
+#: of the hand over joint configurations drawn within the URDF's limits, at least 0.15 m ahead
+#: of the base (``planning.kinematics.front_reach_box``, rounded to the centimetre; a test
+#: recomputes it). The SOM's reference vectors start spread over this box (the paper's "in front
+#: of the robot's body", Fig. 7): from the robot's reach, not from where people offer hands,
+#: which the learner must find out. (It was a box drawn around the synthetic persons' targets,
+#: (0.20, −0.45, 0.60)–(0.60, 0.10, 1.30), which also reached 0.1 m beyond the arm.)
+HANDOVER_TARGETS = WorkspaceBox(lower=(0.16, -0.59, 0.66), upper=(0.45, -0.02, 1.34))
 
 
 @dataclass(frozen=True, slots=True)

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -79,10 +82,66 @@ def test_a_small_study_writes_study_json_from_its_runs_and_continues(tmp_path: P
     assert again.returncode == 0, again.stderr
     assert "4 of 4 runs already done" in again.stderr
     assert (out / "study.json").read_bytes() == before
-    # A run directory that is not a complete run is refused, not continued.
+    # An unfinished run of the study starts over: its database is not continued.
     (out / person / "multi" / "seed-2" / "summary.json").unlink()
+    rerun = hubotd(*args)
+    assert rerun.returncode == 0, rerun.stderr
+    assert "3 of 4 runs already done" in rerun.stderr
+    with sqlite3.connect(out / person / "multi" / "seed-2" / "knowledge.db") as db:
+        assert db.execute("select count(*) from trials").fetchone() == (3,)
+    assert (out / "study.json").read_bytes() == before
+    # A directory the study did not make is refused, and left as it was.
+    mine = out / person / "oracle" / "seed-1"
+    (mine / ".handover-study-run").unlink()
+    (mine / "summary.json").unlink()
     refused = hubotd(*args)
-    assert refused.returncode == 2 and "seed-2: an unfinished or different run" in refused.stderr
+    assert refused.returncode == 2, refused.stderr
+    assert "seed-1: not a run of a study" in refused.stderr
+    assert (mine / "knowledge.db").exists()
+
+
+def test_a_study_runs_on_a_dask_cluster_and_interrupted_keeps_what_finished(
+    tmp_path: Path,
+) -> None:
+    """--cluster: the runs go to a local Dask cluster of two workers on loopback (as a lab's
+    cluster would take them); Ctrl-C keeps the finished runs and says how to resume."""
+    distributed = pytest.importorskip("distributed")
+    args = ("experiment", "handover-study", "--seeds", "1-2", "--trials", "2",
+            "--arms", "frozen,memory", "--person", str(PEOPLE / "comfort-field.toml"),
+            "--no-plots")  # fmt: skip
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+        processes=True,
+    ) as cluster:  # fmt: skip
+        done = hubotd(*args, "--cluster", cluster.scheduler_address, "--out", str(tmp_path / "c"))
+    assert done.returncode == 0, done.stderr
+    study = json.loads((tmp_path / "c" / "study.json").read_text())
+    assert list(study["persons"]["comfort-field"]["arms"]) == ["frozen", "memory"]
+    local = hubotd(*args, "--jobs", "2", "--out", str(tmp_path / "l"))
+    assert local.returncode == 0, local.stderr
+    # The same runs wherever they ran: the study is the same.
+    assert json.loads((tmp_path / "l" / "study.json").read_text()) == study
+
+    # Interrupted (SIGINT to the whole process group, as a terminal's Ctrl-C) once a run is
+    # complete: the finished runs stay, and the message says how to resume.
+    out = tmp_path / "i"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hubotd.cli", *args[:5], "20", *args[6:], "--jobs", "1",
+         "--out", str(out)],
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        first = out / "comfort-field" / "frozen" / "seed-1" / "summary.json"
+        while not first.exists() and proc.poll() is None:
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "runs complete; they are kept. Run the same command again to resume" in err
+    assert json.loads(first.read_text())["run"]["trials"] == 20
 
 
 def test_a_study_across_persons_measures_each_arm_against_the_gap(tmp_path: Path) -> None:

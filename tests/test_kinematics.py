@@ -88,3 +88,17 @@ def test_joint_limits_come_from_the_urdf() -> None:
         right.positions(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="'x'"):
         arm("x")
+
+
+def test_the_maps_start_box_is_the_arms_reach_in_front_of_the_body() -> None:
+    """SOMParams' init_box comes from the robot (its reach, from the URDF), never from where the
+    synthetic persons offer hands: recomputed here, it is the constant to the centimetre."""
+    from hubotd.knowledge.params import HANDOVER_TARGETS
+    from hubotd.planning.kinematics import arm, front_reach_box
+
+    lower, upper = front_reach_box(arm("r"))
+    assert np.round(lower, 2).tolist() == list(HANDOVER_TARGETS.lower)
+    assert np.round(upper, 2).tolist() == list(HANDOVER_TARGETS.upper)
+    # Every corner is within the arm's reach of the shoulder (0.5 m) along each axis.
+    shoulder = np.array([0.0, -0.19, 1.0])
+    assert np.all(np.abs(np.array([lower, upper]) - shoulder) <= 0.5)

@@ -7,9 +7,15 @@ arms are the paper (``multi``), its comparison (``single``), two controls (``fro
 never updated, what they add; ``oracle``: the GA plans with the person's own noiseless cost, the
 bound, simulation only) and the baselines a researcher would try instead (``memory``,
 ``random``, ``cmaes``, ``bo``: :mod:`hubotd.planning.baselines`), all at the same number of
-human scores. A run whose ``summary.json`` shows it complete is reused, so an interrupted study
-continues where it stopped; a run directory without one is refused (its database would be
-continued, not restarted).
+human scores. A run whose ``summary.json`` shows it complete is reused, so an interrupted
+study (Ctrl-C keeps the runs that finished) continues where it stopped when run again; an
+unfinished run of the study starts over (its database must not be continued), and a directory
+the study did not make (no ``.handover-study-run`` file) is refused, never deleted.
+
+``--cluster ADDRESS`` spreads the runs over an existing Dask cluster (``distributed``, the
+``study`` extra) instead of ``--jobs`` processes here: every worker must see the same
+filesystem and have hubotd installed. Runs are independent, so a lost worker costs one rerun
+(Dask retries it twice), never the study.
 
 ``DIR/study.json``::
 
@@ -41,20 +47,28 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import importlib
 import json
 import logging
 import math
 import os
+import shutil
 import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from hubotd import resources
-from hubotd.experiments.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, write_json_atomic
+from hubotd.experiments.common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    write_json_atomic,
+)
 from hubotd.experiments.handover import (
     ARMS,
     ORACLE_NOTE,
@@ -134,6 +148,80 @@ DEFAULT_PERSONS = ("comfort-field", "velocity-profile", "clearance", "inconsiste
 CURVE_SIZE = 25
 
 
+#: The file a study puts in each run directory it makes: a directory without it is not the
+#: study's to restart (a study never deletes what it did not write).
+RUN_MARK = ".handover-study-run"
+
+
+class ClusterError(RuntimeError):
+    """The cluster named by ``--cluster`` cannot be reached or used."""
+
+
+def run_one(command: list[str], run_dir: str) -> tuple[int, str]:
+    """One run of a study, where it is executed (this process's pool, or a cluster worker):
+    an unfinished run directory of this study starts over (a lost worker or an interrupted
+    study leaves a database that must not be continued), then the experiment runs as its own
+    process. Returns its exit code and stderr."""
+    path = Path(run_dir)
+    if path.exists() and (path / RUN_MARK).exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / RUN_MARK).write_text("a run directory of hubotd experiment handover-study\n")
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    return done.returncode, done.stderr
+
+
+def _execute(
+    tasks: list[tuple[str, list[str], str]], jobs: int, cluster: str | None
+) -> Iterator[tuple[str, int, str]]:
+    """Run ``tasks`` (what, command, run directory), ``jobs`` at a time in processes of this
+    machine, or on the Dask cluster at ``cluster`` (each task retried twice if its worker is
+    lost: the run starts over, the study goes on). Yields (what, exit code, stderr) as runs
+    end."""
+    if cluster is None:
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=jobs)
+        try:
+            futures = {pool.submit(run_one, cmd, d): what for what, cmd, d in tasks}
+            for future in concurrent.futures.as_completed(futures):
+                rc, stderr = future.result()
+                yield futures[future], rc, stderr
+        finally:  # interrupted: the runs not started never start, the running ones end
+            pool.shutdown(wait=True, cancel_futures=True)
+        return
+    try:  # typed as Any: Dask's API is not annotated
+        distributed: Any = importlib.import_module("distributed")
+    except ImportError:
+        raise ClusterError(
+            "--cluster needs Dask's distributed scheduler: pip install 'hubotd[study]'"
+        ) from None
+    try:
+        client = distributed.Client(cluster, timeout=30)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ClusterError(f"--cluster {cluster}: cannot connect ({exc})") from None
+    try:
+        submitted: dict[Any, str] = {
+            client.submit(run_one, cmd, d, key=f"hubotd-run-{d}", pure=False, retries=2): what
+            for what, cmd, d in tasks
+        }  # fmt: skip
+        for done in distributed.as_completed(submitted):
+            try:
+                rc, stderr = done.result()
+            except Exception as exc:  # the task failed on its worker (after its retries)
+                rc, stderr = 1, f"{type(exc).__name__}: {exc}"
+            yield submitted[done], rc, stderr
+    finally:
+        client.close()
+
+
+def _other_run(out: Path, arm: str, trials: int) -> bool:
+    """Whether ``out`` holds a complete run of other arguments than ``arm`` and ``trials``."""
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return not summary.get("run", {}).get("interrupted", True) and not _complete(out, arm, trials)
+
+
 def _complete(out: Path, arm: str, trials: int) -> bool:
     """Whether ``out`` holds a finished run of ``arm`` with ``trials`` trials."""
     try:
@@ -205,6 +293,8 @@ def run_study(args: argparse.Namespace) -> int:
     if args.block_size < 1:
         problems.append(f"--block-size {args.block_size}: expected >= 1")
     jobs = args.jobs or os.cpu_count() or 1
+    if args.cluster is not None and args.jobs is not None:
+        problems.append("--jobs and --cluster: a cluster decides how many runs go at once")
     if jobs < 1:
         problems.append(f"--jobs {args.jobs}: expected >= 1")
     persons = _persons(args, problems)
@@ -216,10 +306,16 @@ def run_study(args: argparse.Namespace) -> int:
         for seed in seeds
     ]
     for _person, arm, _seed, run_dir in runs:
-        if run_dir.exists() and any(run_dir.iterdir()) and not _complete(run_dir, arm, args.trials):
+        foreign = not (run_dir / RUN_MARK).exists()
+        if run_dir.exists() and any(run_dir.iterdir()) and foreign:
             problems.append(
-                f"{run_dir}: an unfinished or different run (no complete summary.json of "
-                f"--arm {arm} with {args.trials} trials); remove it to run it again"
+                f"{run_dir}: not a run of a study (no {RUN_MARK}); a study writes only its own "
+                "run directories: remove it or give another --out"
+            )
+        elif run_dir.exists() and not foreign and _other_run(run_dir, arm, args.trials):
+            problems.append(
+                f"{run_dir}: a complete run of another study (not --arm {arm} with "
+                f"{args.trials} trials); give another --out"
             )
     if problems:
         print("\n".join(f"{name}: {p}" for p in problems), file=sys.stderr)
@@ -231,23 +327,26 @@ def run_study(args: argparse.Namespace) -> int:
         print(f"{name}: {len(runs) - len(todo)} of {len(runs)} runs already done", file=sys.stderr)
     failed: list[str] = []
 
-    def one(person: Path, arm: str, seed: int, run_dir: Path) -> tuple[str, int, int, str]:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        done = subprocess.run(
-            _command(args, person, arm, seed, run_dir), capture_output=True, text=True,
-            check=False,
-        )  # fmt: skip
-        return f"{person.stem} {arm}", seed, done.returncode, done.stderr
-
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(one, *r) for r in todo]
-        for k, future in enumerate(concurrent.futures.as_completed(futures), 1):
-            what, seed, rc, stderr = future.result()
+    tasks = [(f"{p.stem} {arm} seed {seed}", _command(args, p, arm, seed, d), str(d))
+             for p, arm, seed, d in todo]  # fmt: skip
+    try:
+        for k, (what, rc, stderr) in enumerate(_execute(tasks, jobs, args.cluster), 1):
             if rc != 0:
-                failed.append(f"{what} --seed {seed} exited {rc}: {stderr.strip()[-500:]}")
+                failed.append(f"{what} exited {rc}: {stderr.strip()[-500:]}")
             if not args.quiet:
-                print(f"{name}: {k}/{len(todo)} {what} seed {seed} "
-                      f"{'done' if rc == 0 else 'FAILED'}", file=sys.stderr)  # fmt: skip
+                print(f"{name}: {k}/{len(todo)} {what} {'done' if rc == 0 else 'FAILED'}",
+                      file=sys.stderr)  # fmt: skip
+    except KeyboardInterrupt:
+        finished = sum(_complete(d, arm, args.trials) for _p, arm, _s, d in runs)
+        print(
+            f"\n{name}: interrupted with {finished} of {len(runs)} runs complete; they are kept. "
+            "Run the same command again to resume: the unfinished runs start over.",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except ClusterError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     if failed:
         print("\n".join(f"{name}: {f}" for f in failed), file=sys.stderr)
         return EXIT_FAILED

@@ -290,3 +290,28 @@ def look_angles(point: npt.ArrayLike, pan: float = 0.0, tilt: float = 0.0) -> tu
         if abs(d_pan) < 1e-6 and abs(d_tilt) < 1e-6:
             break
     return pan, tilt
+
+
+def front_reach_box(
+    chain: KinematicChain,
+    min_forward: float = 0.15,
+    quantiles: tuple[float, float] = (5.0, 95.0),
+    samples: int = 40_000,
+    seed: int = 0,
+) -> tuple[FloatArray, FloatArray]:
+    """Where the arm's hand reaches in front of the robot: the (lower, upper) corners (m, base
+    frame) of the box between the ``quantiles`` (per axis) of the hand positions of ``samples``
+    configurations drawn uniformly within the joint limits, keeping those at least
+    ``min_forward`` ahead of the base (Hubot's torso is 0.22 m deep: its front is at 0.11 m).
+
+    What the hand-to-hand learner's map starts spread over (``SOMParams.init_box``): a box
+    from the robot's own reach, so that nothing it starts from is set from where a person
+    (real or synthetic) happens to offer hands. Deterministic for its ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(chain.lower, chain.upper, size=(samples, len(chain.lower)))
+    hands = chain.positions(q)
+    ahead = hands[hands[:, 0] >= min_forward]
+    lower = np.percentile(ahead, quantiles[0], axis=0)
+    upper = np.percentile(ahead, quantiles[1], axis=0)
+    return lower, upper

@@ -157,6 +157,12 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="N",
         help="runs at a time, each its own process (default: cores)",
     )
+    s.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) "
+        "instead of --jobs processes here; the workers share this filesystem",
+    )
     s.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
     s.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     s.add_argument("--no-plots", action="store_true", help="write study.json only")
