@@ -21,8 +21,11 @@ the bus is judged by what the ODrives say: their heartbeats, and their answers t
   and checks those endpoint ids against the ``flat_endpoints.json`` of the ODrive's board and
   firmware when one is given: endpoint ids are build-specific (docs/odrive.md).
 
-What goes wrong is a :class:`~hubotd.drivers.errors.SetupError` in words. The command line
-(``hubotd.cli.hubotd.odrive``) parses the arguments and prints the results.
+What goes wrong is a :class:`~hubotd.drivers.errors.SetupError` in words, and the results come
+as JSON-ready data and as the lines a front end shows (:meth:`ScanReport.table`,
+:meth:`WatchdogReport.lines`). What an operator types is read here too (:func:`parse_node_id`,
+:func:`parse_bitrate`, :func:`parse_interface`: ValueError in words), since the ranges are the
+bus's. The command line (``hubotd.cli.hubotd.odrive``) parses the arguments and prints.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import can
 
 from hubotd.drivers.cansimple import (
     DEFAULT_WATCHDOG_ENDPOINTS,
@@ -79,6 +84,51 @@ _SDO_FLOAT = struct.Struct("<f")
 
 
 # --------------------------------------------------------------------------------------------
+# What an operator types
+# --------------------------------------------------------------------------------------------
+
+
+def parse_node_id(text: str) -> int:
+    """A node id a tool may address or assign (decimal, or ``0x`` hex): ValueError in words
+    for anything else, the broadcast id included."""
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise ValueError(
+            f"{text!r} is not a node id: expected an integer 0..{NODE_ID_ASSIGNABLE_MAX}"
+        ) from None
+    if not 0 <= value <= NODE_ID_ASSIGNABLE_MAX:
+        raise ValueError(
+            f"{value} is not a CANSimple node id: expected 0..{NODE_ID_ASSIGNABLE_MAX}"
+            f" ({cs.UNADDRESSED_NODE_ID} = 0x3F is the broadcast / unaddressed id)"
+        )
+    return value
+
+
+def parse_bitrate(text: str) -> int:
+    """A classic CAN bit rate in bit/s (10 kbit/s to 1 Mbit/s): ValueError in words."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(
+            f"{text!r} is not a bit rate: expected bits/s as an integer, e.g. 1000000"
+        ) from None
+    if not 10_000 <= value <= 1_000_000:
+        raise ValueError(f"{value} bit/s: expected a classic CAN bit rate, 10000..1000000")
+    return value
+
+
+def parse_interface(text: str) -> str:
+    """A python-can interface name this python-can knows: ValueError listing them."""
+    if text not in can.VALID_INTERFACES:
+        raise ValueError(
+            f"unknown python-can interface {text!r}: expected one of"
+            f" {', '.join(sorted(can.VALID_INTERFACES))}"
+        )
+    return text
+
+
+# --------------------------------------------------------------------------------------------
 # The bus
 # --------------------------------------------------------------------------------------------
 
@@ -88,6 +138,17 @@ class SetupBus:
 
     ``where`` names the bus in messages (``slcan /dev/ttyACM0``). Close it with :meth:`close`.
     """
+
+    @classmethod
+    def of(cls, interface: str, channel: str, bitrate: int | None = None) -> SetupBus:
+        """The bus ``interface`` ``channel`` (at ``bitrate`` bit/s when given: slcan sets it on
+        the adapter, socketcan's is the link's), named ``INTERFACE CHANNEL`` in messages."""
+        kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
+        if bitrate is not None:
+            kwargs["bitrate"] = bitrate
+        if interface == "slcan":
+            kwargs["sleep_after_open"] = 0  # python-can's slcan sleeps 2 s after opening otherwise
+        return cls(kwargs, f"{interface} {channel}")
 
     def __init__(self, can_kwargs: Mapping[str, Any], where: str) -> None:
         self.where = where
@@ -218,6 +279,33 @@ class ScanReport:
 
     rows: list[dict[str, Any]]
     unheard: list[tuple[int, int]]
+    #: Why the scan fails although the bus worked ("" when it does not): no node was heard.
+    problem: str = ""
+
+    def table(self) -> str:
+        """The rows as a table with a header line: node, state, axis error, versions, serial."""
+        lines = [
+            f"{'node':>4}  {'state':<27} {'axis error':<28} {'firmware':<9} {'hardware':<9} serial"
+        ]
+        for row in self.rows:
+            v = row["version"] or {}
+            errors = ", ".join(row["axis_error"]) or "no errors"
+            fw, hw = v.get("firmware", "?"), v.get("hardware", "?")
+            serial = row["serial_number"] or "?"
+            lines.append(
+                f"{row['node']:>4}  {row['axis_state']:<27} {errors:<28} {fw:<9} {hw:<9} {serial}"
+            )
+        return "\n".join(lines)
+
+    @property
+    def notes(self) -> list[str]:
+        """A line for each ODrive of :attr:`unheard`: one set-node-id must not give away."""
+        return [
+            f"note: ODrive {serial:012X} answered the discovery ("
+            + ("unaddressed" if node == cs.UNADDRESSED_NODE_ID else f"node {node}, no heartbeat")
+            + ")"
+            for node, serial in self.unheard
+        ]
 
 
 def scan(bus: SetupBus, listen: float, timeout: float) -> ScanReport:
@@ -246,7 +334,13 @@ def scan(bus: SetupBus, listen: float, timeout: float) -> ScanReport:
         if node not in heard
         for serial in sorted(found)
     ]
-    return ScanReport(rows, unheard)
+    problem = (
+        ""
+        if rows
+        else f"no ODrive heard on {bus.where} in {listen:g} s: check the bit rate (--bitrate), the"
+        " termination and the wiring, and that the ODrives are powered"
+    )
+    return ScanReport(rows, unheard, problem)
 
 
 # --------------------------------------------------------------------------------------------
@@ -418,6 +512,35 @@ class WatchdogReport:
     #: Why the command fails although it read the settings ("" when it does not): the endpoint
     #: file gives other ids than the driver's.
     problem: str
+
+    def lines(self) -> list[str]:
+        """The settings in words: the versions, both endpoints and their values, whether the
+        watchdog is armed, and whether the endpoint ids were checked against the firmware's."""
+        report = self.report
+        node, v = report["node"], report["version"]
+        versions = f"firmware {v['firmware']}, hardware {v['hardware']}" if v else "no Get_Version"
+        t, e = report["watchdog_timeout"], report["enable_watchdog"]
+        lines = [
+            f"node {node}: {versions}",
+            f"  {t['path']} (endpoint {t['endpoint']}): {self.timeout_s:g} s",
+            f"  {e['path']} (endpoint {e['endpoint']}): {self.enabled}",
+        ]
+        if self.enabled and self.timeout_s > 0:
+            lines.append(f"  armed: the axis disarms if no goal comes for {self.timeout_s:g} s")
+        else:
+            lines.append("  not armed: a hung or dead host leaves the axis on its last goal")
+        if report["verified"]:
+            match = report["driver_endpoints"]["match"]
+            lines.append(
+                f"  endpoint ids checked against {report['endpoints_from']}: the driver's"
+                f" {'match' if match else 'DO NOT match'}"
+            )
+        else:
+            lines.append(
+                f"  endpoint ids: {report['endpoints_from']}, NOT verified for this firmware (give"
+                " --endpoints-json with its flat_endpoints.json)"
+            )
+        return lines
 
 
 def read_watchdog(bus: SetupBus, node: int, timeout: float, chosen: EndpointMap) -> WatchdogReport:

@@ -22,8 +22,9 @@ is the procedure of ``hubotd motors calibrate``, on a configured
    kept as ``.bak``), atomically, merged with the joints it already had.
 
 The configuration's part (where the file lies, the range a configuration accepts, loading it
-back to verify) is the command line's (``hubotd.cli.hubotd.calibration``): the configuration is
-a layer above the drivers, so its values come in here as plain arguments.
+back to verify) is :mod:`hubotd.config.motors`'s, and the person at the terminal the command
+line's (``hubotd.cli.hubotd.calibration``): the configuration is a layer above the drivers, so
+its values come in here as plain arguments.
 """
 
 from __future__ import annotations

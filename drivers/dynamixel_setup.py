@@ -16,12 +16,16 @@ two masters on one bus garble each other's packets.
 
 What goes wrong is a :class:`~hubotd.drivers.errors.SetupError` in words: a port that cannot be
 opened, a servo that refuses or does not confirm a change (torque on, an id already taken, no
-servo at that id, no confirmation). The command line (``hubotd.cli.hubotd.motors``) parses the
-arguments and prints the results.
+servo at that id, no confirmation). The results come as data and as the lines a front end
+shows (:meth:`ScanResult.text`, :meth:`IdChange.words`, :meth:`BaudChange.words`), and what an
+operator types is read here too (:func:`parse_id`, :func:`parse_ids`, :func:`parse_baud`,
+:func:`parse_bauds`: ValueError in words), since the ranges are the bus's. The command line
+(``hubotd.cli.hubotd.motors``) parses the arguments and prints.
 """
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -87,6 +91,67 @@ def rates_text() -> str:
     return ", ".join(str(b) for b in BAUD_RATES)
 
 
+# ----------------------------------------------------------------------------- what a person types
+
+
+def parse_id(text: str) -> int:
+    """A Dynamixel id, 0..252 (253 and 255 are never ids, 254 is broadcast); ValueError in
+    words."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise ValueError(
+            f"id {text!r} is not a number: expected an integer 0..{dx.MAX_ID}"
+        ) from None
+    if not 0 <= value <= dx.MAX_ID:
+        raise ValueError(
+            f"id {value} is out of range: expected 0..{dx.MAX_ID} "
+            f"({dx.MAX_ID + 1}-255 are not servo ids: 254 is broadcast)"
+        )
+    return value
+
+
+def parse_ids(text: str) -> range:
+    """``A-B`` (inclusive) or a single id ``A``; ValueError naming ``--ids``."""
+    first, sep, last = text.partition("-")
+    try:
+        lo = parse_id(first.strip())
+        hi = parse_id(last.strip()) if sep else lo
+    except ValueError as exc:
+        raise ValueError(f"--ids {text!r}: {exc}") from None
+    if hi < lo:
+        raise ValueError(
+            f"--ids {text!r}: the range is empty: expected A-B with A <= B, e.g. 0-252"
+        )
+    return range(lo, hi + 1)
+
+
+_RATE = re.compile(r"(?i)^\s*(\d+(?:\.\d+)?)\s*([km]?)\s*$")
+
+
+def parse_baud(text: str) -> int:
+    """A standard X-series rate in bit/s: ``1000000``, or with a suffix ``1M``, ``57.6k``;
+    ValueError listing the rates."""
+    match = _RATE.match(text)
+    value = None
+    if match:
+        scale = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
+        value = round(float(match.group(1)) * scale)
+    if value not in BAUD_RATES:
+        raise ValueError(
+            f"baud rate {text!r} is not a Dynamixel X-series rate: expected one of "
+            f"{rates_text()} (bit/s; 1M, 4.5M, 57.6k are accepted too)"
+        )
+    return value
+
+
+def parse_bauds(text: str) -> tuple[int, ...]:
+    """The rates to scan: ``all`` of them, or one (:func:`parse_baud`)."""
+    if text.strip().lower() == "all":
+        return BAUD_RATES
+    return (parse_baud(text),)
+
+
 # ----------------------------------------------------------------------------- the port
 
 
@@ -124,9 +189,30 @@ class Found:
 
 @dataclass(slots=True)
 class ScanResult:
+    """What :meth:`ServoPort.scan` found on the port ``path``, in ``seconds``; ``scanned`` says
+    what it looked for (``ids 0-252 at 57600 bit/s``)."""
+
     found: list[Found]
     notes: list[str]  # damaged replies, shared ids: what a person should know about the bus
     seconds: float
+    path: str = ""
+    scanned: str = ""
+
+    def text(self) -> str:
+        """The servos found as a table and a count, or, when none answered, what to check."""
+        where = f"{self.path} ({self.scanned}, {self.seconds:.1f} s)"
+        if not self.found:
+            return (
+                f"no servo answered on {where}. Check that the servos have power (12 V; their "
+                "LED blinks once at power-on), the cable, and that nothing else has the port open"
+            )
+        lines = [f"{'id':>3}  {'model':<20}  {'firmware':>8}  {'baud':>8}"]
+        for f in self.found:
+            model = f"{f.model} ({f.model_name or 'unknown'})"
+            lines.append(f"{f.id:>3}  {model:<20}  {f.firmware:>8}  {f.baud:>8}")
+        count = len(self.found)
+        lines.append(f"{count} servo{'s' if count != 1 else ''} on {where}")
+        return "\n".join(lines)
 
 
 class ServoPort:
@@ -286,7 +372,8 @@ class ServoPort:
                 if f.id not in seen:
                     seen.add(f.id)
                     found.append(f)
-        return ScanResult(found, notes, time.monotonic() - t0)
+        scanned = f"ids {ids.start}-{ids.stop - 1} at {', '.join(map(str, bauds))} bit/s"
+        return ScanResult(found, notes, time.monotonic() - t0, self.path, scanned)
 
     def locate(self, dxl_id: int, baud: int | None) -> Found:
         """The servo with ``dxl_id``: at ``baud``, or (None) at whichever standard rate it
@@ -350,6 +437,18 @@ class IdChange:
     read_back: int  # the ID register at the new id
     old_still_answers: bool  # another servo had the old id too
 
+    def words(self) -> tuple[list[str], str | None]:
+        """What was done, in lines for the person, and a warning if another servo had the old
+        id too (``None`` when not)."""
+        servo, old, new = self.servo, self.servo.id, self.new_id
+        lines = [
+            f"{servo.describe()} at {servo.baud} bit/s: ID set to {new} (write {self.reply})",
+            f"confirmed: id {new} answers a ping, its ID register reads {self.read_back}",
+        ]
+        if self.old_still_answers:
+            return lines, f"note: id {old} still answers: another servo had that id too"
+        return [*lines, f"id {old} no longer answers"], None
+
 
 def change_id(path: str, old: int, new: int, baud: int | None) -> IdChange:
     """Give the servo at id ``old`` (at ``baud``, None: found at any rate) the id ``new``,
@@ -398,6 +497,25 @@ class BaudChange:
     reply: str = ""  # the write's status packet, in words
     read_back: int = 0  # Baud_Rate, read at the new rate
     old_still_answers: bool = False  # another servo has this id at the old rate
+
+    def words(self) -> tuple[list[str], str | None]:
+        """What was done, in lines for the person, and a warning if another servo has this id
+        at the old rate (``None`` when not)."""
+        servo, target = self.servo, self.target
+        if servo.baud == target:
+            return [f"{servo.describe()} is already at {target} bit/s: nothing to change"], None
+        lines = [
+            f"{servo.describe()}: Baud_Rate set to {self.code} ({target} bit/s, was {servo.baud}; "
+            f"write {self.reply})",
+            f"confirmed: id {servo.id} answers a ping at {target} bit/s, Baud_Rate reads "
+            f"{self.read_back}",
+        ]
+        if self.old_still_answers:
+            return lines, (
+                f"note: id {servo.id} still answers at {servo.baud} bit/s: another servo has this "
+                "id at that rate"
+            )
+        return [*lines, f"it no longer answers at {servo.baud} bit/s"], None
 
 
 def change_baud(path: str, dxl_id: int, target: int, baud: int | None) -> BaudChange:

@@ -18,6 +18,11 @@ Closing runs in the reverse order of opening, so the behaviour and the trial loo
 the daemon parks, the daemon parks while the API still publishes, the API closes before the
 store, the twin stops after every bus is closed, and the recorder — opened first — closes last,
 with the park and the shutdown's traffic in its file.
+
+The service of ``hubotd run`` is here too (:func:`run_daemon`): the checks before a robot
+starts, then the stages in their order, the signals as flags, the database opened before the
+buses or only once one is up, and what systemd hears. Its command line
+(``hubotd.cli.hubotd.run``) parses the arguments, loads the configuration and prints.
 """
 
 from __future__ import annotations
@@ -26,14 +31,17 @@ import contextlib
 import logging
 import os
 import re
+import signal
 import socket
+import sys
 import threading
-from collections.abc import Callable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from datetime import datetime
 from pathlib import Path
-from types import TracebackType
-from typing import TYPE_CHECKING, Any, Literal, Self
+from types import FrameType, TracebackType
+from typing import TYPE_CHECKING, Any, Literal, Protocol, Self
 
 import numpy as np
 
@@ -44,8 +52,16 @@ from hubotd.behaviours.handover import HandoverLoop, fsvf_target_problem
 from hubotd.config import BaseSettings, HubotConfig, StopPolicy
 from hubotd.config.buses import build_buses
 from hubotd.drivers.base import MotorBus
-from hubotd.knowledge.store import EmptyDatabaseError, KnowledgeStore, KnowledgeStoreError
-from hubotd.service.daemon import BaseGeometry, Daemon
+from hubotd.drivers.errors import ConfigError
+from hubotd.knowledge.store import (
+    EmptyDatabaseError,
+    KnowledgeStore,
+    KnowledgeStoreError,
+    WriterLock,
+    location_problem,
+)
+from hubotd.service.daemon import BaseGeometry, Daemon, DaemonState
+from hubotd.service.sdnotify import SystemdNotifier
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only when asked for
     from hubotd.recording.recorder import Recorder
@@ -472,6 +488,24 @@ def database_error(db: Path, exc: BaseException) -> str:
     return f"knowledge database {db}: {text}"
 
 
+def lock_database(db: Path) -> WriterLock:
+    """The writer lock of the database ``db``, taken: one daemon per database. It is taken
+    before the file is opened for writing and held until released (the kernel drops it however
+    the process ends); :class:`StoreRefused` names what stands in the way (another process
+    writes it, a symbolic or hard link, a directory where the file cannot be made)."""
+    with contextlib.suppress(OSError):  # what stands in the way is described just below
+        db.parent.mkdir(parents=True, exist_ok=True)
+    lock = WriterLock(db)
+    try:
+        problem = location_problem(db)
+        if problem is not None:
+            raise KnowledgeStoreError(problem)
+        lock.acquire()
+    except (OSError, KnowledgeStoreError) as exc:
+        raise StoreRefused(database_error(db, exc)) from None
+    return lock
+
+
 def is_empty(path: Path) -> bool:
     """True for an existing zero-length file (what ``--new`` turns into a new store)."""
     try:
@@ -571,3 +605,261 @@ def place_person(
         "simulated %s person holds a hand out at %s (base frame); hubot mode handover reaches "
         "for it", stance, ",".join(f"{v:g}" for v in offer),
     )  # fmt: skip
+
+
+# ---------------------------------------------------------------- the service (hubotd run)
+
+#: Signals that park and stop like SIGTERM (their default would end the daemon unparked).
+STOP_SIGNALS = tuple(
+    getattr(signal, name)
+    for name in (
+        "SIGTERM", "SIGINT", "SIGQUIT", "SIGALRM", "SIGVTALRM", "SIGPROF", "SIGXCPU",
+        "SIGXFSZ", "SIGPWR", "SIGSTKFLT",
+    )
+    if hasattr(signal, name)
+)  # fmt: skip
+#: Signals that are logged and change nothing.
+LOGGED_SIGNALS = (signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2)
+
+
+class _IsoFormatter(logging.Formatter):
+    """Log times as ISO-8601 with milliseconds and the UTC offset: 2025-01-31T14:02:03.141+01:00."""
+
+    def formatTime(self, record: logging.LogRecord, datefmt: str | None = None) -> str:
+        when = datetime.fromtimestamp(record.created).astimezone()
+        return when.isoformat(timespec="milliseconds")
+
+
+def setup_logging(level: str) -> None:
+    """The service's log: one line per event on stderr, timestamped unless journald
+    (``JOURNAL_STREAM``) adds its own."""
+    handler = logging.StreamHandler(sys.stderr)
+    if os.environ.get("JOURNAL_STREAM"):
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    else:
+        handler.setFormatter(_IsoFormatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=level, handlers=[handler])
+
+
+def _ignore_signals() -> None:
+    """Ignore the service's signals from here on: once the daemon has stopped, a late signal
+    must not kill the exiting process (Python restores the default handlers while it
+    finalizes)."""
+    for signum in (*STOP_SIGNALS, *LOGGED_SIGNALS):
+        with contextlib.suppress(OSError, ValueError):
+            signal.signal(signum, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _held_errors(logger: logging.Logger) -> Iterator[list[logging.LogRecord]]:
+    """Hold back the ERROR records of ``logger`` (they are in the list it yields) while the
+    block runs; the caller logs them, or reports them in a line of its own."""
+    held: list[logging.LogRecord] = []
+
+    def hold(record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            held.append(record)
+            return False
+        return True
+
+    logger.addFilter(hold)
+    try:
+        yield held
+    finally:
+        logger.removeFilter(hold)
+
+
+def _bus_reason(bus: MotorBus) -> str:
+    """The bus's last error without the bus's own name in it (the caller names the bus)."""
+    return (bus.last_error or "failed").replace(f"bus {bus.name!r}: ", "")
+
+
+class Refuse(Protocol):
+    """Where :func:`run_daemon` says why the daemon does not start, one line each, as it
+    happens (the command line prints it on stderr); ``option`` is the command-line option the
+    line is about when it should be named first (``--sim``)."""
+
+    def __call__(self, message: str, option: str = "") -> object: ...
+
+
+def run_daemon(
+    config: HubotConfig,
+    source: Path,
+    twin: TwinOptions | None,
+    *,
+    new: bool,
+    refuse: Refuse,
+) -> int:
+    """``hubotd run`` once its configuration is loaded (from ``source``; ``twin``: the
+    in-process twin): the checks before a robot starts, in order — the recording asked for
+    (exit 2), the database's writer lock (1), the listen endpoints and the robot id (1), a bus
+    on the twin for a twin run (2) — then the robot built, started in order and its control
+    loop run until a signal stops it. The lock is held until the daemon has stopped, and the
+    signals are ignored from then on. Returns the exit status: 0 when the daemon stopped
+    cleanly, 1 when it did not or could not start, 2 for the configuration; each refusal is
+    said to ``refuse``. ``new``: an empty database file may become a new store."""
+    problem = record_problem(config)
+    if problem is not None:
+        refuse(problem)
+        return 2
+    try:
+        lock = lock_database(config.database_path)
+    except StoreRefused as exc:
+        refuse(str(exc))
+        return 1
+    try:
+        problem = check_listen_endpoints(config.zenoh.listen) or check_robot_id(config)
+        if problem is not None:
+            refuse(problem)
+            return 1
+        if twin is not None and not config.twin_buses:
+            refuse(f"{source} has no bus on the twin", option="--sim")
+            return 2
+        return _run_service(config, source, twin, new=new, refuse=refuse)
+    finally:
+        lock.release()
+        _ignore_signals()
+
+
+def _run_service(
+    config: HubotConfig, source: Path, twin: TwinOptions | None, *, new: bool, refuse: Refuse
+) -> int:
+    """:func:`run_daemon` once its checks have passed: the robot built, its stages started in
+    order, the control loop run until a signal stops it."""
+    notifier = SystemdNotifier()
+    spec = AppConfig(
+        config,
+        source=source,
+        twin=twin,
+        # Once per watchdog period, from the control loop itself: a stalled loop stops the
+        # pings and systemd restarts the service.
+        watchdog_ping=lambda: notifier.watchdog_tick(time.monotonic()),
+    )
+    app = App(spec)
+    try:
+        app.open()
+    except (ConfigError, ValueError) as exc:
+        refuse(str(exc))
+        return 2
+    except RecordingError as exc:  # the live view's port taken, say
+        refuse(f"recording: {exc}")
+        return 1
+    with app:
+        return _serve(app, notifier, new=new, refuse=refuse)
+
+
+def _serve(app: App, notifier: SystemdNotifier, *, new: bool, refuse: Refuse) -> int:
+    """The stages of :func:`run_daemon` on the open ``app``, then the control loop."""
+    config, daemon = app.config, app.daemon_
+    api: ZenohApi | None = None
+
+    def on_stop(signum: int, _frame: FrameType | None) -> None:
+        # Only a flag: the control loop does the work on its own thread. The first parks and
+        # stops, a second one forces torque off (Daemon.request_stop).
+        log.info("%s: stopping", signal.Signals(signum).name)
+        daemon.request_stop()
+
+    def on_logged(signum: int, _frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if signum == signal.SIGHUP:
+            log.info("SIGHUP: logged, nothing reloaded (restart the service to apply changes)")
+        elif signum == signal.SIGUSR1:
+            mode = api.mode if api is not None else "-"
+            log.info(
+                "SIGUSR1: status: %s, mode %s, %d joints, robot %s, database %s",
+                daemon.state.value, mode, len(daemon.joints), config.robot_id,
+                config.database_path,
+            )  # fmt: skip
+        else:
+            log.info("%s: ignored", name)
+
+    def opened_store() -> KnowledgeStore | None:
+        """The knowledge store, closed with the app; None once ``refuse`` was told why not."""
+        try:
+            store = open_store(config, new=new)
+        except StoreRefused as exc:
+            refuse(str(exc))
+            return None
+        app.callback(store.close)
+        return store
+
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, on_stop)
+    for signum in LOGGED_SIGNALS:
+        signal.signal(signum, on_logged)
+    # An existing database is checked (read-only: empty, foreign, damaged), migrated and
+    # opened before anything moves, so a file that cannot be used is refused, unchanged, with
+    # the motors untouched and the activation is not followed by a migration. A missing one
+    # (or, with --new, an empty one) is only made a store once a bus is up: a daemon that could
+    # not reach its robot leaves no empty database behind (its directory was checked with the
+    # lock).
+    store: KnowledgeStore | None = None
+    made_later = not os.path.lexists(config.database_path) or (
+        new and is_empty(config.database_path)
+    )
+    if not made_later:
+        store = opened_store()
+        if store is None:
+            return 1
+    notifier.status("starting: opening buses")
+    # Daemon.startup logs each bus that did not come up; when none did, the one summary line
+    # below says it all, so those lines are held back and only logged otherwise.
+    with _held_errors(logging.getLogger(Daemon.__module__)) as held:
+        try:
+            app.start_buses()
+            up = True
+        except RuntimeError:
+            up = False
+    if not up:
+        summary = "no bus came up: " + "; ".join(
+            f"{b.name}: {_bus_reason(b)}" for b in daemon.buses
+        )
+        refuse(summary)
+        notifier.status(f"failed: {summary}")
+        return 1
+    for record in held:
+        logging.getLogger(record.name).handle(record)
+    if store is None:
+        store = opened_store()  # created now that a bus is up
+        if store is None:
+            return 1
+    where = "the in-process twin" if app.robot is not None else str(app.spec.source)
+    log.info(
+        "hubotd %s running on %s at %g Hz; knowledge database %s (%d trials so far)",
+        config.robot_id,
+        where,
+        config.control.rate_hz,
+        config.database_path,
+        store.trial_count(),
+    )
+    api = app.open_api()
+    # The trial loop is attached before the API starts: its queryables and liveliness token
+    # must never answer "no hand-to-hand learning loop" to an early client.
+    handover = app.handover_loop(store, events=api.trial_event)
+    api.handover = handover
+    api.start()
+    daemon.feed_watchdogs()  # the API's start can take longer than a drive's watchdog
+    handover.start()
+    last_state = [daemon.state]
+
+    def on_cycle(d: Daemon) -> None:
+        api.publish(d)
+        if d.state is not last_state[0]:  # systemd's STATUS= follows the lifecycle
+            last_state[0] = d.state
+            notifier.status(f"{d.state.value}: {len(d.joints)} joints")
+
+    daemon.on_cycle = on_cycle
+    app.start_behaviour(store)
+    log.info(
+        "Zenoh API: hubot/%s/ on %s; try: hubot --connect %s --robot-id %s status",
+        config.robot_id,
+        ", ".join(config.zenoh.listen),
+        config.zenoh.listen[0] if config.zenoh.listen else "ENDPOINT",
+        config.robot_id,
+    )
+    daemon.feed_watchdogs()  # and the threads' start: the first cycle is still to come
+    notifier.ready()
+    notifier.status(f"running: {len(daemon.joints)} joints at {config.control.rate_hz:g} Hz")
+    daemon.run()
+    notifier.stopping()
+    return 0 if daemon.state is DaemonState.STOPPED else 1

@@ -5,8 +5,9 @@ joints compared with the replayed ones (``hubotd replay F.mcap``, docs/recording
 configuration), applies each recorded command (:func:`command_of`) at the start of its cycle
 while the loop's clock reads the recorded time of that cycle (:class:`RecordedClock`), and
 returns the per-joint largest and RMS differences as a JSON-ready report;
-:func:`format_table` puts them in a table. It sits beside the experiments, above
-:mod:`hubotd.app`, which assembles the twin and the daemon it runs on.
+:func:`format_table` puts them in a table. :func:`open_recording` reads the file (or says why
+not) and :func:`cut_note` what of a file cut short is replayed. It sits beside the experiments,
+above :mod:`hubotd.app`, which assembles the twin and the daemon it runs on.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from typing import Any
 
 from hubotd.app import App, AppConfig, TwinOptions, offer_point, posture
 from hubotd.config import HubotConfig, load_config, sim_config_path
-from hubotd.recording.reader import Message, Recording
+from hubotd.recording.reader import Message, Recording, read_recording
 from hubotd.service.daemon import (
     Brake,
     Command,
@@ -35,6 +36,27 @@ from hubotd.service.daemon import (
 )
 
 # --------------------------------------------------------------------------- the recording
+
+
+def open_recording(path: Path) -> Recording:
+    """The recording in ``path``; ValueError naming it when there is no such file or it is not
+    a readable MCAP file."""
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file: expected an MCAP file")
+    try:
+        return read_recording(path)
+    except Exception as exc:  # not an MCAP file at all
+        raise ValueError(f"{path}: not a readable MCAP file ({exc})") from exc
+
+
+def cut_note(rec: Recording) -> str:
+    """What is replayed of a recording cut short (with where its file stops), to follow its
+    name; "" for a whole one."""
+    if not rec.truncated:
+        return ""
+    if rec.cut:
+        return f" (cut short: replayed up to its last whole chunk; the file stops with {rec.cut})"
+    return " (cut short: replayed up to its last whole chunk)"
 
 
 def command_of(obj: Mapping[str, Any]) -> Command | Park:

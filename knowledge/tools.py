@@ -3,7 +3,8 @@
 :func:`summary` reads a database read-only into one JSON-ready object and :func:`summary_text`
 puts it in words; :func:`export_text` is the whole database as JSON text and
 :func:`write_atomically` writes it so a backup is whole or absent; :func:`parse_export` checks an
-export's text and :class:`Importer` loads it under the writer lock. The command line
+export's text and :class:`Importer` loads it under the writer lock; :func:`import_text` is the
+two, with every problem in one line (:class:`ImportProblem`). The command line
 (``hubotd.cli.hubotd.knowledge``) parses the arguments, reads the input, prints, and chooses the
 exit codes.
 """
@@ -18,7 +19,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, WriterLock
+from hubotd.knowledge.store import (
+    ImportRefusedError,
+    KnowledgeStore,
+    KnowledgeStoreError,
+    SchemaVersionError,
+    WriterLock,
+)
 
 # ---------------------------------------------------------------------- show
 
@@ -145,3 +152,44 @@ class Importer:
         finally:
             self.store.close()
             self.lock.release()
+
+
+def is_refusal(exc: KnowledgeStoreError) -> bool:
+    """Whether the store refused what the file holds (a schema version this hubotd does not
+    read, knowledge an import would overwrite), rather than failing to use the file."""
+    return isinstance(exc, SchemaVersionError | ImportRefusedError)
+
+
+class ImportProblem(Exception):
+    """Why :func:`import_text` did not import, in one line; ``refused`` when the reason is what
+    the input or the database holds (another schema version, an invalid export, knowledge that
+    ``replace`` would overwrite), not a file that could not be used."""
+
+    def __init__(self, message: str, *, refused: bool) -> None:
+        super().__init__(message)
+        self.refused = refused
+
+
+def import_text(db: Path, text: str, *, source: str, replace: bool = False) -> dict[str, Any]:
+    """Load the export ``text`` into ``db`` (created if missing) as its one writer
+    (:class:`Importer`; beside a running daemon it is refused, naming its PID): the counts
+    afterwards. :class:`ImportProblem` names ``source`` (where the text was read) when the
+    problem is the text's."""
+    try:
+        data = parse_export(text)
+    except ValueError as exc:
+        raise ImportProblem(f"{source}: {exc}", refused=True) from None
+    try:
+        importer = Importer(db)
+    except KnowledgeStoreError as exc:
+        raise ImportProblem(str(exc), refused=is_refusal(exc)) from None
+    try:
+        return importer.load(data, replace=replace)
+    except SchemaVersionError as exc:
+        raise ImportProblem(f"{source}: {exc}", refused=True) from None
+    except ImportRefusedError as exc:
+        raise ImportProblem(f"{exc} (--replace)", refused=True) from None
+    except ValueError as exc:
+        raise ImportProblem(f"{source}: invalid knowledge export: {exc}", refused=True) from None
+    except KnowledgeStoreError as exc:
+        raise ImportProblem(str(exc), refused=False) from None

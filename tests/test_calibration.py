@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hubotd.cli.hubotd.calibration import dynamixel_bus, write_calibration
 from hubotd.config import load_config
 from hubotd.config.loader import HOMING_OFFSET_MAX, ConfigFileError, calibration_path
+from hubotd.config.motors import dynamixel_bus, write_calibration
 from hubotd.drivers.dynamixel_calibration import CalibrationError, calibrate, homing_offset
 from hubotd.planning.kinematics import parse_joints
 from hubotd.sim_backend.robot import EmulatedRobot, build_robot

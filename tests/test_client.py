@@ -24,8 +24,8 @@ from support import free_port
 from hubotd.api import payloads as api
 from hubotd.api.session import loopback_config
 from hubotd.cli.hubot import build_parser
-from hubotd.cli.hubot.evaluate import Keys
 from hubotd.client import connection, evaluate
+from hubotd.client.keyboard import Keys
 from hubotd.client.status import Snapshot, render
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip

@@ -13,8 +13,8 @@ from pathlib import Path
 import dynamixel_sdk as sdk
 import pytest
 
-from hubotd.cli.hubotd.motor_setup import setup
 from hubotd.config import load_config
+from hubotd.config.motors import setup_motors
 from hubotd.drivers.dynamixel_setup import ServoPort
 from hubotd.drivers.errors import SetupError
 from hubotd.protocol import dynamixel as dx
@@ -74,7 +74,7 @@ def test_setup_gives_each_new_servo_its_joints_id_and_the_buss_rate(tmp_path: Pa
     link = PtyLink()
     with DynamixelBusEmulator(link.device, []) as bus:
         person = Plugger(bus)
-        lines = setup(load_config(_config(tmp_path, link.path)), None, person)
+        lines = setup_motors(load_config(_config(tmp_path, link.path)), None, person)
         assert len(lines) == 3 and all("was id 1 at 57600" in line for line in lines)
         # Now plug them all in: each answers at its own id, at 1 Mbit/s only.
         bus.servos[:] = person.plugged
@@ -111,7 +111,7 @@ def test_setup_refuses_to_go_on_while_two_servos_are_connected(tmp_path: Path) -
 
         person.wait = wait  # type: ignore[method-assign]
         with pytest.raises(SetupError, match="gave up"):
-            setup(load_config(_config(tmp_path, link.path)), None, person)
+            setup_motors(load_config(_config(tmp_path, link.path)), None, person)
         assert any("2 servos answer" in s and "connect only one" in s for s in person.said)
         assert stray.peek("ID") == 9 and all(s.peek("ID") == FACTORY_ID for s in person.plugged)
     link.close()

@@ -5,8 +5,9 @@ One module per concern: :mod:`~hubotd.client.connection` (which daemon, its sess
 queries and errors), :mod:`~hubotd.client.commands` (the ``cmd/<verb>`` queries),
 :mod:`~hubotd.client.status` (the robot on one screen: the latest state, its snapshot and its
 text), :mod:`~hubotd.client.faults` (every joint's problem in words),
-:mod:`~hubotd.client.evaluate` (following the trials and scoring their candidates) and
-:mod:`~hubotd.client.record` (a client's recording of the key space into MCAP). Nothing here
-parses a command line or writes to the terminal; the front ends do that. Keys and payloads:
-``docs/api.md``.
+:mod:`~hubotd.client.evaluate` (following the trials and scoring their candidates),
+:mod:`~hubotd.client.keyboard` (the keyboard client's scoring: the keys a person types, the loop
+over them) and :mod:`~hubotd.client.record` (a client's recording of the key space into MCAP).
+Nothing here parses a command line or prints: the front ends do that (the keyboard client hands
+its lines to theirs), and choose the exit codes. Keys and payloads: ``docs/api.md``.
 """

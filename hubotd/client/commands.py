@@ -1,6 +1,7 @@
 """The one-shot commands: one query to ``cmd/<verb>`` (``estop``, ``reset``, ``reboot``,
 ``clear_errors``, ``mode``, ``handover``, ``joints``, ``base``) and its answer, and the joint
-goals of ``joints`` from names and values. Payloads: ``docs/api.md``.
+goals of ``joints`` from names and values (:func:`parse_goal` reads one as a person types it).
+Payloads: ``docs/api.md``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,21 @@ def answer_fields(answer: Mapping[str, Any]) -> str:
         for k, v in answer.items()
         if k not in ("schema", "ok")
     )
+
+
+def parse_goal(text: str) -> tuple[str, float]:
+    """A joint goal ``NAME=VALUE`` as a person types it (the value a finite number, rad or
+    degrees as the command says); ValueError in words."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise ValueError(f"{text!r}: expected NAME=VALUE, e.g. r_elbow=0.5")
+    try:
+        number = float(value.strip())
+    except ValueError:
+        number = math.nan
+    if not math.isfinite(number):
+        raise ValueError(f"{text!r}: {value!r} is not a finite number")
+    return name.strip(), number
 
 
 def joint_goals(goals: Iterable[tuple[str, float]], degrees: bool = False) -> dict[str, float]:

@@ -46,6 +46,19 @@ class DaemonError(Exception):
     """The daemon answered with an error, or with something this client cannot read."""
 
 
+#: A robot id: one segment of the keys ``hubot/<robot id>/...`` (the rule of the daemon's
+#: configuration, ``hubotd.config.schema.ROBOT_ID_PATTERN``, which this layer may not import).
+ROBOT_ID = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def parse_robot_id(text: str) -> str:
+    """A robot id as a person types it; ValueError in words for one that cannot be a key's
+    segment."""
+    if not ROBOT_ID.fullmatch(text):
+        raise ValueError(f"{text!r}: expected letters, digits, '_' or '-'")
+    return text
+
+
 @dataclass(frozen=True)
 class Target:
     """The daemon to reach and how: its robot id, its endpoints (none: the default one), a

@@ -40,6 +40,17 @@ EVAL_REPLY_S = 8.0
 SCORE_HELP = "0 (excellent) .. 9 (worst)"
 
 
+def parse_score(text: str) -> int:
+    """A score as a person types it, a whole number 0..9; ValueError in words."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 9:
+        raise ValueError(f"{text!r}: expected a score {SCORE_HELP}")
+    return value
+
+
 @dataclass(frozen=True)
 class Candidate:
     """A candidate awaiting a score: the trial, the round ``h`` of ``H`` (``None``: not known
@@ -138,10 +149,14 @@ def send_score(
     )
 
 
-def score_once(target: Target, trial: int, h: int, score: int) -> tuple[bool, str]:
-    """:func:`send_score` for the candidate ``(trial, h)`` on a session of its own."""
+def score_once(target: Target, trial: int, h: int, score: int) -> str:
+    """:func:`send_score` for the candidate ``(trial, h)`` on a session of its own: the accepted
+    answer in words; :class:`DaemonError` with the refusal, as :func:`score_next`."""
     with open_session(target) as session:
-        return send_score(session, target, trial, h, score)
+        ok, words = send_score(session, target, trial, h, score)
+    if not ok:
+        raise DaemonError(f"eval: {words}")
+    return words
 
 
 def follow(

@@ -8,12 +8,17 @@ it, and the robot's access control decides what it may see. What a client cannot
 the file: the queries other clients send, the daemon's applied commands and the raw bus
 traffic are in the daemon's own recording only. Binary payloads (the twin's camera frames) are
 counted and left out.
+
+:func:`check_output` refuses a file or a duration that cannot be recorded before a session
+opens, and :func:`stopped_by_signals` lets Ctrl-C and SIGTERM end a recording cleanly.
 """
 
 from __future__ import annotations
 
+import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -21,7 +26,7 @@ from typing import Any
 import zenoh
 
 from hubotd import __version__
-from hubotd.client.connection import Target, open_session
+from hubotd.client.connection import Target, UsageError, open_session
 from hubotd.recording.recorder import Recorder, RecordSettings, wait_until
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config (connection.py):
@@ -29,6 +34,36 @@ from hubotd.recording.recorder import Recorder, RecordSettings, wait_until
 
 #: Who made the file, in its metadata: a client, so what the daemon alone sees is not in it.
 RECORDED_BY = "hubot record (a client: no queries, no bus traffic)"
+
+
+def check_output(out: Path, duration: float | None) -> None:
+    """:class:`UsageError`, naming the option, for a duration that is not > 0 or a file that
+    is not an ``.mcap`` in an existing directory."""
+    if duration is not None and not duration > 0:
+        raise UsageError(f"--duration {duration}: expected seconds > 0")
+    if out.suffix != ".mcap":
+        raise UsageError(f"--out {out}: expected a file name ending in .mcap")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: the directory {out.parent} does not exist")
+
+
+@contextmanager
+def stopped_by_signals(stop: threading.Event) -> Iterator[None]:
+    """While the block runs, SIGTERM and SIGINT (Ctrl-C) set ``stop``, so a recording ends
+    cleanly, with its file whole; the previous handlers are back afterwards. Signals reach the
+    main thread only: in another thread nothing is installed (stop it with a duration)."""
+
+    def on_signal(_signum: int, _frame: Any) -> None:
+        stop.set()
+
+    main = threading.current_thread() is threading.main_thread()
+    stops = (signal.SIGTERM, signal.SIGINT) if main else ()
+    previous = {s: signal.signal(s, on_signal) for s in stops}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def record(

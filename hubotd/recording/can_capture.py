@@ -4,7 +4,8 @@
 :func:`refusal` says why an interface is never opened (the network rule), :func:`open_bus` and
 :func:`open_log` open the bus and the log, and :func:`capture` hands every frame received to the
 log and to :class:`FrameCounts`, which decodes it with the CANSimple codec for the summary,
-until a duration has passed or SIGTERM / SIGINT arrives. Nothing is ever sent. The command line
+until a duration has passed or SIGTERM / SIGINT arrives. Nothing is ever sent.
+:func:`open_capture` is the three checked in order, each problem in one line. The command line
 (``hubotd.cli.hubotd.record``) parses the arguments and prints.
 """
 
@@ -20,6 +21,7 @@ from typing import Any
 import can
 
 from hubotd.drivers.cansimple import message_to_frame
+from hubotd.drivers.errors import BusUnavailableError, ConfigError
 from hubotd.protocol import cansimple as cs
 from hubotd.recording.recorder import CandumpWriter, wait_until
 
@@ -73,6 +75,29 @@ def open_log(path: Path) -> Any:
     A .log file is candump's format: written by our writer, which gives a remote frame its DLC
     as candump does (python-can's leaves it out); every other suffix is python-can's."""
     return CandumpWriter(path) if Path(path).suffix == ".log" else can.Logger(path)
+
+
+def open_capture(
+    interface: str, channel: str, bitrate: int | None, out: Path, duration: float | None
+) -> tuple[can.BusABC, Any]:
+    """The bus (:func:`open_bus`) and its log ``out`` (:func:`open_log`) of a capture for
+    ``duration`` s, checked in that order: ConfigError, naming the option, for a refused
+    interface, a duration not > 0 or a log that cannot be made (the bus is shut again);
+    BusUnavailableError for a bus that cannot be opened."""
+    refused = refusal(interface)
+    if refused is not None:
+        raise ConfigError(f"--interface {interface} is refused: {refused}")
+    if duration is not None and not duration > 0:
+        raise ConfigError(f"--duration {duration}: expected s > 0")
+    try:
+        bus = open_bus(interface, channel, bitrate)
+    except Exception as exc:  # python-can raises many kinds: name the bus and the reason
+        raise BusUnavailableError(f"cannot open {interface} {channel}: {exc}") from exc
+    try:
+        return bus, open_log(out)
+    except (OSError, ValueError) as exc:
+        bus.shutdown()
+        raise ConfigError(f"--out {out}: {exc}") from exc
 
 
 def capture(

@@ -693,6 +693,35 @@ def exposure_allowed(host: str, port: int, tls: bool, config: str | None) -> boo
     return is_loopback(f"tcp/{host}:{port}") or (tls and has_credentials(config))
 
 
+def listen_address(
+    listen: str,
+    *,
+    tls_cert: str | None,
+    tls_key: str | None,
+    config: str | None,
+    fatigue_limit: int,
+) -> tuple[str, int]:
+    """The (host, port) of ``listen`` (``HOST:PORT``) once the page may be served there with
+    these settings: :class:`UsageError`, naming the option, for an address that is not one, a
+    certificate without its key (or the other way round), an address beyond loopback without
+    HTTPS and credentials (:func:`exposure_allowed`), or a fatigue limit below 1."""
+    host, sep, port = listen.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535 or not host:
+        raise UsageError(f"--listen {listen!r}: expected HOST:PORT, e.g. 127.0.0.1:8080")
+    host = host.strip("[]")
+    if bool(tls_cert) != bool(tls_key):
+        raise UsageError("--tls-cert and --tls-key go together")
+    if not exposure_allowed(host, int(port), bool(tls_cert and tls_key), config):
+        raise UsageError(
+            f"--listen {listen}: not loopback, so the page would be open to the network; "
+            "that needs HTTPS (--tls-cert, --tls-key) and the secure profile's credentials "
+            "(--config), or listen on 127.0.0.1"
+        )
+    if fatigue_limit < 1:
+        raise UsageError(f"--fatigue-limit {fatigue_limit}: expected >= 1")
+    return host, int(port)
+
+
 def serve(
     target: Target,
     host: str,
@@ -707,7 +736,7 @@ def serve(
     """Serve the page for ``target`` at ``host:port`` (port 0: a free one) until uvicorn stops
     (SIGINT or SIGTERM). HTTPS when both ``tls_cert`` and ``tls_key`` are given. ``on_ready``
     is given the page's URL and this session's role once the socket is bound, just before
-    serving. The caller checks the address first (:func:`exposure_allowed`)."""
+    serving. The caller checks the address first (:func:`listen_address`)."""
     import uvicorn
 
     config = zenoh_config(target)
@@ -753,6 +782,7 @@ __all__ = [
     "build_app",
     "exposure_allowed",
     "has_credentials",
+    "listen_address",
     "own_hosts",
     "parse_body",
     "serve",

@@ -13,8 +13,9 @@ every path: subscribers use channels (no Python callback threads), so nothing ca
 alive. Keys and payloads: ``docs/api.md``.
 
 The command line only parses and prints: reaching the daemon, the snapshots and their text, the
-faults, following the trials and recording are the library :mod:`hubotd.client`, which other
-front ends share. One module per command group: :mod:`~hubotd.cli.hubot.status` (``status``,
+faults, following and scoring the trials (the keyboard client too), recording, and reading a
+robot id, a score or a joint goal are the library :mod:`hubotd.client`, which other front ends
+share. One module per command group: :mod:`~hubotd.cli.hubot.status` (``status``,
 ``watch``, ``faults``), :mod:`~hubotd.cli.hubot.commands` (``estop`` .. ``base``),
 :mod:`~hubotd.cli.hubot.evaluate` (``eval``), :mod:`~hubotd.cli.hubot.web` (``web``) and
 :mod:`~hubotd.cli.hubot.record` (``record``), sharing :mod:`~hubotd.cli.hubot.connection` (the
@@ -28,20 +29,18 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 from collections.abc import Sequence
 
 from hubotd import __version__
 from hubotd.api.payloads import MODES
 from hubotd.api.session import DEFAULT_ENDPOINT
-from hubotd.cli import broken_pipe
+from hubotd.cli import arg_type, broken_pipe
 from hubotd.cli.hubot import commands, evaluate, record, status, web
 from hubotd.cli.hubot.connection import EXIT_ERROR, EXIT_NO_DAEMON, EXIT_USAGE, endpoints
-from hubotd.client.connection import DaemonError, NoDaemon, UsageError
-from hubotd.client.evaluate import SCORE_HELP
-
-_ROBOT_ID = re.compile(r"[A-Za-z0-9_-]+")
+from hubotd.client.commands import parse_goal
+from hubotd.client.connection import DaemonError, NoDaemon, UsageError, parse_robot_id
+from hubotd.client.evaluate import SCORE_HELP, parse_score
 
 EPILOG = """\
 exit status:
@@ -62,11 +61,11 @@ effect shows in `hubot status` within a control cycle (health is published once 
 
 # --------------------------------------------------------------------------- arguments
 
-
-def _robot_id(text: str) -> str:
-    if not _ROBOT_ID.fullmatch(text):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected letters, digits, '_' or '-'")
-    return text
+# The robot id, a score and a joint goal as the library reads them (its words for what is wrong);
+# the plain numbers of the options below are this command line's.
+_robot_id = arg_type(parse_robot_id)
+_score = arg_type(parse_score)
+_goal = arg_type(parse_goal)
 
 
 def _timeout(text: str) -> float:
@@ -89,35 +88,11 @@ def _finite(text: str) -> float:
     return value
 
 
-def _goal(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep or not name.strip():
-        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE, e.g. r_elbow=0.5")
-    try:
-        return name.strip(), _finite(value.strip())
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {value!r} is not a finite number") from None
-
-
-def _score(text: str) -> int:
-    value = _whole(text)
-    if value is None or not 0 <= value <= 9:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a score {SCORE_HELP}")
-    return value
-
-
-def _whole(text: str) -> int | None:
+def _trial(text: str) -> int:
     try:
         return int(text)
     except ValueError:
-        return None
-
-
-def _trial(text: str) -> int:
-    value = _whole(text)
-    if value is None:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a trial number")
-    return value
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a trial number") from None
 
 
 def _count(text: str) -> int:

@@ -5,22 +5,19 @@ command) records what it receives under ``hubot/<id>/`` (:mod:`hubotd.client.rec
 listening, so it cannot disturb the robot; binary payloads are counted and left out).
 
 It stops after ``--duration S``, or at Ctrl-C / SIGTERM, and prints how many messages each
-channel got.
+channel got. The options' checks and the signals are the library's too.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from pathlib import Path
-from typing import Any
 
 from hubotd.cli.hubot.connection import EXIT_OK, target
-from hubotd.client.connection import UsageError
-from hubotd.client.record import record
+from hubotd.client.record import check_output, record, stopped_by_signals
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -41,29 +38,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 def cmd_record(args: argparse.Namespace) -> int:
     out: Path = args.out
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration {args.duration}: expected seconds > 0")
-    if out.suffix != ".mcap":
-        raise UsageError(f"--out {out}: expected a file name ending in .mcap")
-    if not out.parent.is_dir():
-        raise UsageError(f"--out {out}: the directory {out.parent} does not exist")
+    check_output(out, args.duration)
     stop = threading.Event()
-
-    def on_signal(_signum: int, _frame: Any) -> None:
-        stop.set()
 
     def on_started(keys: str) -> None:
         print(f"hubot record: {keys} into {out}", file=sys.stderr)
 
-    # Ctrl-C and SIGTERM end the recording cleanly (signals reach the main thread only: a
-    # caller running this in another thread stops it with --duration).
-    main = threading.current_thread() is threading.main_thread()
-    stops = (signal.SIGTERM, signal.SIGINT) if main else ()
-    previous = {s: signal.signal(s, on_signal) for s in stops}
-    try:
+    with stopped_by_signals(stop):
         summary = record(target(args), out, args.duration, stop, on_started)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     print(json.dumps(summary, sort_keys=True))
     return EXIT_OK

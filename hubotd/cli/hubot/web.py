@@ -1,8 +1,9 @@
 """``hubot web``: the evaluation page — score, watch and stop the robot from a browser.
 
 The server, its limits and its security checks are :mod:`hubotd.web.server` (``docs/web.md``);
-this module parses ``hubot web``'s options, refuses an address that would open the page to the
-network without HTTPS and credentials, and prints the page's URL once it is served.
+this module parses ``hubot web``'s options (the address checked by
+:func:`~hubotd.web.server.listen_address`: none that would open the page to the network without
+HTTPS and credentials) and prints the page's URL once it is served.
 """
 
 from __future__ import annotations
@@ -11,8 +12,7 @@ import argparse
 import signal
 
 from hubotd.cli.hubot.connection import EXIT_OK, target
-from hubotd.client.connection import UsageError
-from hubotd.web.server import DEFAULT_FATIGUE_LIMIT, exposure_allowed, serve
+from hubotd.web.server import DEFAULT_FATIGUE_LIMIT, listen_address, serve
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -58,26 +58,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.set_defaults(handler=cmd_web)
 
 
-def _listen(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535 or not host:
-        raise UsageError(f"--listen {text!r}: expected HOST:PORT, e.g. 127.0.0.1:8080")
-    return host.strip("[]"), int(port)
-
-
 def cmd_web(args: argparse.Namespace) -> int:
-    host, port = _listen(args.listen)
-    tls = bool(args.tls_cert and args.tls_key)
-    if bool(args.tls_cert) != bool(args.tls_key):
-        raise UsageError("--tls-cert and --tls-key go together")
-    if not exposure_allowed(host, port, tls, args.config):
-        raise UsageError(
-            f"--listen {args.listen}: not loopback, so the page would be open to the network; "
-            "that needs HTTPS (--tls-cert, --tls-key) and the secure profile's credentials "
-            "(--config), or listen on 127.0.0.1"
-        )
-    if args.fatigue_limit < 1:
-        raise UsageError(f"--fatigue-limit {args.fatigue_limit}: expected >= 1")
+    host, port = listen_address(
+        args.listen,
+        tls_cert=args.tls_cert,
+        tls_key=args.tls_key,
+        config=args.config,
+        fatigue_limit=args.fatigue_limit,
+    )
     where = target(args)
 
     def ready(url: str, role: str) -> None:

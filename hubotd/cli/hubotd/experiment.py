@@ -13,6 +13,20 @@ def _first_paragraph(doc: str | None) -> str | None:
     return doc.split("\n\n")[0].replace("``", "") if doc else None
 
 
+def _outputs(
+    p: argparse.ArgumentParser, plots: str, progress: str, config: str, db: bool = True
+) -> None:
+    """The options every experiment shares: where it writes, its database, its robot, and how
+    much it writes and says (``plots``, ``progress``, ``config``: their help)."""
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    if db:
+        p.add_argument("--db", type=Path, metavar="FILE", help="knowledge database (default "
+                       "DIR/knowledge.db); an existing one is continued")  # fmt: skip
+    p.add_argument("--config", type=Path, metavar="FILE", help=config)
+    p.add_argument("--no-plots", action="store_true", help=plots)
+    p.add_argument("--quiet", action="store_true", help=progress)
+
+
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "experiment",
@@ -37,11 +51,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "and bo are baselines without FSVF or SOM at the same number of scores (docs/learning.md, "
         "'Baselines')",
     )
-    h.add_argument(
-        "--single-fsvf",
-        action="store_true",
-        help="the same as --arm single (the paper's comparison)",
-    )
+    h.add_argument("--single-fsvf", action="store_true", help="the same as --arm single")
     h.add_argument(
         "--person",
         type=Path,
@@ -56,20 +66,11 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="draw the person's parameters for this seed from the ranges of its file's [draw] "
         "table, so that no result rests on one hand-picked parameter set",
     )
-    h.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    h.add_argument(
-        "--db",
-        type=Path,
-        metavar="FILE",
-        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
-    )
-    h.add_argument(
-        "--config",
-        type=Path,
-        metavar="FILE",
-        help="robot configuration with its buses on the twin (default config/sim.toml); its "
+    _outputs(
+        h, "write trials.csv and summary.json only", "no progress bar",
+        "robot configuration with its buses on the twin (default config/sim.toml); its "
         "[learning] tables set the SOM, FSVF and GA parameters",
-    )
+    )  # fmt: skip
     h.add_argument(
         "--target-from",
         choices=handover.TARGET_SOURCES,
@@ -108,8 +109,6 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="DIR",
         help="another run's output directory: its blocks join the Figs 14-15 plot",
     )
-    h.add_argument("--no-plots", action="store_true", help="write trials.csv and summary.json only")
-    h.add_argument("--quiet", action="store_true", help="no progress bar")
     h.set_defaults(handler=handover.run_handover)
     _add_study(commands)
     _add_imitation(commands)
@@ -151,22 +150,15 @@ def _add_study(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         action="store_true",
         help="each seed draws its person's parameters from the file's [draw] ranges",
     )
-    s.add_argument(
-        "--jobs",
-        type=int,
-        metavar="N",
-        help="runs at a time, each its own process (default: cores)",
-    )
+    s.add_argument("--jobs", type=int, metavar="N", help="runs at a time (default: cores)")
     s.add_argument(
         "--cluster",
         metavar="ADDRESS",
         help="run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) "
         "instead of --jobs processes here; the workers share this filesystem",
     )
-    s.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
-    s.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    s.add_argument("--no-plots", action="store_true", help="write study.json only")
-    s.add_argument("--quiet", action="store_true", help="no progress or table on stderr")
+    _outputs(s, "write study.json only", "no progress or table on stderr",
+             "robot configuration (sim.toml)", db=False)  # fmt: skip
     s.set_defaults(handler=handover_study.run_study)
 
 
@@ -178,17 +170,9 @@ def _add_imitation(commands: argparse._SubParsersAction[argparse.ArgumentParser]
     )
     p.add_argument("--gestures", type=int, default=40, metavar="N", help="gestures (default 40)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="random seed (default 1)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    p.add_argument(
-        "--db",
-        type=Path,
-        metavar="FILE",
-        help="knowledge database (default DIR/knowledge.db); an existing one is continued",
-    )
-    p.add_argument("--config", type=Path, metavar="FILE", help="robot configuration (sim.toml)")
     p.add_argument(
         "--rate-hz", type=float, metavar="HZ", help="control rate during the run (default 50)"
     )
-    p.add_argument("--no-plots", action="store_true", help="write the CSVs and summary.json only")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _outputs(p, "write the CSVs and summary.json only", "no progress bar",
+             "robot configuration (sim.toml)")  # fmt: skip
     p.set_defaults(handler=imitation.run_imitation)

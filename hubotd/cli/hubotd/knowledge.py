@@ -17,11 +17,12 @@ import json
 import sys
 from pathlib import Path
 
-from hubotd.knowledge.store import ImportRefusedError, KnowledgeStoreError, SchemaVersionError
+from hubotd.knowledge.store import KnowledgeStoreError
 from hubotd.knowledge.tools import (
-    Importer,
+    ImportProblem,
     export_text,
-    parse_export,
+    import_text,
+    is_refusal,
     summary,
     summary_text,
     write_atomically,
@@ -80,7 +81,7 @@ def _fail(args: argparse.Namespace, message: str, code: int) -> int:
 
 
 def _store_error_code(exc: KnowledgeStoreError) -> int:
-    return EXIT_REFUSED if isinstance(exc, SchemaVersionError | ImportRefusedError) else EXIT_FILE
+    return EXIT_REFUSED if is_refusal(exc) else EXIT_FILE
 
 
 # ---------------------------------------------------------------------- show
@@ -131,24 +132,9 @@ def import_(args: argparse.Namespace) -> int:
     except (OSError, UnicodeDecodeError) as exc:
         return _fail(args, f"{source}: cannot read: {exc}", EXIT_FILE)
     try:
-        data = parse_export(text)
-    except ValueError as exc:
-        return _fail(args, f"{source}: {exc}", EXIT_REFUSED)
-    # One writer per database: an import beside a running daemon is refused, naming its PID.
-    try:
-        importer = Importer(args.db)
-    except KnowledgeStoreError as exc:
-        return _fail(args, str(exc), _store_error_code(exc))
-    try:
-        stats = importer.load(data, replace=args.replace)
-    except SchemaVersionError as exc:
-        return _fail(args, f"{source}: {exc}", EXIT_REFUSED)
-    except ImportRefusedError as exc:
-        return _fail(args, f"{exc} (--replace)", EXIT_REFUSED)
-    except ValueError as exc:
-        return _fail(args, f"{source}: invalid knowledge export: {exc}", EXIT_REFUSED)
-    except KnowledgeStoreError as exc:
-        return _fail(args, str(exc), EXIT_FILE)
+        stats = import_text(args.db, text, source=source, replace=args.replace)
+    except ImportProblem as exc:
+        return _fail(args, str(exc), EXIT_REFUSED if exc.refused else EXIT_FILE)
     print(
         f"{args.db}: imported {stats['trials']} trials and {stats['evaluations']} evaluations "
         f"from {source}",

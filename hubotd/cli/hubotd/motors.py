@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
-from collections.abc import Sequence
 
+from hubotd.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, arg_type
+from hubotd.drivers import dynamixel_setup as setup
 from hubotd.drivers.dynamixel_setup import (
     BAUD_RATES,
     BaudChange,
@@ -32,70 +32,12 @@ from hubotd.drivers.dynamixel_setup import (
     change_id,
     rates_text,
 )
-from hubotd.drivers.dynamixel_setup import scan as scan_port
 from hubotd.drivers.errors import SetupError
 from hubotd.protocol import dynamixel as dx
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-
-# ----------------------------------------------------------------------------- arguments
-
-
-def parse_id(text: str) -> int:
-    """A Dynamixel id, 0..252 (253 and 255 are never ids, 254 is broadcast)."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"id {text!r} is not a number: expected an integer 0..{dx.MAX_ID}"
-        ) from None
-    if not 0 <= value <= dx.MAX_ID:
-        raise argparse.ArgumentTypeError(
-            f"id {value} is out of range: expected 0..{dx.MAX_ID} "
-            f"({dx.MAX_ID + 1}-255 are not servo ids: 254 is broadcast)"
-        )
-    return value
-
-
-def parse_ids(text: str) -> range:
-    """``A-B`` (inclusive) or a single id ``A``."""
-    first, sep, last = text.partition("-")
-    try:
-        lo = parse_id(first.strip())
-        hi = parse_id(last.strip()) if sep else lo
-    except argparse.ArgumentTypeError as exc:
-        raise argparse.ArgumentTypeError(f"--ids {text!r}: {exc}") from None
-    if hi < lo:
-        raise argparse.ArgumentTypeError(
-            f"--ids {text!r}: the range is empty: expected A-B with A <= B, e.g. 0-252"
-        )
-    return range(lo, hi + 1)
-
-
-_RATE = re.compile(r"(?i)^\s*(\d+(?:\.\d+)?)\s*([km]?)\s*$")
-
-
-def parse_baud(text: str) -> int:
-    """A standard X-series rate in bit/s: ``1000000``, or with a suffix ``1M``, ``57.6k``."""
-    match = _RATE.match(text)
-    value = None
-    if match:
-        scale = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
-        value = round(float(match.group(1)) * scale)
-    if value not in BAUD_RATES:
-        raise argparse.ArgumentTypeError(
-            f"baud rate {text!r} is not a Dynamixel X-series rate: expected one of "
-            f"{rates_text()} (bit/s; 1M, 4.5M, 57.6k are accepted too)"
-        )
-    return value
-
-
-def parse_scan_baud(text: str) -> tuple[int, ...]:
-    if text.strip().lower() == "all":
-        return BAUD_RATES
-    return (parse_baud(text),)
+# The ids and rates as a person types them: dynamixel_setup's parsers, as argparse types.
+parse_id = arg_type(setup.parse_id)
+parse_baud = arg_type(setup.parse_baud)
 
 
 # ----------------------------------------------------------------------------- commands
@@ -121,14 +63,14 @@ def add_parser(
     _add_port(scan_p)
     scan_p.add_argument(
         "--baud",
-        type=parse_scan_baud,
+        type=arg_type(setup.parse_bauds),
         default=BAUD_RATES,
         metavar="all|B",
         help=f"the rates to try: all (default) or {rates}",
     )
     scan_p.add_argument(
         "--ids",
-        type=parse_ids,
+        type=arg_type(setup.parse_ids),
         default=range(dx.MAX_ID + 1),
         metavar="A-B",
         help=f"the ids to look for (default 0-{dx.MAX_ID})",
@@ -197,40 +139,22 @@ def _fail(command: str, message: str, code: int = EXIT_FAILED) -> int:
     return code
 
 
-def _rates_scanned(bauds: Sequence[int]) -> str:
-    return ", ".join(str(b) for b in bauds) + " bit/s"
-
-
 def scan(args: argparse.Namespace) -> int:
-    ids: range = args.ids
-    bauds: tuple[int, ...] = args.baud
     try:
-        result = scan_port(args.port, ids, bauds)
+        result = setup.scan(args.port, args.ids, args.baud)
     except SetupError as exc:
         return _fail("scan", str(exc))
     for note in result.notes:
         print(f"hubotd motors scan: warning: {note}", file=sys.stderr)
-    what = f"ids {ids.start}-{ids.stop - 1} at {_rates_scanned(bauds)}"
-    if args.json:
-        print(json.dumps([f.as_json() for f in result.found], indent=2))
-        if not result.found:
-            print(f"hubotd motors scan: no servo answered on {args.port} ({what})", file=sys.stderr)
+    if not args.json:
+        print(result.text())
         return EXIT_OK
+    print(json.dumps([f.as_json() for f in result.found], indent=2))
     if not result.found:
         print(
-            f"no servo answered on {args.port} ({what}, {result.seconds:.1f} s). Check that the "
-            "servos have power (12 V; their LED blinks once at power-on), the cable, and that "
-            "nothing else has the port open"
+            f"hubotd motors scan: no servo answered on {args.port} ({result.scanned})",
+            file=sys.stderr,
         )
-        return EXIT_OK
-    print(f"{'id':>3}  {'model':<20}  {'firmware':>8}  {'baud':>8}")
-    for f in result.found:
-        model = f"{f.model} ({f.model_name or 'unknown'})"
-        print(f"{f.id:>3}  {model:<20}  {f.firmware:>8}  {f.baud:>8}")
-    count = len(result.found)
-    print(
-        f"{count} servo{'s' if count != 1 else ''} on {args.port} ({what}, {result.seconds:.1f} s)"
-    )
     return EXIT_OK
 
 
@@ -257,33 +181,8 @@ def set_baud(args: argparse.Namespace) -> int:
 
 def print_change(change: IdChange | BaudChange) -> None:
     """What ``set-id`` or ``set-baud`` did, in words (``motors setup`` prints it too)."""
-    servo = change.servo
-    if isinstance(change, IdChange):
-        old, new = servo.id, change.new_id
-        print(f"{servo.describe()} at {servo.baud} bit/s: ID set to {new} (write {change.reply})")
-        print(f"confirmed: id {new} answers a ping, its ID register reads {change.read_back}")
-        if change.old_still_answers:
-            print(f"note: id {old} still answers: another servo had that id too", file=sys.stderr)
-        else:
-            print(f"id {old} no longer answers")
-        return
-    target, dxl_id = change.target, servo.id
-    if servo.baud == target:
-        print(f"{servo.describe()} is already at {target} bit/s: nothing to change")
-        return
-    print(
-        f"{servo.describe()}: Baud_Rate set to {change.code} ({target} bit/s, was {servo.baud}; "
-        f"write {change.reply})"
-    )
-    print(
-        f"confirmed: id {dxl_id} answers a ping at {target} bit/s, Baud_Rate reads "
-        f"{change.read_back}"
-    )
-    if change.old_still_answers:
-        print(
-            f"note: id {dxl_id} still answers at {servo.baud} bit/s: another servo has this id "
-            "at that rate",
-            file=sys.stderr,
-        )
-    else:
-        print(f"it no longer answers at {servo.baud} bit/s")
+    lines, warning = change.words()
+    for line in lines:
+        print(line)
+    if warning is not None:
+        print(warning, file=sys.stderr)

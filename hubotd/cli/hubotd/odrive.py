@@ -17,50 +17,25 @@ import contextlib
 import json
 import math
 import sys
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
-import can
-
+from hubotd.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, arg_type
 from hubotd.drivers import cansimple_setup as setup
 from hubotd.drivers.cansimple import (
     DEFAULT_WATCHDOG_ENDPOINTS,
     WATCHDOG_ENABLE_PATH,
     WATCHDOG_TIMEOUT_PATH,
 )
-from hubotd.drivers.cansimple_setup import (
-    DEFAULT_LISTEN,
-    DEFAULT_TIMEOUT,
-    NODE_ID_ASSIGNABLE_MAX,
-    SetupBus,
-)
+from hubotd.drivers.cansimple_setup import DEFAULT_LISTEN, DEFAULT_TIMEOUT, SetupBus
 from hubotd.drivers.errors import SetupError
-from hubotd.protocol import cansimple as cs
-
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-
 
 # --------------------------------------------------------------------------------------------
 # The command line
 # --------------------------------------------------------------------------------------------
 
 
-def _node_id(text: str) -> int:
-    try:
-        value = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not a node id: expected an integer 0..{NODE_ID_ASSIGNABLE_MAX}"
-        ) from None
-    if not 0 <= value <= NODE_ID_ASSIGNABLE_MAX:
-        raise argparse.ArgumentTypeError(
-            f"{value} is not a CANSimple node id: expected 0..{NODE_ID_ASSIGNABLE_MAX}"
-            f" ({cs.UNADDRESSED_NODE_ID} = 0x3F is the broadcast / unaddressed id)"
-        )
-    return value
+_node_id = arg_type(setup.parse_node_id)
 
 
 def _seconds(limit: float) -> Callable[[str], float]:
@@ -78,29 +53,6 @@ def _seconds(limit: float) -> Callable[[str], float]:
         return value
 
     return parse
-
-
-def _bitrate(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not a bit rate: expected bits/s as an integer, e.g. 1000000"
-        ) from None
-    if not 10_000 <= value <= 1_000_000:
-        raise argparse.ArgumentTypeError(
-            f"{value} bit/s: expected a classic CAN bit rate, 10000..1000000"
-        )
-    return value
-
-
-def _interface(text: str) -> str:
-    if text not in can.VALID_INTERFACES:
-        raise argparse.ArgumentTypeError(
-            f"unknown python-can interface {text!r}: expected one of"
-            f" {', '.join(sorted(can.VALID_INTERFACES))}"
-        )
-    return text
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -179,7 +131,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def _add_bus(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--interface",
-        type=_interface,
+        type=arg_type(setup.parse_interface),
         required=True,
         metavar="I",
         help="python-can interface: socketcan, slcan, virtual, gs_usb, …",
@@ -192,7 +144,7 @@ def _add_bus(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--bitrate",
-        type=_bitrate,
+        type=arg_type(setup.parse_bitrate),
         metavar="B",
         help="bit/s (slcan sets it on the adapter; for socketcan it is the link's, set by ip link)",
     )
@@ -203,19 +155,6 @@ def _add_bus(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"the longest wait for one answer (default {DEFAULT_TIMEOUT:g})",
     )
-
-
-def _can_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel}
-    if args.bitrate is not None:
-        kwargs["bitrate"] = args.bitrate
-    if args.interface == "slcan":
-        kwargs["sleep_after_open"] = 0  # python-can's slcan sleeps 2 s after opening otherwise
-    return kwargs
-
-
-def _where(args: argparse.Namespace) -> str:
-    return f"{args.interface} {args.channel}"
 
 
 def _fail(args: argparse.Namespace, message: str) -> int:
@@ -231,7 +170,7 @@ def _fail(args: argparse.Namespace, message: str) -> int:
 @contextlib.contextmanager
 def _bus(args: argparse.Namespace) -> Iterator[SetupBus]:
     """The bus of the command line, open for one command and closed after it."""
-    bus = SetupBus(_can_kwargs(args), _where(args))
+    bus = SetupBus.of(args.interface, args.channel, args.bitrate)
     try:
         yield bus
     finally:
@@ -246,29 +185,10 @@ def scan(args: argparse.Namespace) -> int:
             found = setup.scan(bus, args.listen, args.timeout)
     except SetupError as exc:
         return _fail(args, str(exc))
-    if args.json:
-        print(json.dumps(found.rows, indent=2))
-    else:
-        _print_scan(found.rows)
-    for node, serial in found.unheard:
-        where = "unaddressed" if node == cs.UNADDRESSED_NODE_ID else f"node {node}, no heartbeat"
-        print(f"note: ODrive {serial:012X} answered the discovery ({where})", file=sys.stderr)
-    if not found.rows:
-        return _fail(
-            args,
-            f"no ODrive heard on {_where(args)} in {args.listen:g} s: check the bit rate"
-            " (--bitrate), the termination and the wiring, and that the ODrives are powered",
-        )
-    return EXIT_OK
-
-
-def _print_scan(rows: list[dict[str, Any]]) -> None:
-    print(f"{'node':>4}  {'state':<27} {'axis error':<28} {'firmware':<9} {'hardware':<9} serial")
-    for row in rows:
-        v = row["version"] or {}
-        errors = ", ".join(row["axis_error"]) or "no errors"
-        fw, hw, serial = v.get("firmware", "?"), v.get("hardware", "?"), row["serial_number"] or "?"
-        print(f"{row['node']:>4}  {row['axis_state']:<27} {errors:<28} {fw:<9} {hw:<9} {serial}")
+    print(json.dumps(found.rows, indent=2) if args.json else found.table())
+    for note in found.notes:
+        print(note, file=sys.stderr)
+    return _fail(args, found.problem) if found.problem else EXIT_OK
 
 
 def clear_errors(args: argparse.Namespace) -> int:
@@ -314,32 +234,5 @@ def watchdog(args: argparse.Namespace) -> int:
             read = setup.read_watchdog(bus, args.node, args.timeout, chosen)
     except SetupError as exc:
         return _fail(args, str(exc))
-    if args.json:
-        print(json.dumps(read.report, indent=2))
-    else:
-        _print_watchdog(read.report, read.enabled, read.timeout_s)
+    print(json.dumps(read.report, indent=2) if args.json else "\n".join(read.lines()))
     return _fail(args, read.problem) if read.problem else EXIT_OK
-
-
-def _print_watchdog(report: Mapping[str, Any], enabled: bool, timeout_s: float) -> None:
-    node, v = report["node"], report["version"]
-    versions = f"firmware {v['firmware']}, hardware {v['hardware']}" if v else "no Get_Version"
-    print(f"node {node}: {versions}")
-    t, e = report["watchdog_timeout"], report["enable_watchdog"]
-    print(f"  {t['path']} (endpoint {t['endpoint']}): {timeout_s:g} s")
-    print(f"  {e['path']} (endpoint {e['endpoint']}): {enabled}")
-    if enabled and timeout_s > 0:
-        print(f"  armed: the axis disarms if no goal comes for {timeout_s:g} s")
-    else:
-        print("  not armed: a hung or dead host leaves the axis on its last goal")
-    if report["verified"]:
-        match = report["driver_endpoints"]["match"]
-        print(
-            f"  endpoint ids checked against {report['endpoints_from']}: the driver's"
-            f" {'match' if match else 'DO NOT match'}"
-        )
-    else:
-        print(
-            f"  endpoint ids: {report['endpoints_from']}, NOT verified for this firmware (give"
-            " --endpoints-json with its flat_endpoints.json)"
-        )

@@ -20,7 +20,8 @@ import json
 import sys
 from pathlib import Path
 
-from hubotd.recording.can_capture import capture, open_bus, open_log, refusal
+from hubotd.drivers.errors import BusUnavailableError, ConfigError
+from hubotd.recording.can_capture import capture, open_capture
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -44,30 +45,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 
 def record_can(args: argparse.Namespace) -> int:
-    refused = refusal(args.interface)
-    if refused is not None:
-        print(
-            f"hubotd record can: --interface {args.interface} is refused: {refused}",
-            file=sys.stderr,
-        )
-        return 2
-    if args.duration is not None and not args.duration > 0:
-        print(f"hubotd record can: --duration {args.duration}: expected s > 0", file=sys.stderr)
-        return 2
     try:
-        bus = open_bus(args.interface, args.channel, args.bitrate)
-    except Exception as exc:  # python-can raises many kinds: name the bus and the reason
-        print(
-            f"hubotd record can: cannot open {args.interface} {args.channel}: {exc}",
-            file=sys.stderr,
-        )
+        bus, log = open_capture(args.interface, args.channel, args.bitrate, args.out, args.duration)
+    except ConfigError as exc:
+        print(f"hubotd record can: {exc}", file=sys.stderr)
+        return 2
+    except BusUnavailableError as exc:
+        print(f"hubotd record can: {exc}", file=sys.stderr)
         return 1
-    try:
-        log = open_log(args.out)
-    except (OSError, ValueError) as exc:
-        bus.shutdown()
-        print(f"hubotd record can: --out {args.out}: {exc}", file=sys.stderr)
-        return 2
     decoded = capture(
         bus,
         log,

@@ -30,8 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from hubotd.drivers.errors import ConfigError
-from hubotd.recording.reader import read_recording
-from hubotd.replay import config_for, format_table, run_replay
+from hubotd.replay import config_for, cut_note, format_table, open_recording, run_replay
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -64,13 +63,10 @@ def replay(args: argparse.Namespace) -> int:
     if not math.isfinite(args.speed) or args.speed < 0:
         print(f"hubotd replay: --speed {args.speed}: expected a number >= 0", file=sys.stderr)
         return 2
-    if not args.file.is_file():
-        print(f"hubotd replay: {args.file}: no such file: expected an MCAP file", file=sys.stderr)
-        return 2
     try:
-        rec = read_recording(args.file)
-    except Exception as exc:  # not an MCAP file at all
-        print(f"hubotd replay: {args.file}: not a readable MCAP file ({exc})", file=sys.stderr)
+        rec = open_recording(args.file)
+    except ValueError as exc:
+        print(f"hubotd replay: {exc}", file=sys.stderr)
         return 2
     keep: list[Any] = []
     try:
@@ -78,14 +74,7 @@ def replay(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd replay: {exc}", file=sys.stderr)
         return 2
-    note = (
-        f" (cut short: replayed up to its last whole chunk; the file stops with {rec.cut})"
-        if rec.truncated and rec.cut
-        else " (cut short: replayed up to its last whole chunk)"
-        if rec.truncated
-        else ""
-    )
-    print(f"hubotd replay: {args.file}{note} on the twin of {where}", file=sys.stderr)
+    print(f"hubotd replay: {args.file}{cut_note(rec)} on the twin of {where}", file=sys.stderr)
     try:
         report = run_replay(
             rec,

@@ -17,6 +17,7 @@ arguments and prints.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 from pathlib import Path
@@ -127,28 +128,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 
 def options(args: argparse.Namespace) -> TwinProcessOptions:
-    """The parsed command line as the twin process's options."""
-    return TwinProcessOptions(
-        endpoints=args.endpoints,
-        physics=args.physics,
-        clock=args.clock,
-        period=args.period,
-        gui=args.gui,
-        link=args.link,
-        faults=tuple(args.fault),
-        seed=args.seed,
-        person=args.person,
-        person_distance=args.person_distance,
-        person_bearing=args.person_bearing,
-        offer_hand=args.offer_hand,
-        gesture=args.gesture,
-        robot_id=args.robot_id,
-        camera_listen=args.camera_listen,
-        camera_fps=args.camera_fps,
-        camera_size=args.camera_size,
-        camera_format=args.camera_format,
-        ready_timeout=args.ready_timeout,
-    )
+    """The parsed command line as the twin process's options: each field is the option of its
+    name, but ``faults`` (from the repeatable ``--fault``). A field without its option fails
+    here, at once, rather than taking its default unseen."""
+    given = vars(args)
+    names = {f.name for f in dataclasses.fields(TwinProcessOptions)} - {"faults"}
+    return TwinProcessOptions(**{name: given[name] for name in names}, faults=tuple(args.fault))
 
 
 def run(args: argparse.Namespace) -> int:
