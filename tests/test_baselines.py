@@ -33,6 +33,8 @@ LOWER, UPPER = LIMITS[:, 0], LIMITS[:, 1]
 Q0 = np.zeros(4)  # the arm's rest pose
 P0 = FK(Q0[None])[0]
 WORKSPACE = (HANDOVER_TARGETS.lower_array, HANDOVER_TARGETS.upper_array)
+#: Where the shipped persons offer hands (both postures' boxes): the tests' targets.
+OFFERED = (np.array([0.30, -0.32, 0.72]), np.array([0.42, -0.18, 1.12]))
 M = 6
 
 
@@ -42,7 +44,7 @@ def _reachable(n: int, seed: int) -> tuple[tuple[float, ...], ...]:
     rng = np.random.default_rng(seed)
     out: list[tuple[float, ...]] = []
     while len(out) < n:
-        g = rng.uniform(*WORKSPACE)
+        g = rng.uniform(*OFFERED)
         q = solve_ik_batch(FK, Q0[None], g[None], 40, LOWER, UPPER, 0.02)
         if np.linalg.norm(FK(q)[0] - g) < 1e-4:
             out.append(tuple(g))

@@ -84,7 +84,9 @@ from hubotd.knowledge.store import (
     WriterLock,
 )
 from hubotd.planning.baselines import BASELINES, BaselineParams, make_proposer
+from hubotd.planning.iga import ValueModel
 from hubotd.planning.kinematics import arm
+from hubotd.planning.preference import PathPreference
 from hubotd.service.daemon import Daemon
 from hubotd.sim_backend.persons import Person, PersonFileError, PersonSpec, load_person_file
 
@@ -107,7 +109,7 @@ DEFAULT_PERSON = resources.person_file("comfort-field")
 
 #: The arms of a study (``--arm``): the paper, its comparison, two controls, and the baselines
 #: a researcher would try instead (hubotd.planning.baselines), at the same human budget.
-ARMS = ("multi", "single", "frozen", "oracle", *BASELINES)
+ARMS = ("multi", "single", "frozen", "oracle", "gp", *BASELINES)
 #: A run stops when more than this share of its person's scores were refused (a plug-in that
 #: raises or says NaN), once it has asked for at least MIN_ASKED: a broken person is not a study.
 MAX_FAILED_SHARE = 0.10
@@ -390,11 +392,21 @@ def _run(
             seed=derived_seed(args.seed, done_before, 2),
             waiter=waiter,
             single_fsvf=args.single_fsvf,
-            freeze_fsvf=args.arm == "frozen",
+            # gp is frozen plus a learned preference: what the GP adds is gp − frozen.
+            freeze_fsvf=args.arm in ("frozen", "gp"),
         )
         chain = arm("r")
         som_before = loop.som.reference.copy()
         proposer = None
+        preference = None
+        if args.arm == "gp":
+            box = loop.fsvf_params.workspace
+            preference = PathPreference(
+                (box.lower_array, box.upper_array), chain.positions(loop.rest[None])[0],
+                m=loop.iga_params.configurations,
+            )  # fmt: skip
+            for target_seen, path, score in _scored_paths(store):  # a continued database
+                preference.observe(target_seen, path, score)
         if args.arm in BASELINES:
             box = loop.fsvf_params.workspace
             proposer = make_proposer(
@@ -469,6 +481,8 @@ def _run(
                     if score is None:
                         skipped[0] += 1
                         return None
+                    if preference is not None:  # what the learner planned, and its score
+                        preference.observe(target, hand_path, score)
                     best[0] = min(best[0], score)
                     writer.writerow(
                         [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),
@@ -477,9 +491,13 @@ def _run(
                     )  # fmt: skip
                     return score
 
-                oracle = PersonOracle(person, posture, hand) if args.arm == "oracle" else None
+                value: ValueModel | None = None
+                if args.arm == "oracle":
+                    value = PersonOracle(person, posture, hand)
+                if preference is not None and preference.ready:
+                    value = preference.value_model(target)
                 result = loop.run_trial(
-                    target, scorer=scorer, label=posture, value_model=oracle, proposer=proposer
+                    target, scorer=scorer, label=posture, value_model=value, proposer=proposer
                 )
                 if offers is not None:
                     offers.leave()
@@ -560,6 +578,17 @@ def _memory(store: KnowledgeStore) -> list[tuple[np.ndarray, np.ndarray, int]]:
         (np.asarray(t.target), np.asarray(best[t.id].trajectory), best[t.id].score)
         for t in store.trials()
         if t.status == "finished" and t.id in best
+    ]
+
+
+def _scored_paths(store: KnowledgeStore) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """(trial target, planned hand path, score) of every stored evaluation of a finished
+    trial: what the gp arm's preference of a continued database starts from."""
+    targets = {t.id: np.asarray(t.target) for t in store.trials() if t.status == "finished"}
+    return [
+        (targets[e.trial_id], np.asarray(e.hand_path), e.score)
+        for e in store.evaluations()
+        if e.trial_id in targets and e.hand_path is not None
     ]
 
 

@@ -299,6 +299,11 @@ def _study_module(name: str, who: str) -> ModuleType:
         ) from exc
 
 
+#: θ of the straight hand line from the rest to the target, its configurations evenly spaced:
+#: both via points on the line (no offset across or up), no minimum-jerk timing.
+STRAIGHT_THETA = np.array([0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.0])
+
+
 class _Baseline:
     """What every baseline shares: the arm, the limits, the current trial, θ → a path."""
 
@@ -372,7 +377,9 @@ class MemoryProposer(_Baseline):
     a trial's first candidate is the nearest earlier target's best, retargeted onto this one;
     later ones perturb the trial's best so far by one Gaussian joint offset (σ =
     ``memory_noise_rad``) spread over the waypoints as a bump sin(πr/m), zero at both ends,
-    then retargeted. With nothing stored yet, the first is the path of a uniform θ."""
+    then retargeted. With nothing stored yet, the first is the straight hand line
+    (:data:`STRAIGHT_THETA`): a random first path, tried first, was recalled for the rest of a
+    run and held it at its score (seed 2 of 40 trials stayed at 4.5 against frozen's 1.7)."""
 
     name = "memory"
 
@@ -410,8 +417,8 @@ class MemoryProposer(_Baseline):
                 stored = np.array([t for t, _, _ in self._memory])
                 nearest = int(np.argmin(np.linalg.norm(stored - target[None], axis=1)))
                 candidate = self._retarget(self._memory[nearest][1])
-            else:
-                candidate = self._path(self._uniform_theta())
+            else:  # nothing recalled yet: the straight reach, what a person would try first
+                candidate = self._path(STRAIGHT_THETA)
             self._first = candidate
             return candidate.copy()
         base = self._best if self._best is not None else self._first
@@ -556,6 +563,74 @@ class CmaesProposer(_AskedTheta):
         return theta
 
 
+class WindowedGP:
+    """A Gaussian-process regression of scores on the last ``window`` observations: scikit-learn's
+    ``GaussianProcessRegressor`` with ``ConstantKernel · Matern(nu = 2.5, one length scale per
+    input) + WhiteKernel`` and ``normalize_y``; the hyperparameters are re-optimised every
+    ``refit_every`` observations (warm-started from the last fit), otherwise the last fitted
+    kernel is reused (``optimizer=None``). What the bo baseline and the learner's ``gp`` value
+    model (:mod:`hubotd.planning.preference`) both fit; ``who`` names the user in the error when
+    the study extra is missing. Predictions run with BLAS on one thread (:meth:`one_thread`).
+    """
+
+    def __init__(self, dims: int, window: int, refit_every: int, who: str) -> None:
+        gp = _study_module("sklearn.gaussian_process", who)
+        kernels = _study_module("sklearn.gaussian_process.kernels", who)
+        self._exceptions = _study_module("sklearn.exceptions", who)
+        # BLAS on one thread for the GP's small (≤ window) matrices: measured on this 2-core
+        # machine, the 40-trial bo test ran 21 s with numpy's default threads and 6.5 s on one
+        # (thread start-up on small matrices, and oversubscribed cores).
+        # threadpoolctl comes with scikit-learn.
+        self._threads: Any = _study_module("threadpoolctl", who).ThreadpoolController()
+        self._regressor: Any = gp.GaussianProcessRegressor
+        self._kernel: Any = kernels.ConstantKernel(1.0, (1e-2, 1e2)) * kernels.Matern(
+            length_scale=np.full(dims, 0.5), length_scale_bounds=(1e-2, 1e2), nu=2.5
+        ) + kernels.WhiteKernel(0.1, (1e-5, 1e1))
+        self.window, self.refit_every = window, refit_every
+        self._fitted_kernel: Any = None
+        self.x: list[FloatArray] = []
+        self.y: list[float] = []
+        self._since_refit = 0
+        self._model: Any = None  # the GP fitted on the current data, or None when stale
+
+    def one_thread(self) -> Any:
+        """A context in which numpy's BLAS uses one thread (see the constructor)."""
+        return self._threads.limit(limits=1, user_api="blas")
+
+    def add(self, x: FloatArray, y: float) -> None:
+        """One observation: inputs ``x`` (dims,), score ``y``."""
+        self.x.append(np.asarray(x, dtype=np.float64))
+        self.y.append(float(y))
+        self._since_refit += 1
+        self._model = None
+
+    def __len__(self) -> int:
+        return len(self.y)
+
+    def model(self) -> Any:
+        """The regressor fitted on the window (refitted only when data came in)."""
+        if self._model is not None:
+            return self._model
+        x = np.array(self.x[-self.window :])
+        y = np.array(self.y[-self.window :])
+        refit = self._fitted_kernel is None or self._since_refit >= self.refit_every
+        kernel = self._kernel if self._fitted_kernel is None else self._fitted_kernel
+        model = self._regressor(
+            kernel=kernel,
+            optimizer="fmin_l_bfgs_b" if refit else None,
+            normalize_y=True,
+            n_restarts_optimizer=0,
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", self._exceptions.ConvergenceWarning)
+            model.fit(x, y)
+        if refit:
+            self._fitted_kernel = model.kernel_
+            self._since_refit = 0
+        self._model = model
+        return model
+
+
 class BoProposer(_AskedTheta):
     """Contextual GP Bayesian optimisation of x = (target in [0, 1]³, θ) → score.
 
@@ -582,38 +657,21 @@ class BoProposer(_AskedTheta):
         m: int = 6,
     ) -> None:
         super().__init__(fk, limits, params, rng, m)
-        gp = _study_module("sklearn.gaussian_process", "bo")
-        kernels = _study_module("sklearn.gaussian_process.kernels", "bo")
-        self._exceptions = _study_module("sklearn.exceptions", "bo")
         self._special = _study_module("scipy.special", "bo")
-        # BLAS on one thread for the GP's small (≤ bo_window) matrices: measured on this 2-core
-        # machine, the 40-trial test ran 21 s with numpy's default threads and 6.5 s on one
-        # (thread start-up on small matrices, and oversubscribed cores).
-        # threadpoolctl comes with scikit-learn.
-        self._threads: Any = _study_module("threadpoolctl", "bo").ThreadpoolController()
-        self._regressor: Any = gp.GaussianProcessRegressor
         lo = np.asarray(workspace[0], dtype=np.float64).reshape(3)
         hi = np.asarray(workspace[1], dtype=np.float64).reshape(3)
         if not np.all(hi > lo):
             raise ValueError(f"workspace {lo.tolist()} .. {hi.tolist()}: upper must exceed lower")
         self._lo, self._span = lo, hi - lo
-        dims = 3 + THETA_DIM
-        self._kernel: Any = kernels.ConstantKernel(1.0, (1e-2, 1e2)) * kernels.Matern(
-            length_scale=np.full(dims, 0.5), length_scale_bounds=(1e-2, 1e2), nu=2.5
-        ) + kernels.WhiteKernel(0.1, (1e-5, 1e1))
-        self._fitted_kernel: Any = None
-        self._x: list[FloatArray] = []
-        self._y: list[float] = []
-        self._since_refit = 0
-        self._model: Any = None  # the GP fitted on the current data, or None when stale
+        self._gp = WindowedGP(3 + THETA_DIM, params.bo_window, params.bo_refit_every, "bo")
         self.proposals = 0
 
     def propose(self) -> FloatArray:
         _, target = self.trial
-        if self.proposals < self.params.bo_initial or len(self._y) < 2:
+        if self.proposals < self.params.bo_initial or len(self._gp) < 2:
             theta = self._uniform_theta()
         else:
-            with self._threads.limit(limits=1, user_api="blas"):
+            with self._gp.one_thread():
                 theta = self._maximise_ei(self._context(target))
         self.proposals += 1
         self._pending = theta
@@ -625,49 +683,23 @@ class BoProposer(_AskedTheta):
             return
         theta = self._take_pending()
         _, target = self.trial
-        self._x.append(np.concatenate([self._context(target), theta]))
-        self._y.append(float(score))
-        self._since_refit += 1
-        self._model = None
+        self._gp.add(np.concatenate([self._context(target), theta]), float(score))
 
     def end(self) -> None:
         self._pending = None
 
     @property
     def observations(self) -> int:
-        return len(self._y)
+        return len(self._gp)
 
     def _context(self, target: FloatArray) -> FloatArray:
         ctx: FloatArray = np.clip((np.asarray(target) - self._lo) / self._span, 0.0, 1.0)
         return ctx
 
-    def _fit(self) -> Any:
-        if self._model is not None:
-            return self._model
-        window = self.params.bo_window
-        x = np.array(self._x[-window:])
-        y = np.array(self._y[-window:])
-        refit = self._fitted_kernel is None or self._since_refit >= self.params.bo_refit_every
-        kernel = self._kernel if self._fitted_kernel is None else self._fitted_kernel
-        model = self._regressor(
-            kernel=kernel,
-            optimizer="fmin_l_bfgs_b" if refit else None,
-            normalize_y=True,
-            n_restarts_optimizer=0,
-        )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", self._exceptions.ConvergenceWarning)
-            model.fit(x, y)
-        if refit:
-            self._fitted_kernel = model.kernel_
-            self._since_refit = 0
-        self._model = model
-        return model
-
     def _maximise_ei(self, ctx: FloatArray) -> FloatArray:
         p = self.params
-        model = self._fit()
-        seen = np.array(self._x[-p.bo_window :])[:, 3:]
+        model = self._gp.model()
+        seen = np.array(self._gp.x[-p.bo_window :])[:, 3:]
         n_local = round(p.bo_local_fraction * p.bo_candidates)
         uniform = self._uniform_theta(p.bo_candidates - n_local)
         at_seen = np.column_stack([np.broadcast_to(ctx, (len(seen), 3)), seen])

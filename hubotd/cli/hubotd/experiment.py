@@ -47,7 +47,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="what learns (default multi): multi is the paper (one FSVF per SOM unit); single "
         "its comparison (one FSVF for every target, no SOM); frozen is multi with the FSVFs "
         "never updated (what they add); oracle plans with the synthetic person's noiseless "
-        "score, the bound (simulation only, marked so in the outputs); memory, random, cmaes "
+        "score, the bound (simulation only, marked so in the outputs); gp is frozen with a "
+        "Gaussian process over whole paths as the GA's value (a departure); memory, random, cmaes "
         "and bo are baselines without FSVF or SOM at the same number of scores (docs/learning.md, "
         "'Baselines')",
     )
