@@ -821,7 +821,13 @@ def synthetic_run(
     loop = SimpleNamespace(
         som=som, som_params=params, fsvf_params=FSVFParams(), fsvf_for=lambda unit: fsvf
     )
-    args = argparse.Namespace(out=tmp_path / "out", single_fsvf=single, compare=None, quiet=True)
+    args = argparse.Namespace(
+        out=tmp_path / "out",
+        single_fsvf=single,
+        compare=None,
+        quiet=True,
+        arm="single" if single else "multi",
+    )
     return args, store, loop, som_before, snapshots
 
 
@@ -860,6 +866,18 @@ def test_plots_of_the_single_arm_include_fig16_and_no_som_figure(tmp_path: Path)
     assert_png_size(out / "fig16_single_fsvf.png", (12.5, 10.0))
     for name in ("fig07_08_som.png", "fig10_units.png", "fig11_unit_distance.png"):
         assert not (out / name).exists()
+
+
+def test_plots_of_a_baseline_arm_draw_only_its_scores(tmp_path: Path) -> None:
+    """A baseline (no SOM, no FSVF) gets its scores' figures; the others say why not."""
+    args, *rest = synthetic_run(tmp_path, [0] * 10, single=False)
+    args.arm = "memory"
+    written, not_drawn = run_plots(args, *rest)
+    assert set(written) == {"fig12_unit_scores.png", "fig14_15_blocks.png"}
+    for name in ("fig07_08_som.png", "fig10_units.png", "fig11_unit_distance.png",
+                 "fig13_fsvf.png", "fig13d_fsvf_over_time.png"):  # fmt: skip
+        assert not_drawn[name] == "--arm memory is a baseline: it has no SOM and no FSVF"
+        assert not (tmp_path / "out" / name).exists()
 
 
 def test_plots_of_a_single_trial_skip_what_needs_two_and_say_why(tmp_path: Path) -> None:

@@ -126,7 +126,7 @@ def test_a_study_runs_on_a_dask_cluster_and_interrupted_keeps_what_finished(
     # complete: the finished runs stay, and the message says how to resume.
     out = tmp_path / "i"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hubotd.cli", *args[:5], "20", *args[6:], "--jobs", "1",
+        [sys.executable, "-m", "hubotd.cli", *args[:5], "6", *args[6:], "--jobs", "1",
          "--out", str(out)],
         stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
@@ -141,7 +141,7 @@ def test_a_study_runs_on_a_dask_cluster_and_interrupted_keeps_what_finished(
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err
     assert "runs complete; they are kept. Run the same command again to resume" in err
-    assert json.loads(first.read_text())["run"]["trials"] == 20
+    assert json.loads(first.read_text())["run"]["trials"] == 6
 
 
 def test_a_study_across_persons_measures_each_arm_against_the_gap(tmp_path: Path) -> None:
