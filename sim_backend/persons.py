@@ -7,9 +7,10 @@ A person file (``config/people/*.toml``) names its ``kind``:
 - ``python``: a plug-in. ``module = "FILE.py"`` (relative to the person file) defines
   ``make_person(seed: int, params: dict)``, and ``[params]`` is the table it is given. The object
   it returns has ``score(trial) -> int | None`` (0 excellent … 9, or None to skip), and optionally
-  ``cost(trial) -> float`` (lower is better; only a study's oracle arm uses it) and
-  ``offer(posture) -> (posture, target)``; without ``offer`` the file's ``standing_box`` and
-  ``seated_box`` (or the shipped defaults) are where hands are offered.
+  ``cost(trial) -> float`` (lower is better; only a study's oracle arm uses it), its batch form
+  ``cost_batch(posture, hands (N, m, 3), target) -> (N,)`` (faster for the oracle; None: not
+  this time) and ``offer(posture) -> (posture, target)``; without ``offer`` the file's
+  ``standing_box`` and ``seated_box`` (or the shipped defaults) are where hands are offered.
 
 Every kind may carry a ``[draw]`` table, ``key = [low, high]``: with ``--person-draw`` each seed
 draws those parameters uniformly from their ranges (the top-level keys of a built-in kind, the
@@ -226,11 +227,25 @@ class Person:
     def noiseless_batch(
         self, posture: str, hands: np.ndarray, target: np.ndarray
     ) -> np.ndarray | None:
-        """The built-in models' noiseless scores of many paths ``(N, m, 3)`` at once (what an
-        oracle plans with, fast), or None for a plug-in (ask :meth:`cost` path by path)."""
-        if not isinstance(self._obj, _BuiltIn):
+        """The noiseless scores of many paths ``(N, m, 3)`` at once (what an oracle plans with,
+        fast): the built-in models', or a plug-in's optional ``cost_batch(posture, hands,
+        target)``; None when there is neither, or it says None (ask :meth:`cost` path by
+        path)."""
+        if isinstance(self._obj, _BuiltIn):
+            return self._obj.noiseless_batch(posture, hands, target)
+        batch = getattr(self._obj, "cost_batch", None)
+        if not callable(batch):
             return None
-        return self._obj.noiseless_batch(posture, hands, target)
+        got = batch(posture, hands, target)
+        if got is None:
+            return None
+        values = np.asarray(got, dtype=float)
+        if values.shape != (len(hands),) or not np.all(np.isfinite(values)):
+            raise PersonFileError(
+                f"{self._where()}: cost_batch gave shape {values.shape} (finite: "
+                f"{bool(np.all(np.isfinite(values)))}): expected ({len(hands)},) finite costs"
+            )
+        return values
 
     def _where(self) -> str:
         return f"person {self.spec.name} ({self.spec.module or self.spec.kind})"

@@ -175,3 +175,46 @@ def test_each_baseline_runs_the_same_trials_and_stores_its_scores(tmp_path: Path
     rows = [line.split(",")[4:7] for line in (out / "trials.csv").read_text().splitlines()[1:]]
     ref = [line.split(",")[4:7] for line in (multi / "trials.csv").read_text().splitlines()[1:]]
     assert sorted({tuple(r) for r in rows}) == sorted({tuple(r) for r in ref})
+
+
+def test_the_oracle_takes_a_plug_ins_batch_of_costs_and_checks_it(tmp_path: Path) -> None:
+    """cost_batch, when a plug-in has it, gives the oracle the same values as cost path by
+    path; a batch of the wrong shape or with NaN is an error naming the person."""
+    from hubotd.experiments.handover import PersonOracle
+    from hubotd.sim_backend.persons import PersonFileError, load_person_file
+
+    module = """
+import numpy as np
+
+class P:
+    def __init__(self, bad):
+        self.bad = bad
+
+    def score(self, trial):
+        return 1
+
+    def cost(self, trial):
+        return float(np.abs(trial["hand"][:, 2] - trial["target"][2]).mean())
+
+    def cost_batch(self, posture, hands, target):
+        values = np.abs(hands[:, :, 2] - target[2]).mean(axis=1)
+        return {"shape": values[:1], "nan": values * np.nan}.get(self.bad, values)
+
+def make_person(seed, params):
+    return P(params.get("bad", ""))
+"""
+    target = np.array([0.35, -0.25, 1.0])
+    paths = target + np.random.default_rng(2).normal(0.0, 0.05, (5, 6, 3))
+    good = load_person_file(_person(tmp_path, "good", module)).build(1)
+    values = PersonOracle(good, "standing", target).value(paths)
+    t = np.linspace(0.0, 2.0, 6)
+    by_path = [
+        good.cost({"posture": "standing", "target": target, "t": t, "hand": p}) for p in paths
+    ]
+    np.testing.assert_allclose(values[:, 0], np.array(by_path) / 10.0)
+    for bad in ("shape", "nan"):
+        person = load_person_file(
+            _person(tmp_path, f"bad_{bad}", module, f'[params]\nbad = "{bad}"\n')
+        ).build(1)
+        with pytest.raises(PersonFileError, match=rf"person bad_{bad} .*cost_batch gave shape"):
+            PersonOracle(person, "standing", target).value(paths)

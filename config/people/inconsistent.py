@@ -57,6 +57,7 @@ class InconsistentPerson:
         self.rng = np.random.default_rng([seed, 0x1C0])
         if self.base.has_cost:
             self.cost = self.base.cost
+            self.cost_batch = self.base.noiseless_batch  # the oracle's fast path, when it has one
 
     def offer(self, posture: str | None) -> tuple[str, np.ndarray]:
         return self.base.offer(posture)  # type: ignore[no-any-return]

@@ -65,6 +65,10 @@ class PanelPerson:
     def _cost(self, trial: dict[str, Any]) -> float:
         return float(self.members[self.current].cost(trial))
 
+    def cost_batch(self, posture: str, hands: np.ndarray, target: np.ndarray) -> Any:
+        """The current member's costs of many paths at once, when it can say them so."""
+        return self.members[self.current].noiseless_batch(posture, hands, target)
+
 
 def make_person(seed: int, params: dict[str, Any]) -> PanelPerson:
     return PanelPerson(seed, params)
