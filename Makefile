@@ -72,6 +72,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bus_cycle.py
 	$(BIN)/python benchmarks/twin.py
 	$(BIN)/python benchmarks/experiment.py
+	$(BIN)/python benchmarks/study_arms.py
 	$(BIN)/python benchmarks/control_loop.py
 	$(BIN)/python benchmarks/zenoh_state.py
 	$(BIN)/python benchmarks/planning.py
