@@ -218,3 +218,25 @@ def make_person(seed, params):
         ).build(1)
         with pytest.raises(PersonFileError, match=rf"person bad_{bad} .*cost_batch gave shape"):
             PersonOracle(person, "standing", target).value(paths)
+
+
+def test_the_clearance_persons_batch_is_its_cost_path_by_path() -> None:
+    """clearance's cost_batch (the oracle's fast path) says what cost says of each plan."""
+    from hubotd.sim_backend.persons import load_person_file
+
+    people = Path(__file__).resolve().parents[1] / "config/people"
+    person = load_person_file(people / "clearance.toml").build(1)
+    rest = np.array([0.0, -0.19, 0.5])
+    r = np.arange(1, 7)[:, None] / 6
+    rng = np.random.default_rng(0)
+    for posture in ("standing", "seated"):
+        _, target = person.offer(posture)
+        bows = rng.normal(0.0, 0.05, (40, 6, 3)) * np.sin(np.pi * r)[None]
+        plans = rest + r[None] * (target - rest)[None, None] + bows
+        batch = person.noiseless_batch(posture, plans, target)
+        t = np.linspace(0.0, 2.0, 6)
+        one = [
+            person.cost({"posture": posture, "target": target, "t": t, "hand": p}) for p in plans
+        ]
+        assert batch is not None and np.ptp(one) > 1.0  # the plans score apart
+        np.testing.assert_allclose(batch, one, atol=0.02)

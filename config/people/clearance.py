@@ -122,6 +122,46 @@ class ClearancePerson:
             "length": max(0.0, length - float(np.linalg.norm(target - hand[0]))),
         }
 
+    def cost_batch(self, posture: str, hands: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """:meth:`cost` of many planned paths (N, m, 3) at once, for the oracle: the same terms,
+        each segment looked at every ``STEP`` or finer (the same number of points per segment
+        for every path, so the closest pass can only come out a little closer)."""
+        p = self.p
+        goal = np.asarray(target, dtype=float).reshape(3)
+        paths = np.asarray(hands, dtype=float)
+        if paths.shape[1] < kit.SPARSE and np.all(
+            np.linalg.norm(paths[:, 0] - kit.REST_HAND, axis=1) > 1e-3
+        ):
+            rest = np.broadcast_to(kit.REST_HAND, (len(paths), 1, 3))
+            paths = np.concatenate([rest, paths], axis=1)
+        seg = np.diff(paths, axis=1)  # (N, k-1, 3)
+        seg_len = np.linalg.norm(seg, axis=2)
+        n = max(1, int(np.ceil(float(seg_len.max(initial=0.0)) / STEP)))
+        frac = np.arange(1, n + 1) / n
+        dense = paths[:, :-1, None, :] + frac[None, None, :, None] * seg[:, :, None, :]
+        dense = np.concatenate([paths[:, :1], dense.reshape(len(paths), -1, 3)], axis=1)
+        axis = self.body(posture, goal)
+        surface = polyline_distance(dense, axis) - p["body_radius"]
+        proximity = np.clip(1.0 - surface / p["margin"], 0.0, None).max(axis=1)
+        # The direction of the last approach_length m of each path (straight up if it stayed).
+        cum = np.concatenate([np.zeros((len(paths), 1)), np.cumsum(seg_len, axis=1)], axis=1)
+        total = cum[:, -1]
+        at = np.maximum(0.0, total - p["approach_length"])
+        rows = np.arange(len(paths))
+        i = np.clip((cum <= at[:, None]).sum(axis=1) - 1, 0, paths.shape[1] - 2)
+        span = np.maximum(cum[rows, i + 1] - cum[rows, i], 1e-12)
+        w = np.clip((at - cum[rows, i]) / span, 0.0, 1.0)[:, None]
+        start = paths[rows, i] + w * (paths[rows, i + 1] - paths[rows, i])
+        d = paths[:, -1] - start
+        norm = np.linalg.norm(d, axis=1)
+        up = np.where(total < 1e-6, 1.0, d[:, 2] / np.maximum(norm, 1e-12))
+        reach = np.linalg.norm(paths[:, -1] - goal, axis=1)
+        extra = np.maximum(0.0, total - np.linalg.norm(goal - paths[:, 0], axis=1))
+        c = (p["proximity_weight"] * proximity + p["approach_weight"] * (1.0 - up) / 2.0
+             + p["reach_weight"] * reach + p["length_weight"] * extra)  # fmt: skip
+        out: np.ndarray = 9.0 * np.minimum(1.0, c / p["worst_cost"])
+        return out
+
     def cost(self, trial: dict[str, Any]) -> float:
         """The noiseless score, 0 … 9 (real): 9 · min(1, weighted terms / worst_cost)."""
         c = sum(self.p[f"{name}_weight"] * value for name, value in self.parts(trial).items())
