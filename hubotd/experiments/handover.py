@@ -778,7 +778,7 @@ def _plots(
         for t, u, w in zip(snaps.trials, snaps.units, snaps.weights, strict=True)
         if u == unit
     ]
-    if not baseline:
+    if not baseline:  # a baseline has no FSVF to draw (said in plots_not_drawn above)
         draw(
             "fig13_fsvf.png",
             plots.plot_fsvf_boxes,
@@ -790,24 +790,22 @@ def _plots(
             unit,
             relative_to=relative,
         )
-    if baseline:
-        pass
-    elif len(own) < 2:
-        skip(
-            "fig13d_fsvf_over_time.png",
-            f"unit {unit + 1} (counted from 1) ran {len(own)} trial(s) in this run; the figure "
-            "needs 2",
-        )
-    else:
-        draw(
-            "fig13d_fsvf_over_time.png",
-            plots.plot_fsvf_over_time,
-            fsvf.centres,
-            [t for t, _ in own],
-            [w for _, w in own],
-            unit,
-            relative_to=relative,
-        )
+        if len(own) < 2:
+            skip(
+                "fig13d_fsvf_over_time.png",
+                f"unit {unit + 1} (counted from 1) ran {len(own)} trial(s) in this run; the "
+                "figure needs 2",
+            )
+        else:
+            draw(
+                "fig13d_fsvf_over_time.png",
+                plots.plot_fsvf_over_time,
+                fsvf.centres,
+                [t for t, _ in own],
+                [w for _, w in own],
+                unit,
+                relative_to=relative,
+            )
     label = "single FSVF" if args.single_fsvf else args.arm if baseline else "multiple FSVFs"
     runs: dict[str, Any] = {label: summary["blocks"]}
     if args.compare is not None:
