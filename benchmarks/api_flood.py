@@ -451,11 +451,17 @@ def source_info(source: Path, env: dict[str, str]) -> tuple[str, str, bool]:
 
 
 def write_config(
-    source: Path, tmp: Path, rate_hz: float, endpoints: Path | None = None, rt_priority: int = 0
+    source: Path,
+    tmp: Path,
+    rate_hz: float,
+    endpoints: Path | None = None,
+    rt_priority: int = 0,
+    name: str = "sim.toml",
 ) -> Path:
-    """config/sim.toml at ``rate_hz``; with ``endpoints``, its buses on a ``hubotd twin``; with
-    ``rt_priority``, the control loop's thread at that SCHED_FIFO priority."""
-    text = (source / "config" / "sim.toml").read_text()
+    """config/sim.toml (or the shipped configuration ``name``) at ``rate_hz``; with
+    ``endpoints``, its buses on a ``hubotd twin``; with ``rt_priority``, the control loop's
+    thread at that SCHED_FIFO priority."""
+    text = (source / "config" / name).read_text()
     text, n = re.subn(r"(?m)^rate_hz\s*=.*$", f"rate_hz = {rate_hz:g}", text, count=1)
     if rt_priority:  # a tree from before the key has no line for it: one is added
         line = f"realtime_priority = {rt_priority}"
@@ -463,11 +469,11 @@ def write_config(
         if k == 0:
             text = re.sub(r"(?m)^rate_hz\s*=.*$", f"\\g<0>\n{line}", text, count=1)
     if n != 1:
-        raise SystemExit(f"{source}/config/sim.toml: no control.rate_hz line to set")
+        raise SystemExit(f"{source}/config/{name}: no control.rate_hz line to set")
     if endpoints is not None:
         text = text.replace('port = "twin"', f'endpoints_file = "{endpoints}"')
         text = text.replace('interface = "twin"', f'endpoints_file = "{endpoints}"')
-    path = tmp / "sim.toml"
+    path = tmp / name
     path.write_text(text)
     return path
 

@@ -1,8 +1,10 @@
 """The daemon's control loop at 100 and 200 Hz with all 14 joints on the twin.
 
 The twin runs as its own process (``hubotd twin --link pty``, PyBullet in real time), so this
-process is what a daemon on the robot is: the Dynamixel driver on a serial port (the pty), the
-ODrive driver on slcan (a pty too), and the loop. For each rate the loop runs for a few seconds
+process is what a daemon on the robot is: the servo driver on a serial port (the pty), the
+ODrive driver on slcan (a pty too), and the loop. ``--config hubot-sts.toml`` measures the same
+robot with its twelve servos on a Feetech STS3215 bus instead of the Dynamixel one (the twin is
+then ``hubotd twin --config`` of that file). For each rate the loop runs for a few seconds
 while a trajectory moves the arms and the base turns its wheels; it reports the achieved rate,
 the fraction of cycles that overran their period, and the CPU time per cycle of the loop's
 thread (driver + protocol + loop bookkeeping; the twin's CPU is in the other process).
@@ -10,7 +12,8 @@ thread (driver + protocol + loop bookkeeping; the twin's CPU is in the other pro
 The baseline, in the same run, is the loop with no bus at all (a cycle that only keeps time):
 the rate the timer alone holds on this machine.
 
-The last line is a JSON object with at least ``rate_hz_at_100``, ``rate_hz_at_200``,
+The last line is a JSON object with at least ``config``, ``rate_hz_at_100``,
+``deadlines_met_at_100`` (the fraction of cycles that kept their period), ``rate_hz_at_200``,
 ``overrun_fraction_at_200`` and ``cpu_ms_per_cycle``.
 """
 
@@ -41,13 +44,15 @@ from hubotd.service.daemon import MoveJoints, SetTwist
 REPO = _HERE.parent
 
 
-def start_twin(tmp: Path) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, object]]]:
+def start_twin(
+    tmp: Path, config: str = "sim.toml"
+) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, object]]]:
     endpoints = tmp / "endpoints.json"
     hubotd = str(Path(sys.executable).parent / "hubotd")
     with (tmp / "twin.log").open("w") as log:
         proc = subprocess.Popen(
             [hubotd, "twin", "--link", "pty", "--endpoints", str(endpoints), "--camera-fps", "0",
-             "--person", "none"],
+             "--person", "none", "--config", str(REPO / "config" / config)],
             stdout=log,
             stderr=subprocess.STDOUT,
         )  # fmt: skip
@@ -61,7 +66,7 @@ def start_twin(tmp: Path) -> tuple[subprocess.Popen[bytes], dict[str, dict[str, 
 
 def measure(config_path: Path, rate: float, seconds: float) -> dict[str, float]:
     """The loop at ``rate`` for ``seconds``, the daemon built as ``hubotd run --config`` does
-    from ``config/sim.toml`` with its buses on the separate twin (its endpoints file)."""
+    from ``config_path`` with its buses on the separate twin (its endpoints file)."""
     with App(AppConfig(load_config(config_path), source=config_path, rate_hz=rate)) as app:
         daemon = app.daemon_
         app.start_buses()
@@ -99,10 +104,21 @@ def baseline(rate: float, seconds: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="run length per rate")
+    parser.add_argument(
+        "--config",
+        default="sim.toml",
+        metavar="NAME",
+        help="the shipped configuration to measure (config/NAME): sim.toml (Dynamixel, the "
+        "default) or hubot-sts.toml (Feetech STS3215)",
+    )
     args = parser.parse_args()
+    if not (REPO / "config" / args.config).is_file():
+        parser.error(f"--config {args.config}: no such file in {REPO / 'config'}")
     with tempfile.TemporaryDirectory() as tmp:
-        proc, _ = start_twin(Path(tmp))
-        config = api_flood.write_config(REPO, Path(tmp), 100.0, Path(tmp) / "endpoints.json")
+        proc, _ = start_twin(Path(tmp), args.config)
+        config = api_flood.write_config(
+            REPO, Path(tmp), 100.0, Path(tmp) / "endpoints.json", name=args.config
+        )
         try:
             at100 = measure(config, 100.0, args.seconds)
             at200 = measure(config, 200.0, args.seconds)
@@ -111,7 +127,9 @@ def main() -> None:
             proc.wait(15)
     base200 = baseline(200.0, min(args.seconds, 2.0))
     out = {
+        "config": args.config,
         "rate_hz_at_100": round(at100["rate_hz"], 2),
+        "deadlines_met_at_100": round(1.0 - at100["overrun_fraction"], 5),
         "overrun_fraction_at_100": round(at100["overrun_fraction"], 5),
         "rate_hz_at_200": round(at200["rate_hz"], 2),
         "overrun_fraction_at_200": round(at200["overrun_fraction"], 5),

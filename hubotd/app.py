@@ -50,7 +50,7 @@ from hubotd.api.server import ZenohApi
 from hubotd.api.session import loopback_config
 from hubotd.behaviours.handover import HandoverLoop, fsvf_target_problem
 from hubotd.config import BaseSettings, HubotConfig, StopPolicy
-from hubotd.config.buses import build_buses
+from hubotd.config.buses import build_buses, twin_layout
 from hubotd.drivers.base import MotorBus
 from hubotd.drivers.errors import ConfigError
 from hubotd.knowledge.store import (
@@ -295,7 +295,9 @@ class App:
     def _start_twin(self, twin: TwinOptions) -> EmulatedRobot:
         from hubotd.sim_backend.robot import build_robot
 
+        # The twin emulates the buses the configuration puts on it, wired as it says.
         robot = build_robot(
+            layout=twin_layout(self.config),
             link="memory",
             physics=twin.physics,
             clock="lockstep",

@@ -1,10 +1,12 @@
 """The emulated robot as its own process, for a daemon in another process (``hubotd twin``).
 
-:class:`TwinProcess` builds every emulated motor controller of Hubot on ptys (or vcan0), starts
-them, checks that the devices answer through the very paths a daemon will open (a Dynamixel
-ping over the serial pty, an ODrive heartbeat through python-can's slcan interface), puts the
-simulated person in front of the robot and publishes its head camera over Zenoh, then writes
-the endpoints file atomically::
+:class:`TwinProcess` builds every emulated motor controller of a robot on ptys (or vcan0):
+Hubot as ``config/sim.toml`` wires it, or the buses of a configuration (``--config``: the
+arms on Feetech servos of ``config/hubot-sts.toml``, say). It starts them, checks that the
+devices answer through the very paths a daemon will open (a ping of each serial bus's first
+servo in its own protocol over its pty, an ODrive heartbeat of every node through python-can's
+slcan interface), puts the simulated person in front of the robot and publishes its head camera
+over Zenoh, then writes the endpoints file atomically, one entry per bus by its name::
 
     {"serial": {"dxl": "<pty path>"},
      "can": {"can": {"interface": "slcan", "channel": "<pty path>", "bitrate": 1000000}},
@@ -34,9 +36,12 @@ from typing import TYPE_CHECKING, Any, Literal
 import can
 import serial
 
+from hubotd.config import load_config
+from hubotd.config.buses import twin_layout
+from hubotd.drivers.errors import ConfigError
 from hubotd.protocol import cansimple as cs
-from hubotd.protocol import dynamixel as dx
-from hubotd.sim_backend.robot import HUBOT_SERVOS, HUBOT_WHEELS, Fault, build_robot
+from hubotd.sim_backend.layout import HUBOT_LAYOUT, SerialKind, TwinBus
+from hubotd.sim_backend.robot import Fault, build_robot
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the heavy parts load in serve() only
     from hubotd.api.camera import CameraPublisher
@@ -70,6 +75,24 @@ class TwinProcessOptions:
     camera_size: str = "320x240"
     camera_format: str = "jpeg"
     ready_timeout: float = 10.0
+    #: A robot configuration whose buses the twin emulates, whatever their links (None: Hubot
+    #: as ``config/sim.toml`` wires it).
+    config: Path | None = None
+
+
+def twin_buses(config: Path | None) -> tuple[TwinBus, ...]:
+    """The buses a twin of ``config`` emulates (Hubot's without one); ValueError naming the
+    file when it is not a configuration the twin can stand in for."""
+    if config is None:
+        return HUBOT_LAYOUT
+    try:
+        layout = twin_layout(load_config(config), every_bus=True)
+    except ConfigError as exc:
+        lines = str(exc).splitlines()
+        raise ValueError(f"--config {config}: " + "; ".join(lines)) from None
+    if not any(b.serial for b in layout):
+        raise ValueError(f"--config {config}: no serial servo bus for the twin to emulate")
+    return layout
 
 
 def stop_on_signals() -> threading.Event:
@@ -127,7 +150,14 @@ class TwinProcess:
             period=options.period,
             gui=options.gui,
             fault_seed=options.seed,
+            layout=twin_buses(options.config),
         )
+        try:
+            for fault in self.faults:
+                self.robot.check(fault)  # a device or bus this twin lacks: refused before start
+        except ValueError as exc:
+            self.robot.stop()
+            raise ValueError(f"--fault: {exc}") from None
         self.publisher: CameraPublisher | None = None
         self.person: SimulatedPerson | None = None
 
@@ -147,8 +177,12 @@ class TwinProcess:
         o, robot = self.options, self.robot
         deadline = time.monotonic() + o.ready_timeout
         endpoints: dict[str, Any] = robot.endpoints()
-        _probe_serial(endpoints["serial"]["dxl"], deadline)
-        _probe_can(robot.can_kwargs, deadline)
+        for bus in robot.layout:
+            if bus.serial and bus.devices:
+                path = robot.serial_path_of(bus.name)
+                _probe_serial(bus.family, path, bus.rate, min(bus.devices.values()), deadline)
+            elif not bus.serial:
+                _probe_can(robot.can_kwargs_of(bus.name), set(bus.devices.values()), deadline)
         if robot.world is not None:
             self.person = _make_person(robot.world, o)
             if o.camera_fps > 0:
@@ -197,27 +231,27 @@ class TwinProcess:
                 pass  # not ours, or unreadable: leave it
 
 
-def _probe_serial(path: str, deadline: float) -> None:
-    """Ping servo 1 through the pty, as a master on the robot would."""
-    dxl_id = min(HUBOT_SERVOS.values())
-    with serial.Serial(path, 1_000_000, timeout=0.05) as port:
-        parser = dx.PacketParser()
+def _probe_serial(
+    family: SerialKind, path: str, baudrate: int, servo_id: int, deadline: float
+) -> None:
+    """Ping servo ``servo_id`` through the pty in its own protocol, as a master would."""
+    with serial.Serial(path, baudrate, timeout=0.05) as port:
+        replies = family.reply_parser()
         while time.monotonic() < deadline:
             port.reset_input_buffer()
-            port.write(dx.Ping(dxl_id).encode())
+            port.write(family.ping(servo_id))
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
-                for packet in parser.feed(port.read(max(1, port.in_waiting))):
-                    if isinstance(packet, dx.StatusPacket) and packet.id == dxl_id:
-                        return
-        raise TimeoutError(f"no answer to a ping of Dynamixel id {dxl_id} on {path}")
+                if servo_id in replies(port.read(max(1, port.in_waiting))):
+                    return
+        raise TimeoutError(f"no answer to a ping of {family.model} id {servo_id} on {path}")
 
 
-def _probe_can(kwargs: dict[str, object], deadline: float) -> None:
+def _probe_can(kwargs: dict[str, object], nodes: set[int], deadline: float) -> None:
     """Wait for a heartbeat of every ODrive node through the daemon's own CAN interface."""
     bus = can.Bus(**kwargs)  # type: ignore[arg-type]
     try:
-        waiting = set(HUBOT_WHEELS.values())
+        waiting = set(nodes)
         while waiting and time.monotonic() < deadline:
             msg = bus.recv(timeout=0.1)
             if msg is None or msg.is_remote_frame:

@@ -1,14 +1,15 @@
 """The PyBullet world of the twin: Hubot on a floor, stepped to the clock, behind the emulators.
 
-The emulated servos and ODrives (``sim_backend/dynamixel.py``, ``odrive.py``) delegate their
-shafts to :class:`JointActuator` objects made here, so a goal written over the real wire
-protocol moves a simulated joint, and present position, velocity, current and temperature are
-read back from the simulation. The world is stepped **on demand**: whenever an actuator is asked
-for its state or given a command, the world first steps (fixed ``time_step``) until it has
-caught up with ``clock.now()``. So the clock decides the mode:
+The emulated servos and ODrives (``sim_backend/dynamixel.py``, ``feetech.py``, ``odrive.py``)
+delegate their shafts to :class:`JointActuator` objects made here, so a goal written over the
+real wire protocol moves a simulated joint, and present position, velocity, current and
+temperature are read back from the simulation. The world is stepped **on demand**: whenever an
+actuator is asked for its state or given a command, the world first steps (fixed
+``time_step``) until it has caught up with ``clock.now()``. So the clock decides the mode:
 
-- lockstep: a :class:`~hubotd.sim_backend.physics.ManualClock` advanced one control period per bus
-  cycle (see :func:`lockstep_hook`) — deterministic and as fast as the CPU allows;
+- lockstep: a :class:`~hubotd.sim_backend.physics.ManualClock` advanced one control period per
+  bus cycle (see :func:`hubotd.sim_backend.layout.lockstep_hook`) — deterministic and as fast as
+  the CPU allows;
 - real time: a :class:`~hubotd.sim_backend.physics.MonotonicClock` — the world keeps up with the
   wall.
 
@@ -37,7 +38,6 @@ import pybullet as p
 import pybullet_data
 
 from hubotd import resources
-from hubotd.protocol import dynamixel as dx
 from hubotd.sim_backend.physics import (
     ActuatorCommand,
     ActuatorState,
@@ -321,26 +321,3 @@ class HubotWorld:
             if self.client >= 0:
                 p.disconnect(self.client)
                 self.client = -1
-
-
-#: Where the daemon's cyclic read starts (Present_Current): one such Sync Read per cycle.
-CYCLIC_READ_ADDRESS = 126
-
-
-def lockstep_hook(clock: object, period: float) -> Callable[[dx.AnyRequest], None]:
-    """A bus hook that advances a lockstep clock by one control period per bus cycle.
-
-    The daemon's cycle starts with one (Fast) Sync Read of the block that begins at
-    Present_Current, so each such request is one control period of simulated time (a retry of
-    a failed read in the same cycle advances it once more: rare, and only under faults). Plug it
-    into ``DynamixelBusEmulator.on_request``.
-    """
-    advance = getattr(clock, "advance", None)
-    if advance is None:
-        raise TypeError("lockstep needs a clock with advance() (a ManualClock)")
-
-    def hook(request: dx.AnyRequest) -> None:
-        if isinstance(request, dx.SyncRead) and request.address == CYCLIC_READ_ADDRESS:
-            advance(period)
-
-    return hook

@@ -311,12 +311,6 @@ BAD_FILES = {
         + "[control]\nrate_hz = 40\n",
         ["buses.dxl.bus_watchdog = 0.02: expected more than the control period (0.025 s"],
     ),
-    "twin sentinel on a bus the twin does not have": (
-        BASE.replace("[buses.dxl]", "[buses.arm]")
-        .replace('"/dev/ttyUSB0"', '"twin"')
-        .replace('bus = "dxl"', 'bus = "arm"'),
-        ['buses.arm.port = "twin": expected a real link: the twin emulates only the buses dxl'],
-    ),
     "listening beyond loopback without authentication": (
         BASE + '[zenoh]\nlisten = ["tcp/0.0.0.0:7447"]\n',
         ['zenoh.listen[0] = "tcp/0.0.0.0:7447": expected a loopback endpoint, or authentication'],

@@ -73,10 +73,11 @@ def test_check_config_describes_a_feetech_bus(tmp_path: Path) -> None:
     )
     assert as_json["buses"]["sts"]["kind"] == "feetech"
     assert as_json["buses"]["sts"]["model"] == "STS3215"
-    # The in-process twin emulates no Feetech bus: the sentinel is refused, naming the choice.
+    # The in-process twin emulates a Feetech bus as the file wires it.
     path.write_text(robot_toml("twin", "tcp/127.0.0.1:7447"))
     done = subprocess.run([HUBOTD, "check-config", str(path)], capture_output=True, text=True)
-    assert done.returncode == 2 and "buses.sts.port" in done.stderr, done.stderr
+    assert done.returncode == 0, done.stderr
+    assert 'bus sts    feetech on the in-process twin (port = "twin"); 4 joints' in done.stdout
 
 
 def test_hubotd_run_drives_the_feetech_arm_over_zenoh_and_parks_it(

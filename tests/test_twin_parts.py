@@ -86,7 +86,7 @@ def test_the_whole_lockstep_twin_runs_no_thread_and_repeats_its_wheels_to_the_bi
 
 
 def test_unknown_servo_names_are_refused_with_the_known_ones() -> None:
-    with pytest.raises(ValueError, match="servos r_wrist: Hubot's servos are r_shoulder_pitch"):
+    with pytest.raises(ValueError, match="servos r_wrist: this twin's servos are r_shoulder_pitch"):
         build_robot(physics="none", servos=("r_elbow", "r_wrist"))
 
 

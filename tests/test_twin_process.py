@@ -172,7 +172,8 @@ def test_bad_fault_spec_is_a_usage_error(tmp_path: Path) -> None:
         timeout=30,
     )
     assert out.returncode == 2
-    assert "servo id 99" in out.stderr
+    # The twin has servos 1-12: a fault on another is refused before anything starts.
+    assert "servo 99 is not in this twin (its servos: 1, 2, 3" in out.stderr
 
 
 @pytest.mark.parametrize(
@@ -183,12 +184,29 @@ def test_bad_fault_spec_is_a_usage_error(tmp_path: Path) -> None:
         ("corrupt:1.5", "outside 0..1"),
         ("axis-error:1:bad_luck", "axis error 'bad_luck'"),
         ("silent:3@soon", "not a number"),
-        ("unplug:usb", "expected dxl or can"),
+        ("silent:300", "expected 0..252"),
     ],
 )
 def test_fault_grammar_errors_name_the_problem(spec: str, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         Fault.parse(spec)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("unplug:usb", "expected a bus of this twin: dxl or can"),
+        ("unplug:dxl", "needs a pty link"),
+        ("heartbeat-stop:5", "no ODrive node 5"),
+        ("slcan-garbage", "needs the pty link"),
+    ],
+)
+def test_a_fault_on_what_the_twin_lacks_is_refused_naming_what_it_has(
+    spec: str, message: str
+) -> None:
+    robot = EmulatedRobot(link="memory")  # Hubot's layout: dxl and can, ODrive nodes 0 and 1
+    with pytest.raises(ValueError, match=message):
+        robot.check(Fault.parse(spec))
 
 
 def test_in_process_robot_with_memory_links() -> None:

@@ -42,7 +42,6 @@ from hubotd.config.schema import (
     ODRIVE_DEFAULTS,
     ROBOT_ID_PATTERN,
     TWIN,
-    TWIN_BUSES,
     BaseSettings,
     BusSettings,
     CANSimpleBusSettings,
@@ -86,6 +85,7 @@ from hubotd.protocol import dynamixel as dx
 from hubotd.protocol import feetech as fe
 from hubotd.protocol.control_table import MODELS, XM430_W350, model_by_name
 from hubotd.recording.recorder import RecordSettings
+from hubotd.sim_backend.layout import EMULATED_KINDS
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
 
@@ -623,7 +623,7 @@ def _serial_bus(
 def _feetech_bus(t: Table, name: str, base_dir: Path) -> BusSettings | None:
     """A ``kind = "feetech"`` table: its port (or endpoints file) and the driver's settings,
     each typed by its annotation and range-checked by FeetechBusConfig itself."""
-    port_expected = "a serial port path (the in-process twin emulates no Feetech bus)"
+    port_expected = f"a serial port path, or {TWIN!r} (the in-process twin)"
     port = t.string("port", None, port_expected, bool)
     endpoints_path, endpoints = _endpoints_file(t, base_dir)
     hints = get_type_hints(FeetechBusConfig)
@@ -869,12 +869,12 @@ def _buses(top: Table, base_dir: Path) -> tuple[dict[str, BusSettings], dict[str
         bus = BUS_KINDS[kind].parse(b, name, base_dir)
         if bus is None:
             continue
-        if bus.twin and TWIN_BUSES.get(name) != kind:
-            twin = ", ".join(f"{n} ({k})" for n, k in TWIN_BUSES.items())
+        if bus.twin and kind not in EMULATED_KINDS:
+            twin = ", ".join(sorted(EMULATED_KINDS))
             b.report.bad(
                 b.dotted(bus.link_key),
                 TWIN,
-                f"a real link: the twin emulates only the buses {twin}",
+                f"a real link: the twin emulates only the bus kinds {twin}",
             )
             continue
         buses[name] = bus

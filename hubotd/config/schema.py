@@ -67,7 +67,6 @@ __all__ = [
     "ODRIVE_DEFAULTS",
     "ROBOT_ID_PATTERN",
     "TWIN",
-    "TWIN_BUSES",
     "BaseSettings",
     "BusSettings",
     "CANSimpleBusSettings",
@@ -90,12 +89,6 @@ __all__ = [
 #: ``interface = "twin"`` on a CANSimple bus. The daemon hands such a bus the twin's own link
 #: (``EmulatedRobot.serial_port`` / ``EmulatedRobot.can_kwargs``) instead of opening anything.
 TWIN: Final = "twin"
-
-#: The buses the twin emulates (``sim_backend/robot.py``: ``EmulatedRobot.endpoints()``), by
-#: name and kind: only these may carry the :data:`TWIN` sentinel.
-TWIN_BUSES: Final[Mapping[str, str]] = types.MappingProxyType(
-    {"dxl": "dynamixel", "can": "cansimple"}
-)
 
 #: The shipped configurations' directory (package data: ``sim.toml``, ``hubot.toml``, ``people/``).
 CONFIG_DIR = resources.config_dir()

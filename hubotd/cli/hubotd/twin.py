@@ -1,8 +1,9 @@
 """``hubotd twin``: the emulated robot as its own process, for a daemon in another process.
 
-It starts every emulated motor controller of Hubot on ptys (or vcan0), checks that the devices
-answer through the very paths a daemon will open (a Dynamixel ping over the serial pty, an ODrive
-heartbeat through python-can's slcan interface), then writes the endpoints file atomically::
+It starts every emulated motor controller of Hubot (or of the buses of ``--config FILE``) on
+ptys (or vcan0), checks that the devices answer through the very paths a daemon will open (a
+ping of each serial bus's first servo over its pty, an ODrive heartbeat through python-can's
+slcan interface), then writes the endpoints file atomically, one entry per bus by its name::
 
     {"serial": {"dxl": "<pty path>"},
      "can": {"can": {"interface": "slcan", "channel": "<pty path>", "bitrate": 1000000}},
@@ -33,6 +34,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         description=__doc__.split("\n\n")[0] if __doc__ else None,
         epilog=FAULT_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="emulate the buses of this robot configuration, whatever their links (default: "
+        "Hubot as config/sim.toml wires it; config/hubot-sts.toml: the arms on Feetech servos)",
     )
     p.add_argument(
         "--physics",
