@@ -107,8 +107,9 @@ class JointConfig:
     safe_position: float = 0.0
     limit_policy: LimitPolicy = LimitPolicy.CLAMP
     model: str | None = None  # expected device model, checked by the start-up scan
-    #: A Dynamixel servo's Homing_Offset (pulses), written at every configure and verified by
-    #: reading back; set by ``hubotd motors calibrate`` (None: leave the servo's own value).
+    #: The servo's Homing_Offset in its own units (Dynamixel pulses, written at every
+    #: configure; Feetech STS steps, written when the servo holds another), verified by reading
+    #: back; set by ``hubotd motors calibrate`` (None: leave the servo's own value).
     homing_offset: int | None = None
 
     def __post_init__(self) -> None:

@@ -1,72 +1,30 @@
-"""Calibrating Dynamixel joints: homing offsets from a known pose, the range of motion by hand.
+"""Calibrating Dynamixel joints: the family's homing offsets, under the shared procedure.
 
-Calibration is where robot stacks hurt most (LeRobot's most-filed problem: homing offsets that
-overflow after repeated calibration, out-of-range errors, calibrations that never finish). This
-is the procedure of ``hubotd motors calibrate``, on a configured
-:class:`~hubotd.drivers.dynamixel.DynamixelBus` (hardware or the twin):
+The procedure of ``hubotd motors calibrate`` (the zero pose, the range of motion by hand, the
+calibration file) is :mod:`.servo_calibration`'s; this module is what a Dynamixel bus
+(:class:`~hubotd.drivers.dynamixel.DynamixelBus`, configured, **torque off**) adds to it:
 
-1. The bus is configured (scan, settings, **torque off**); every servo's Homing_Offset is set
-   to 0 first. An offset is computed from the servo's own position with no offset applied,
-   never added to the one it had: calibrating twice gives the same offset, never a sum (the
-   overflow).
-2. The person puts the joints in the known pose and confirms. Each servo's Homing_Offset
-   becomes the pulses that make it read the joint's zero there (``wanted − actual``). A value
-   beyond the servo's range is refused (the servo counted turns since power-on: reboot it). It
-   is written to the EEPROM and read back.
-3. For each joint in turn the person moves it by hand through its whole range (torque off) and
-   confirms; the live min/max are shown. The limits are that range, ``margin`` inside each end.
-   A range wider than the URDF's is refused (a link would hit something the URDF keeps it
-   from), as is one that crosses the 4,096-pulse turn of Position Control Mode (goals there
-   cannot be reached) or that barely moved (the person forgot the joint).
-4. :func:`write_calibration_file` writes the results to the calibration file (the previous one
-   kept as ``.bak``), atomically, merged with the joints it already had.
-
-The configuration's part (where the file lies, the range a configuration accepts, loading it
-back to verify) is :mod:`hubotd.config.motors`'s, and the person at the terminal the command
-line's (``hubotd.cli.hubotd.calibration``): the configuration is a layer above the drivers, so
-its values come in here as plain arguments.
+1. every servo's Homing_Offset is set to 0 first, so that the offset is computed from the
+   servo's own position with no offset applied, never added to the one it had: calibrating
+   twice gives the same offset, never a sum (the overflow);
+2. at the zero pose each offset is ``wanted − actual`` pulses; a value beyond the servo's
+   range is refused (the servo counted turns since power-on: reboot it). The daemon's configure
+   writes the same offset at every start (the calibration file carries it), so a replaced
+   servo gets it too.
 """
 
 from __future__ import annotations
 
-import math
-import os
-import shutil
-import time
-import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from pathlib import Path
 
-from hubotd.drivers.base import ControlMode, JointConfig
 from hubotd.drivers.dynamixel import DynamixelBus
-from hubotd.drivers.dynamixel_setup import Person
-from hubotd.drivers.errors import HubotError
-
-#: rad inside each end of the range moved by hand: a limit exactly at a hard stop would press
-#: the link into it at every goal there (and a hand's sweep overshoots the soft stop a little).
-DEFAULT_MARGIN = 0.05
-#: rad a joint must be moved at least, or its sweep is refused (a forgotten joint).
-MIN_SWEEP = 0.2
-#: s between reads while a joint is swept by hand: 20 Hz follows a hand and shows it live.
-SWEEP_PERIOD_S = 0.05
-#: Position Control Mode reaches goals 0 … 4,095 pulses only (one turn).
-TURN_PULSES = 4096
-#: pulses a calibration may read back off its target after the offset is written.
-PULSE_TOLERANCE = 2
-
-
-class CalibrationError(HubotError):
-    """A calibration step cannot be done as asked; the message says what and what to do."""
-
-
-@dataclass(frozen=True, slots=True)
-class JointCalibration:
-    name: str
-    homing_offset: int
-    position_min: float
-    position_max: float
-    seen: tuple[float, float]  # the range moved by hand (rad, joint side)
+from hubotd.drivers.servo_calibration import (
+    DEFAULT_MARGIN,
+    CalibrationError,
+    JointCalibration,
+    calibrate_joints,
+)
+from hubotd.drivers.servo_setup import Person
 
 
 def homing_offset(actual: int, wanted: int, name: str, offset_max: int) -> int:
@@ -82,47 +40,6 @@ def homing_offset(actual: int, wanted: int, name: str, offset_max: int) -> int:
     return offset
 
 
-def limits_from_sweep(
-    cfg: JointConfig,
-    seen: tuple[float, float],
-    urdf: tuple[float, float],
-    margin: float,
-    pulse_rad: float,
-    zero_pulses: int,
-) -> tuple[float, float]:
-    """The joint's limits from the range moved by hand, checked against the URDF and the turn.
-
-    The margin never moves a limit past the joint's safe position: where the rest pose is at a
-    hard stop (the elbow straight, the arm hanging), the limit stays at the rest pose, else the
-    configuration would have a rest the joint may not reach (and is refused).
-    """
-    lo, hi = seen[0] + margin, seen[1] - margin
-    name = cfg.name
-    if cfg.mode is ControlMode.POSITION and seen[0] <= cfg.safe_position <= seen[1]:
-        lo, hi = min(lo, cfg.safe_position), max(hi, cfg.safe_position)
-    if seen[1] - seen[0] < MIN_SWEEP:
-        raise CalibrationError(
-            f"{name}: moved only {seen[1] - seen[0]:.3f} rad (from {seen[0]:.3f} to "
-            f"{seen[1]:.3f}): move it through its whole range, at least {MIN_SWEEP} rad"
-        )
-    tolerance = 1e-6
-    if lo < urdf[0] - tolerance or hi > urdf[1] + tolerance:
-        raise CalibrationError(
-            f"{name}: the range moved by hand, [{lo:.3f}, {hi:.3f}] rad with the margin, is "
-            f"wider than the URDF's [{urdf[0]:.3f}, {urdf[1]:.3f}]: the model would let the "
-            "link go where it cannot; check the homing pose, or the URDF"
-        )
-    if cfg.mode is ControlMode.POSITION:
-        pulses = sorted(zero_pulses + cfg.to_motor(v) / pulse_rad for v in (lo, hi))
-        if pulses[0] < 0 or pulses[1] > TURN_PULSES - 1:
-            raise CalibrationError(
-                f"{name}: its range reads {pulses[0]:.0f} … {pulses[1]:.0f} pulses, across the "
-                f"0/{TURN_PULSES - 1} turn of Position Control Mode: goals there cannot be "
-                "reached; check the homing pose"
-            )
-    return lo, hi
-
-
 def calibrate(
     bus: DynamixelBus,
     names: Sequence[str],
@@ -132,76 +49,16 @@ def calibrate(
     offset_max: int,
     margin: float = DEFAULT_MARGIN,
 ) -> list[JointCalibration]:
-    """The procedure of the module docstring on a configured (INACTIVE, torque off) bus.
+    """The procedure on a configured (INACTIVE, torque off) Dynamixel bus.
 
     ``urdf`` gives each joint's (lower, upper) limits in the URDF, ``offset_max`` the largest
     Homing_Offset a servo takes (pulses, either sign)."""
-    reg = bus.table["Present_Position"]
-    pulse_rad, zero = reg.scale, reg.zero
-    configs = {n: bus.joint(n) for n in names}
     for n in names:  # from the servo's own position, never on top of an old offset
         bus.set_homing_offset(n, 0)
-    person.say(
-        f"Torque is off. Put {', '.join(names)} in the zero pose (arms hanging straight down, "
-        "elbows straight, head level and straight ahead), then press Enter."
-    )
-    person.wait()
-    offsets: dict[str, int] = {}
-    for n, cfg in configs.items():
-        actual = bus.raw_position(n)
-        wanted = zero + round(cfg.to_motor(0.0) / pulse_rad)
-        offsets[n] = homing_offset(actual, wanted, n, offset_max)
-        bus.set_homing_offset(n, offsets[n])
-        reads = bus.raw_position(n)
-        if abs(reads - wanted) > PULSE_TOLERANCE:
-            raise CalibrationError(
-                f"{n}: with Homing_Offset {offsets[n]} it reads {reads}, expected {wanted}: "
-                "did the joint move? calibrate again"
-            )
-    person.say("Homing offsets written: " + ", ".join(f"{n} {o}" for n, o in offsets.items()))
-    results = []
-    for n, cfg in configs.items():
-        person.say(f"Move {n} by hand through its whole range, then press Enter.")
-        lo, hi = math.inf, -math.inf
-        while True:
-            position = bus.read()[n].position
-            lo, hi = min(lo, position), max(hi, position)
-            person.show(f"{n}: min {lo:+.3f}  max {hi:+.3f} rad  (now {position:+.3f})")
-            if person.done():
-                break
-            time.sleep(SWEEP_PERIOD_S)
-        if n not in urdf:
-            raise CalibrationError(f"{n}: the URDF has no joint {n!r} to check its range against")
-        p_lo, p_hi = limits_from_sweep(cfg, (lo, hi), urdf[n], margin, pulse_rad, zero)
-        results.append(JointCalibration(n, offsets[n], round(p_lo, 4), round(p_hi, 4), (lo, hi)))
-        person.say(f"{n}: limits [{p_lo:.3f}, {p_hi:.3f}] rad (moved {lo:.3f} … {hi:.3f})")
-    return results
 
+    def home(name: str, wanted: int) -> int:
+        offset = homing_offset(bus.raw_position(name), wanted, name, offset_max)
+        bus.set_homing_offset(name, offset)
+        return offset
 
-def write_calibration_file(
-    path: Path, results: Sequence[JointCalibration], *, config_name: str
-) -> None:
-    """Write ``results`` to the calibration file ``path``, merged with the joints it already
-    has (the old file kept as ``.bak``); ``config_name`` is the configuration it lies over,
-    named in the file's header."""
-    kept: dict[str, dict[str, float]] = {}
-    if path.exists():
-        old = tomllib.loads(path.read_text(encoding="utf-8")).get("joints", {})
-        kept = {n: v for n, v in old.items() if isinstance(v, dict)}
-        shutil.copy2(path, path.with_name(path.name + ".bak"))
-    for r in results:
-        kept[r.name] = {
-            "homing_offset": r.homing_offset,
-            "position_min": r.position_min,
-            "position_max": r.position_max,
-        }
-    lines = [
-        f"# Written by hubotd motors calibrate, {time.strftime('%Y-%m-%d %H:%M:%S %z')}.",
-        f"# Laid over {config_name}'s [joints.*] tables when it is loaded (docs/config.md).",
-    ]
-    for name in sorted(kept):
-        lines += ["", f"[joints.{name}]"]
-        lines += [f"{k} = {v!r}" for k, v in kept[name].items()]
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, path)  # a crash leaves the old file or the new one, never half of one
+    return calibrate_joints(bus, names, person, urdf, home, margin=margin)

@@ -38,6 +38,7 @@ from hubotd.drivers.errors import (
     DeviceMismatchError,
     DriverError,
     DriverProtocolError,
+    LifecycleError,
 )
 from hubotd.drivers.serial_transport import SerialPort, SerialTransport
 from hubotd.drivers.supervisor import Backoff, BusSupervisor
@@ -50,6 +51,7 @@ from hubotd.protocol.feetech_table import (
     FEEDBACK_LENGTH,
     LOCK_REGISTER,
     LOCKED,
+    OFFSET_MAX,
     UNLOCKED,
     OperatingMode,
     decode_feedback,
@@ -177,10 +179,13 @@ class FeetechTransport(SerialTransport[fe.StatusPacket]):
         *,
         timeout: float | None = None,
         retries: int | None = None,
+        accept_errors: bool = False,
     ) -> fe.StatusPacket:
         """One request to one servo, tried ``retries`` more times (default: the config's
         ``setup_timeout`` and ``setup_retries``); raises BusTimeoutError on no valid reply,
-        DriverError on an error bit in it."""
+        DriverError on an error bit in it unless ``accept_errors``: the bits are conditions the
+        servo reports (low voltage, overload), not a refusal of the request, and the setup tools
+        read and write a servo whatever its condition."""
         servo_id = getattr(request, "id", fe.BROADCAST_ID)
         wait = self.config.setup_timeout if timeout is None else timeout
         tries = (self.config.setup_retries if retries is None else retries) + 1
@@ -202,7 +207,7 @@ class FeetechTransport(SerialTransport[fe.StatusPacket]):
             if not replies:
                 continue
             status = replies[0]
-            if not status.ok:
+            if not status.ok and not accept_errors:
                 self.counts["status_errors"] += 1
                 raise DriverError(
                     f"bus {self.name!r}: id {servo_id} answered {type(request).__name__} with "
@@ -217,14 +222,39 @@ class FeetechTransport(SerialTransport[fe.StatusPacket]):
     # ------------------------------------------------------------------ instructions
 
     def ping(self, servo_id: int, *, timeout: float | None = None) -> bool:
-        """One Ping to ``servo_id``, no retry: True when it answered without an error bit.
+        """One Ping to ``servo_id``, no retry: True when it answered.
+        ``timeout``: the wait for the first byte (default: the config's ``setup_timeout``)."""
+        return bool(self.ping_replies(servo_id, timeout=timeout))
+
+    def ping_replies(
+        self, servo_id: int, *, timeout: float | None = None, replies: int = 1
+    ) -> list[fe.StatusPacket]:
+        """One Ping to ``servo_id``, no retry: the answers from that id, waiting for up to
+        ``replies`` of them (two servos sharing an id both answer). An error bit in an answer
+        is a condition the servo reports (low voltage, overload), not a refusal: it answered.
         ``timeout``: the wait for the first byte (default: the config's ``setup_timeout``)."""
         wait = self.config.setup_timeout if timeout is None else timeout
         end = time.monotonic() + wait
-        got = self.transact(fe.Ping(servo_id), 1, PING_REPLY_BYTES, wait)
-        while got and got[0].id != servo_id and (left := end - time.monotonic()) > 0:
-            got = self.receive(1, PING_REPLY_BYTES, left)
-        return any(p.id == servo_id for p in got)
+        size = replies * PING_REPLY_BYTES
+        got = _ping_answers(self.transact(fe.Ping(servo_id), replies, size, wait), servo_id)
+        # As in call(): a late answer to an earlier request (another id, or the same id's
+        # reply carrying data) is skipped, and the wait goes on.
+        while not got and (left := end - time.monotonic()) > 0:
+            got = _ping_answers(self.receive(replies, size, left), servo_id)
+        return got
+
+    def broadcast_ping(self, window: float) -> list[fe.StatusPacket]:
+        """One broadcast Ping: every servo that answers within ``window`` s, each reply adding
+        its own bytes' time to the wait (the servos answer one after another)."""
+        self.counts["transactions"] += 1
+        self.send(fe.Ping(fe.BROADCAST_ID))
+        got: list[fe.StatusPacket] = []
+        deadline = time.monotonic() + window
+        while (left := deadline - time.monotonic()) > 0:
+            chunk = self.receive(fe.MAX_ID + 1, PING_REPLY_BYTES, timeout=left)
+            got += chunk
+            deadline += len(chunk) * PING_REPLY_BYTES * 10.0 / self.baudrate
+        return _ping_answers(got, None)
 
     def read(
         self,
@@ -285,6 +315,11 @@ class FeetechTransport(SerialTransport[fe.StatusPacket]):
         return data, errors
 
 
+def _ping_answers(packets: list[fe.StatusPacket], servo_id: int | None) -> list[fe.StatusPacket]:
+    """The packets that answer a Ping (no parameters) from ``servo_id`` (None: any id)."""
+    return [p for p in packets if not p.params and servo_id in (None, p.id)]
+
+
 # --------------------------------------------------------------------------------------------
 # The bus driver
 # --------------------------------------------------------------------------------------------
@@ -301,10 +336,11 @@ class FeetechBus(MotorBus):
     What it does on the wire, per lifecycle step:
 
     - configure: one scan that pings every configured id and reads its model number (every
-      missing id and wrong model in one report); then per servo torque off, the EEPROM unlocked,
-      Return_Delay_Time 0, the operating mode (position), the joint's position limits as the
-      servo's own angle limits (below the planner: the servo clamps a goal beyond them), the
-      EEPROM locked again;
+      missing id and wrong model in one report); then per servo torque off and its EEPROM
+      settings read: Return_Delay_Time 0, the operating mode (position), the joint's position
+      limits as the servo's own angle limits (below the planner: the servo clamps a goal beyond
+      them) and the joint's Homing_Offset when it has one; those the servo holds otherwise are
+      written with the EEPROM unlocked, and locked again (none: nothing is written);
     - activate: goals = the measured positions, the speed of a move = the joint's velocity
       limit, torque on;
     - each cycle: one Sync Read of the 15-byte feedback block (position, speed, load, voltage,
@@ -347,6 +383,11 @@ class FeetechBus(MotorBus):
                     f"joint {j.name}: mode {j.mode.value} on Feetech bus {name!r}: expected "
                     "position (an STS servo has no command watchdog: a hung daemon would leave "
                     "a velocity joint turning)"
+                )
+            if j.homing_offset is not None and abs(j.homing_offset) > OFFSET_MAX:
+                raise ConfigError(
+                    f"joint {j.name}: homing_offset {j.homing_offset} on Feetech bus {name!r}: "
+                    f"expected -{OFFSET_MAX}..{OFFSET_MAX} steps (an STS3215's Homing_Offset)"
                 )
         self.transport = FeetechTransport(name, config, port=port)
         self.transport.keepalive = self._keep_alive
@@ -414,10 +455,13 @@ class FeetechBus(MotorBus):
             found[servo_id] = model
             if model != expected:
                 try:
-                    seen = feetech_model_by_number(model).model
+                    seen = f"an {feetech_model_by_number(model).model}"
                 except ProtocolError:
-                    seen = f"unknown model {model}"
-                problems.append(f"id {servo_id} ({name}) is a {seen}, expected {self.table.model}")
+                    seen = "a model hubotd has no table for"
+                problems.append(
+                    f"id {servo_id} ({name}) answers model number {model} ({seen}), expected "
+                    f"{self.table.model} ({expected})"
+                )
         if problems or (missing and not (missing_ok and found)):
             raise DeviceMismatchError(self.name, [*missing.values(), *problems])
         self._ids = tuple(i for i in self._all_ids if i not in missing)
@@ -445,34 +489,110 @@ class FeetechBus(MotorBus):
         j = self._cfg[self._by_id[servo_id]]
         t = self.table
         self._write_reg(servo_id, "Torque_Enable", _TORQUE_OFF)
+        lo, hi = sorted((j.to_motor(j.limits.position_min), j.to_motor(j.limits.position_max)))
+        low, high = t["Min_Position_Limit"], t["Max_Position_Limit"]
+        wanted = {
+            "Return_Delay_Time": 0,
+            "Operating_Mode": int(OperatingMode.POSITION),
+            # One turn is all an STS position holds: limits wider than it are the turn's ends.
+            low.name: max(0, round(lo / low.scale) + low.zero),
+            high.name: min(_TURN - 1, round(hi / high.scale) + high.zero),
+        }
+        # Every setting is EEPROM, which the servo keeps across power cycles: each is read and
+        # written only when it holds another value (a new or replaced servo, a changed limit),
+        # never at every start, so the memory is not worn for nothing. That includes the
+        # calibrated offset (the Dynamixel driver writes its RAM-like one at every start).
+        if j.homing_offset is not None:
+            wanted["Homing_Offset"] = j.homing_offset
+        stale = {n: v for n, v in wanted.items() if self._read_reg(servo_id, n) != v}
+        if not stale:
+            return
         # Locked, an EEPROM write takes effect and is lost at power-off: unlocked for the
         # settings, locked again after them, so they are what the servo starts with.
         self._write_reg(servo_id, LOCK_REGISTER, UNLOCKED)
         try:
-            self._write_reg(servo_id, "Return_Delay_Time", 0)
-            self._write_reg(servo_id, "Operating_Mode", int(OperatingMode.POSITION))
-            lo, hi = sorted((j.to_motor(j.limits.position_min), j.to_motor(j.limits.position_max)))
-            low, high = t["Min_Position_Limit"], t["Max_Position_Limit"]
-            # One turn is all an STS position holds: limits wider than it are the turn's ends.
-            self._write_reg(servo_id, low.name, max(0, round(lo / low.scale) + low.zero))
-            self._write_reg(servo_id, high.name, min(_TURN - 1, round(hi / high.scale) + high.zero))
+            for name, value in stale.items():
+                if name == "Homing_Offset":
+                    self._write_homing(servo_id, value)
+                else:
+                    self._write_reg(servo_id, name, value)
         finally:
             self._write_reg(servo_id, LOCK_REGISTER, LOCKED)
 
+    def _write_homing(self, servo_id: int, steps: int) -> None:
+        """Homing_Offset := ``steps``, read back; the caller has unlocked the EEPROM."""
+        self._write_reg(servo_id, "Homing_Offset", steps)
+        back = self._read_reg(servo_id, "Homing_Offset")
+        if back != steps:
+            raise DriverError(
+                f"bus {self.name!r}: id {servo_id}: Homing_Offset reads back {back}, wrote {steps}"
+            )
+
+    # ------------------------------------------------------------------ calibration access
+
+    def set_homing_offset(self, name: str, steps: int) -> None:
+        """Write one servo's Homing_Offset (EEPROM) and verify it by reading back, with the
+        EEPROM unlocked around the write and locked again after, so that the offset survives a
+        power cycle. INACTIVE only (torque off: the joint is moved by hand meanwhile)."""
+        with self._lock:
+            if self.state is not LifecycleState.INACTIVE:
+                raise LifecycleError(
+                    f"bus {self.name!r}: set_homing_offset() in state {self.state.value}; "
+                    "expected inactive (torque off)"
+                )
+            servo_id = self._cfg[name].device_id
+            self._write_reg(servo_id, LOCK_REGISTER, UNLOCKED)
+            try:
+                self._write_homing(servo_id, steps)
+            finally:
+                self._write_reg(servo_id, LOCK_REGISTER, LOCKED)
+
+    def homing_offset(self, name: str) -> int:
+        """One servo's Homing_Offset in steps, as it holds it now."""
+        with self._lock:
+            return self._read_reg(self._cfg[name].device_id, "Homing_Offset")
+
+    def raw_position(self, name: str) -> int:
+        """One servo's Present_Position in steps, as it reads now (Homing_Offset applied)."""
+        with self._lock:
+            return self._read_reg(self._cfg[name].device_id, "Present_Position")
+
     def _rebuild(self) -> None:
-        """The supervisor's rebuild of a dead port: reopened and configured again."""
+        """The supervisor's rebuild of a dead port: reopen it, find every servo again and
+        restore its settings; if the bus was active, hold each servo where it is now, at the
+        joint's speed, and turn torque on again (a servo that lost power with the adapter came
+        back with torque off and RAM at its power-on values)."""
         self.transport.close(quiet=True)
         self.transport.open(reopen=True)
-        self.scan(missing_ok=True)
+        self._device_fault.clear()
+        self._status_fault.clear()
+        self._torque_expected.clear()
+        self.scan(missing_ok=True)  # the bus has run: a servo that died with the cable stays out
+        for servo_id in self._ids:
+            self._keep_alive()
+            self._configure_servo(servo_id)
+        if self.state is not LifecycleState.ACTIVE:
+            return
+        for servo_id in self._ids:
+            self._keep_alive()
+            self._write_speed(servo_id)
+            present = self._read_reg(servo_id, "Present_Position")
+            self._write_reg(servo_id, "Goal_Position", present)
+            self._write_reg(servo_id, "Torque_Enable", _TORQUE_ON)
+            self._torque_expected.add(servo_id)
+
+    def _write_speed(self, servo_id: int) -> None:
+        """The speed of a move: the joint's velocity limit, so that no goal moves it faster."""
+        j = self._cfg[self._by_id[servo_id]]
+        self._write_reg(
+            servo_id, "Goal_Velocity", self.table["Goal_Velocity"].from_si(j.limits.velocity_max)
+        )
 
     # ------------------------------------------------------------------ activate / deactivate
 
     def _do_activate(self, start: Mapping[str, float]) -> None:
-        speed = self.table["Goal_Velocity"]
         for servo_id in self._ids:
-            j = self._cfg[self._by_id[servo_id]]
-            # The speed of a move: the joint's velocity limit, so that no goal moves it faster.
-            self._write_reg(servo_id, "Goal_Velocity", speed.from_si(j.limits.velocity_max))
+            self._write_speed(servo_id)
         self._write_goals({n: self._cfg[n].to_motor(v) for n, v in start.items()})
         failed = []
         for servo_id in self._ids:
@@ -516,7 +636,8 @@ class FeetechBus(MotorBus):
                 out[name] = None
                 continue
             error = errors.get(servo_id, 0)
-            self._status_fault[servo_id] = ", ".join(fe.describe_error(error)) if error else ""
+            words = fe.describe_error(error) if error else []
+            self._status_fault[servo_id] = ", ".join(words)
             try:
                 f = decode_feedback(data, self.table)
             except ProtocolError as exc:  # a value no firmware writes: this reply is not used
@@ -524,7 +645,7 @@ class FeetechBus(MotorBus):
                 out[name] = None
                 continue
             details = {"voltage": f.voltage, "load": f.load, "moving": f.moving,
-                       "error": fe.describe_error(error)}  # fmt: skip
+                       "error": words}  # fmt: skip
             fault = self._status_fault[servo_id] or self._device_fault.get(servo_id, "")
             out[name] = MotorReading(
                 f.position,

@@ -20,10 +20,11 @@ Factory values neither the SDK nor LeRobot gives are marked *chosen* below with 
 are the values copies of Feetech's STS memory table agree on (not checked against Feetech's own
 manual here), picked so that an emulated servo starts as a new one would.
 
-Two things differ from a Dynamixel: signed registers are sign-magnitude (``sign_bit``), and the
-EEPROM area (addresses below 40, and LeRobot's "factory" area from 80) keeps a write across a
-power cycle only while ``Lock`` (55) is 0 (locked, it takes effect and is lost at power-off);
-the SDK does not unlock for you.
+Two things differ from a Dynamixel: signed registers are sign-magnitude (``sign_bit``; the
+homing offset has an encoding of its own, :class:`OffsetRegister`), and the EEPROM area
+(addresses below 40, and LeRobot's "factory" area from 80) keeps a write across a power cycle
+only while ``Lock`` (55) is 0 (locked, it takes effect and is lost at power-off); the SDK does
+not unlock for you.
 """
 
 from __future__ import annotations
@@ -119,6 +120,102 @@ def baud_index(rate: int) -> int:
     raise ParameterError(f"{rate:,} bit/s is not an STS baud rate: expected one of {known}")
 
 
+# --------------------------------------------------------------------------- Homing_Offset
+
+#: The largest offset magnitude Homing_Offset (31) holds, in steps: "offset of -4095~4095"
+#: (Feetech's STS memory table, address 31).
+OFFSET_MAX = 4095
+_OFFSET_SIGN = 0x800  # bit 11: negative
+_OFFSET_HIGH = 0x1000  # bit 12: 2048 more
+_OFFSET_LOW = 0x7FF  # bits 0-10: the magnitude below 2048
+_OFFSET_BITS = 0x1FFF  # every bit the encoding uses
+
+
+def encode_offset(offset: int) -> int:
+    """The raw Homing_Offset of an offset in steps, -4095..4095: the servo's own encoding.
+
+    "0~2047 represents 0~2047; 2048~4095 represents 0~-2047; 4096~6143 represents 2048~4095;
+    6144~8191 represents -2048~-4095" (Feetech's STS memory table, address 31): the magnitude
+    below 2048 in bits 0-10, the sign in bit 11 and 2048 more in bit 12. Offsets of magnitude
+    below 2048 are stored exactly as the sign-magnitude encoding with the sign in bit 11 that
+    LeRobot's encodings table gives (so a servo it calibrated reads the same here); only
+    magnitudes from 2048 need bit 12. :class:`ParameterError` beyond ±4095.
+    """
+    magnitude = abs(offset)
+    if magnitude > OFFSET_MAX:
+        raise ParameterError(
+            f"Homing_Offset {offset} is outside -{OFFSET_MAX}..{OFFSET_MAX} steps (one turn)"
+        )
+    raw = magnitude if magnitude < 2048 else _OFFSET_HIGH | (magnitude - 2048)
+    return raw | _OFFSET_SIGN if offset < 0 else raw
+
+
+def decode_offset(raw: int) -> int:
+    """The offset in steps of a raw Homing_Offset (the inverse of :func:`encode_offset`).
+
+    Bits above 12 are refused (:class:`ParameterError`) rather than ignored: the encoding never
+    sets them, so they mean the bytes are not a Homing_Offset. Bit 11 alone (negative zero)
+    reads as 0.
+    """
+    if not 0 <= raw <= _OFFSET_BITS:
+        raise ParameterError(
+            f"raw value 0x{raw:X} is not a Homing_Offset: expected 0..0x{_OFFSET_BITS:X} "
+            "(sign in bit 11, 2048 more in bit 12)"
+        )
+    magnitude = (raw & _OFFSET_LOW) + (2048 if raw & _OFFSET_HIGH else 0)
+    return -magnitude if raw & _OFFSET_SIGN else magnitude
+
+
+def calibration_offset(actual: int, target: int) -> int:
+    """The Homing_Offset that makes a servo whose actual position is ``actual`` read ``target``.
+
+    Present_Position = actual - offset, modulo a turn, so the offset is (actual - target) mod
+    4096; computed from the actual position each time, never added to the offset the servo had,
+    so repeated calibrations give the same offset and cannot overflow the register
+    (``/work/shared/reference/feetech.md``, "homing offsets written repeatedly can overflow the
+    range"). The representative chosen is the one in -2047..2048: every offset but +2048 (one
+    reading in 4096) then fits the 11-bit magnitude that LeRobot's tools also decode.
+    """
+    return (actual - target + 2047) % STEPS_PER_TURN - 2047
+
+
+def actual_position(present: int, offset: int) -> int:
+    """The actual (encoder) position of a servo that reads ``present`` with ``offset`` applied:
+    Present_Position + Homing_Offset, modulo a turn."""
+    return (present + offset) % STEPS_PER_TURN
+
+
+class OffsetRegister(Register):
+    """Homing_Offset (31): two bytes in the servo's own encoding (:func:`encode_offset`), which
+    neither two's complement nor a plain sign bit describes. The table, the driver and the
+    emulated servo all read and write it through this class."""
+
+    __slots__ = ()
+
+    @property
+    def raw_min(self) -> int:
+        return -OFFSET_MAX
+
+    @property
+    def raw_max(self) -> int:
+        return OFFSET_MAX
+
+    def _encoding(self) -> str:
+        return "STS offset: sign in bit 11, 2048 more in bit 12"
+
+    def encode(self, raw: int) -> bytes:
+        self.check(raw)
+        return encode_offset(raw).to_bytes(self.size, "little")
+
+    def decode(self, data: bytes | bytearray | memoryview) -> int:
+        if len(data) != self.size:
+            raise ParameterError(f"{self.name}: {len(data)} bytes, expected {self.size}")
+        try:
+            return decode_offset(int.from_bytes(data, "little"))
+        except ParameterError as exc:
+            raise ParameterError(f"{self.name}: {exc}") from None
+
+
 def _position(
     name: str,
     address: int,
@@ -184,9 +281,9 @@ def _sts_registers(model_number: int) -> list[Register]:
         # chosen: 500 (3.25 A) as the copies give it; the unit is Present_Current's.
         Register("Protection_Current", 28, 2, RW, EE, 500, unit="A", scale=_CURRENT_UNIT),
         Register("Angular_Resolution", 30, 1, RW, EE, 1),
-        # SMS_STS_OFS_L/H. Sign in bit 11: -2047..2047 (LeRobot's encodings table and
-        # calibration_defaults). LeRobot: Present_Position = actual position - Homing_Offset.
-        Register("Homing_Offset", 31, 2, RW, EE, 0, unit="rad", scale=_STEP, sign_bit=11),
+        # SMS_STS_OFS_L/H: Present_Position = actual position - Homing_Offset (LeRobot), in
+        # the servo's own encoding (OffsetRegister, encode_offset).
+        OffsetRegister("Homing_Offset", 31, 2, RW, EE, 0, unit="rad", scale=_STEP),
         Register("Operating_Mode", 33, 1, RW, EE, int(OperatingMode.POSITION), valid=(0, 3)),
         # chosen: the copies' factory values; percentages as the copies give them, times raw
         # (the copies say 10 ms units; unconfirmed, so no SI scale is claimed).

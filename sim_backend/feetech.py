@@ -48,8 +48,10 @@ The facts this module rests on, in short:
   family: offset written 910 = 2958 - 2048).
   The encoding has its sign in bit 11 and a bit 12 worth 2048 more: "0~2047 represents
   0~2047; 2048~4095 represents 0~-2047; 4096~6143 represents 2048~4095; 6144~8191 represents
-  -2048~-4095" (STS memory table, address 31). The calibration "is computed by the firmware and
-  written for you (EEPROM, so it persists)" (§4.2).
+  -2048~-4095" (STS memory table, address 31); the functions are the protocol's
+  (:func:`~hubotd.protocol.feetech_table.encode_offset`, ``decode_offset``,
+  ``calibration_offset``), which the table's register and the driver use too. The calibration
+  "is computed by the firmware and written for you (EEPROM, so it persists)" (§4.2).
 - Angle limits (9, 11) "only constrain goal position commands" (STS memory table §4.3); both 0
   selects multi-turn mode (not modelled, see the end).
 - Error bits of the status byte and of Status (65): voltage 1, angle 2, overheat 4, current 8,
@@ -107,6 +109,9 @@ from hubotd.protocol.feetech_table import (
     TORQUE_ON,
     OperatingMode,
     baud_index,
+    calibration_offset,
+    decode_offset,
+    encode_offset,
 )
 from hubotd.sim_backend.physics import (
     Actuator,
@@ -169,40 +174,6 @@ class Stallable(Protocol):
     ``stalled``): the servo's :attr:`EmulatedStsServo.overload` fault blocks it."""
 
     stalled: bool
-
-
-def decode_offset(raw: int) -> int:
-    """The offset (steps) of a raw Homing_Offset: sign in bit 11, bit 12 worth 2048 more.
-
-    STS memory table, address 31 ("offset of -4095~4095"). Bits above 12 are ignored.
-    """
-    magnitude = (raw & 0x7FF) + (2048 if raw & 0x1000 else 0)
-    return -magnitude if raw & 0x800 else magnitude
-
-
-def encode_offset(offset: int) -> int:
-    """The raw Homing_Offset of an offset in -4095..4095 (the inverse of :func:`decode_offset`).
-
-    0..2047 are stored as themselves with the sign in bit 11, exactly as the table's register
-    (sign bit 11) and LeRobot encode them; only magnitudes from 2048 need bit 12.
-    """
-    magnitude = abs(offset)
-    if magnitude > 4095:
-        raise ValueError(f"offset {offset} outside -4095..4095 steps")
-    raw = magnitude if magnitude < 2048 else 0x1000 | (magnitude - 2048)
-    return raw | 0x800 if offset < 0 else raw
-
-
-def calibration_offset(actual: int, target: int) -> int:
-    """The offset that makes a servo whose actual position is ``actual`` read ``target``.
-
-    Computed from the raw reading each time, never added to the previous offset, so repeated
-    calibrations cannot overflow the register (``/work/shared/reference/feetech.md``, "homing
-    offsets written repeatedly can overflow the range"). Emulator choice: the representative in
-    -2047..2048 of (actual - target) mod 4096: every offset but +2048 (one reading in 4096) fits
-    the 11-bit magnitude that the table's register and LeRobot decode.
-    """
-    return (actual - target + 2047) % STEPS_PER_TURN - 2047
 
 
 def _clip(reg: Register, value: int) -> int:
@@ -297,7 +268,9 @@ class EmulatedStsServo:
         return self._mem[address] | self._mem[address + 1] << 8
 
     def _offset(self) -> int:
-        return decode_offset(self._raw16(self._reg["Homing_Offset"].address))
+        # Emulator choice: bits above 12, which the encoding never sets, are ignored (values
+        # are stored as written, unchecked, so a client may have put them there).
+        return decode_offset(self._raw16(self._reg["Homing_Offset"].address) & 0x1FFF)
 
     @property
     def id(self) -> int:
@@ -1107,6 +1080,7 @@ __all__ = [
     "FeetechBusEmulator",
     "FeetechBusStats",
     "Stallable",
+    # The protocol's offset encoding, re-exported for the code that imported it from here.
     "calibration_offset",
     "decode_offset",
     "encode_offset",

@@ -92,6 +92,7 @@ LONGEST_FIRST = (
     "test_hand_target.py",
     "test_handover_crash.py",
     "test_motor_setup.py",
+    "test_feetech_setup.py",
     "test_store_hostile.py",
     "test_reliability_api.py",
     "test_hardening_api.py",
@@ -102,6 +103,7 @@ LONGEST_FIRST = (
     "test_run.py",
     "test_layers.py",
     "test_calibration.py",
+    "test_feetech_calibration.py",
     "test_reliability_outside.py",
     "test_odrive_tools.py",
 )

@@ -2,6 +2,8 @@
 twin as its own process), a configuration that drives that twin, Zenoh clients and queries, and a
 NOTIFY_SOCKET like systemd's. Imported as ``support`` (pytest puts ``tests/`` on the path).
 
+``Plugger`` is the person of ``hubotd motors setup`` who plugs new servos in one at a time.
+
 A ``hubotd run --sim`` a test talks to over Zenoh: ``start_daemon`` spawns it and waits until its
 liveliness token answers, the ``Daemon`` it returns opens client sessions to it and shows its
 log, and ``stop`` ends it (or any other process) with a signal.
@@ -20,7 +22,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -255,3 +257,31 @@ def stop(proc: subprocess.Popen[Any], sig: int = signal.SIGTERM, timeout: float 
             proc.kill()
             proc.wait(10)
     return int(proc.returncode)
+
+
+class Plugger:
+    """The person of ``hubotd motors setup`` (a ``servo_setup.Person``): at each "connect only"
+    prompt, unplugs what is on the emulated ``bus`` and plugs in the next new servo,
+    ``new_servo()``, beside the ``extra`` ones (a stray left plugged in); a sweep is done at
+    once."""
+
+    def __init__(self, bus: Any, new_servo: Callable[[], Any], extra: Sequence[Any] = ()) -> None:
+        self.bus = bus
+        self.new_servo = new_servo
+        self.extra = list(extra)
+        self.plugged: list[Any] = []
+        self.said: list[str] = []
+
+    def say(self, text: str) -> None:
+        self.said.append(text)
+
+    def show(self, text: str) -> None:
+        self.said.append(text)
+
+    def wait(self) -> None:
+        servo = self.new_servo()
+        self.plugged.append(servo)
+        self.bus.servos[:] = [servo, *self.extra]
+
+    def done(self) -> bool:
+        return True

@@ -633,3 +633,21 @@ def test_mutual_tls_does_not_guard_a_plain_tcp_endpoint(tmp_path: Path) -> None:
     message = str(err.value)
     assert "zenoh.listen[0] = 'tcp/0.0.0.0:7447'" in message or "tcp/0.0.0.0:7447" in message
     assert "tls/0.0.0.0:7448" not in message  # the tls link is guarded by mTLS
+
+
+def test_homing_offset_is_in_each_servo_familys_own_range(tmp_path: Path) -> None:
+    feetech = BASE.replace('kind = "dynamixel"', 'kind = "feetech"')
+    # An STS3215 holds ±4095 steps: the largest is taken, one more is refused naming the range.
+    ok = load_config(write(tmp_path, feetech.replace("id = 4", "id = 4\nhoming_offset = -4095")))
+    assert ok.joints["r_elbow"].config.homing_offset == -4095
+    [line] = problems(tmp_path, feetech.replace("id = 4", "id = 4\nhoming_offset = 4096"))
+    assert "joints.r_elbow.homing_offset = 4096" in line and "|n| <= 4095" in line
+    # A Dynamixel servo's range is its own (±1,044,479 pulses).
+    big = load_config(write(tmp_path, BASE.replace("id = 4", "id = 4\nhoming_offset = 100000")))
+    assert big.joints["r_elbow"].config.homing_offset == 100_000
+    # An ODrive axis has no Homing_Offset at all.
+    can = BASE + '[buses.can]\nkind = "cansimple"\ninterface = "socketcan"\nchannel = "can0"\n'
+    can += 'watchdog_endpoints = "unchanged"\n'
+    can += '[joints.wheel_left]\nbus = "can"\nid = 0\nmode = "velocity"\nhoming_offset = 5\n'
+    [line] = problems(tmp_path, can)
+    assert "joints.wheel_left.homing_offset = 5" in line

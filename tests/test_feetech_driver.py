@@ -7,13 +7,17 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 from hubotd.drivers.base import ControlMode, JointConfig, JointLimits, LifecycleState
 from hubotd.drivers.errors import ConfigError
 from hubotd.drivers.feetech import FeetechBus, FeetechBusConfig
-from hubotd.protocol.feetech_table import STS3215, sts_series
+from hubotd.drivers.supervisor import Backoff
+from hubotd.protocol import feetech as fe
+from hubotd.protocol.control_table import Area
+from hubotd.protocol.feetech_table import LOCK_REGISTER, STS3215, sts_series
 from hubotd.sim_backend.feetech import EmulatedStsServo, FeetechBusEmulator
 from hubotd.sim_backend.physics import MonotonicClock
 from hubotd.sim_backend.serial_links import PtyLink, memory_serial_pair
@@ -94,6 +98,36 @@ def wait_for(pred: Callable[[], bool], bus: FeetechBus, goals: dict[str, float] 
     return False
 
 
+def test_configure_writes_the_eeprom_only_where_a_servo_holds_another_value(rig: Rig) -> None:
+    eeprom = {r.address for r in STS3215.registers if r.area is Area.EEPROM}
+    lock = STS3215[LOCK_REGISTER].address
+    writes: list[tuple[int, int]] = []
+
+    def record(request: fe.AnyRequest) -> None:
+        if isinstance(request, fe.Write) and (request.address in eeprom or request.address == lock):
+            writes.append((request.id, request.address))
+
+    rig.emulator.on_request = record
+    first = rig.make_bus()
+    assert first.configure(), first.last_error
+    first.shutdown()
+    assert {i for i, _ in writes} == set(NAMES)  # factory servos: the limits differ
+    writes.clear()
+    # Every servo holds the settings now: a second start writes no EEPROM byte, unlocks nothing.
+    again = rig.make_bus()
+    assert again.configure(), again.last_error
+    again.shutdown()
+    assert writes == []
+    # A changed limit on one joint: that servo alone is unlocked, written and locked again.
+    narrower = [JointConfig(n, i, limits=LIMITS) for i, n in NAMES.items() if i != 3]
+    narrower.append(JointConfig(NAMES[3], 3, limits=JointLimits(-1.0, 1.5, 3.0)))
+    third = rig.make_bus(narrower)
+    assert third.configure(), third.last_error
+    low = STS3215["Min_Position_Limit"].address
+    assert writes == [(3, lock), (3, low), (3, lock)]
+    assert rig.servo(3).locked
+
+
 def test_configure_activate_read_and_the_servos_own_settings(rig: Rig) -> None:
     bus = rig.make_bus()
     assert bus.configure(), bus.last_error
@@ -135,7 +169,10 @@ def test_every_missing_servo_and_wrong_model_is_named_at_once() -> None:
         bus = rig.make_bus(setup_retries=0)
         assert not bus.configure() and bus.state is LifecycleState.ERROR
         assert "id 3 (elbow_flex) missing" in bus.last_error
-        assert "id 2 (shoulder_lift) is a unknown model 999, expected STS3215" in bus.last_error
+        assert (
+            "id 2 (shoulder_lift) answers model number 999 (a model hubotd has no table for), "
+            "expected STS3215 (777)"
+        ) in bus.last_error
 
 
 def test_a_silent_servo_goes_stale_then_faulted_and_the_others_keep_working(rig: Rig) -> None:
@@ -200,3 +237,51 @@ def test_a_velocity_joint_is_refused_without_a_servo_watchdog() -> None:
         FeetechBus("sts", [wheel], FeetechBusConfig(port="x"))
     with pytest.raises(ConfigError, match=r"Feetech id 300 out of range 0..252"):
         FeetechBus("sts", [JointConfig("j", 300, limits=LIMITS)], FeetechBusConfig(port="x"))
+
+
+def test_an_unplugged_adapter_is_survived_and_the_bus_rebuilt(tmp_path: Path) -> None:
+    """The USB adapter and the servos' power go away (the pty closes, the servos restart) and
+    come back at the same path: the bus is rebuilt, holds where the arm is and drives again."""
+    stable = tmp_path / "ttySTS"  # like a /dev/serial/by-id symlink
+    servos = _servos()
+    pty = PtyLink()
+    stable.symlink_to(pty.path)
+    emulator = FeetechBusEmulator(pty.device, servos).start()
+    bus = FeetechBus(
+        "sts", joints(), FeetechBusConfig(port=str(stable), fault_after=3),
+        backoff=Backoff(initial=0.05, maximum=0.05),
+    )  # fmt: skip
+    second = None
+    try:
+        assert bus.configure() and bus.activate(), bus.last_error
+        emulator.stop()
+        pty.close()
+        stable.unlink()
+        for servo in servos:
+            servo.power_cycle()  # torque off, RAM (the speed, the goal) at power-on values
+        for _ in range(5):
+            states = bus.read()  # never raises
+            bus.write({"elbow_flex": 0.2})
+        assert all(s.stale for s in states.values())
+        assert bus.supervisor.dead
+        second = PtyLink()
+        stable.symlink_to(second.path)
+        emulator = FeetechBusEmulator(second.device, servos).start()
+        assert wait_for(lambda: all(s.ok for s in bus.states().values()), bus, limit=10.0)
+        assert bus.counters()["rebuilds"] == 1
+        assert bus.state is LifecycleState.ACTIVE
+        assert all(s.torque_enabled for s in servos)
+        # the joint's speed is back (Goal_Velocity is RAM), and the arm follows goals again
+        speed = STS3215["Goal_Velocity"]
+        assert servos[2].peek("Goal_Velocity") == speed.from_si(LIMITS.velocity_max)
+        assert wait_for(
+            lambda: abs(bus.states()["elbow_flex"].position - 0.2) < 0.01,
+            bus, goals={"elbow_flex": 0.2}, limit=10.0,
+        )  # fmt: skip
+        assert not bus.states()["elbow_flex"].fault  # no torque-loss fault from the restart
+    finally:
+        bus.shutdown()
+        emulator.stop()
+        for link in (pty, second):
+            if link is not None:
+                link.close()

@@ -736,10 +736,12 @@ def test_register_facts(name: str, address: int, size: int, access: str, area: s
 
 
 def test_sign_bits_follow_lerobots_encodings_table_and_the_sdk() -> None:
-    # LeRobot STS_SMS_SERIES_ENCODINGS_TABLE; SMS_STS.cpp ReadLoad (bit 10), ReadCurrent (15)
+    # LeRobot STS_SMS_SERIES_ENCODINGS_TABLE; SMS_STS.cpp ReadLoad (bit 10), ReadCurrent (15).
+    # Homing_Offset has the servo's own encoding (sign in bit 11, bit 12 worth 2048), which
+    # agrees with LeRobot's sign bit 11 below 2048: tested below.
     signed = {r.name: r.sign_bit for r in T.registers if r.sign_bit is not None}
+    assert isinstance(T["Homing_Offset"], ftt.OffsetRegister)
     assert signed == {
-        "Homing_Offset": 11,
         "Goal_Position": 15,
         "Goal_Velocity": 15,
         "Present_Position": 15,
@@ -796,27 +798,32 @@ def test_sign_magnitude_registers_encode_as_the_sdk_does() -> None:
     assert goal.decode(h("64 80")) == -100 == scs.SCS_TOHOST(0x8064, 15)
     assert (goal.raw_min, goal.raw_max) == (-32767, 32767)
     offset = T["Homing_Offset"]
-    assert offset.encode(-2047) == h("ff 0f")
-    assert (offset.raw_min, offset.raw_max) == (-2047, 2047)
+    assert offset.encode(-2047) == h("ff 0f") == ft.u16(scs.SCS_TOSCS(-2047, 11))
+    assert (offset.raw_min, offset.raw_max) == (-4095, 4095)
+    # From 2048 on, the servo's bit 12 (Feetech's STS memory table, address 31), which a plain
+    # sign bit 11 cannot hold: 2048 = 0x1000, -4095 = 0x1FFF.
+    assert offset.encode(2048) == h("00 10") and offset.decode(h("00 10")) == 2048
+    assert offset.encode(-4095) == h("ff 1f") and offset.decode(h("00 18")) == -2048
     with pytest.raises(
         ParameterError,
-        match=r"Homing_Offset: raw value 2048 outside -2047\.\.2047 "
-        r"\(2-byte sign-magnitude, sign in bit 11\)",
+        match=r"Homing_Offset: raw value 4096 outside -4095\.\.4095 "
+        r"\(2-byte STS offset: sign in bit 11, 2048 more in bit 12\)",
     ):
-        offset.encode(2048)
-    with pytest.raises(
-        ParameterError, match="Homing_Offset: raw value 0x1000 is not sign-magnitude"
-    ):
-        offset.decode(h("00 10"))
+        offset.encode(4096)
+    with pytest.raises(ParameterError, match="Homing_Offset: raw value 0x2000 is not a Homing"):
+        offset.decode(h("00 20"))
     with pytest.raises(ParameterError, match="Present_Load"):
         T["Present_Load"].decode(h("00 08"))  # bit 11 set above the load's sign bit 10
 
 
-@given(st.integers(-2047, 2047))
+@given(st.integers(-4095, 4095))
 def test_homing_offset_round_trips(raw: int) -> None:
     reg = T["Homing_Offset"]
     assert reg.decode(reg.encode(raw)) == raw
     assert reg.from_si(reg.to_si(raw)) == raw
+    assert ftt.decode_offset(ftt.encode_offset(raw)) == raw
+    if abs(raw) < 2048:  # LeRobot's (and the SDK's) sign-magnitude with the sign in bit 11
+        assert reg.encode(raw) == ft.u16(scs.SCS_TOSCS(raw, 11))
 
 
 def test_register_refuses_a_contradictory_encoding() -> None:

@@ -12,10 +12,11 @@ from pathlib import Path
 
 import dynamixel_sdk as sdk
 import pytest
+from support import Plugger
 
 from hubotd.config import load_config
 from hubotd.config.motors import setup_motors
-from hubotd.drivers.dynamixel_setup import ServoPort
+from hubotd.drivers.dynamixel_setup import DynamixelServoPort
 from hubotd.drivers.errors import SetupError
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import XM430_W350
@@ -34,30 +35,6 @@ def _new_servo() -> EmulatedServo:
     )
 
 
-class Plugger:
-    """At each "connect only" prompt: unplug what is on the bus, plug in the next new servo."""
-
-    def __init__(self, bus: DynamixelBusEmulator, extra: list[EmulatedServo] | None = None) -> None:
-        self.bus = bus
-        self.extra = extra or []
-        self.plugged: list[EmulatedServo] = []
-        self.said: list[str] = []
-
-    def say(self, text: str) -> None:
-        self.said.append(text)
-
-    def show(self, text: str) -> None:
-        self.said.append(text)
-
-    def wait(self) -> None:
-        servo = _new_servo()
-        self.plugged.append(servo)
-        self.bus.servos[:] = [servo, *self.extra]
-
-    def done(self) -> bool:
-        return True
-
-
 def _config(tmp_path: Path, port: str) -> Path:
     joints = "".join(
         f'\n[joints.{name}]\nbus = "dxl"\nid = {i}\n' for name, i in JOINTS.items()
@@ -73,12 +50,12 @@ def _config(tmp_path: Path, port: str) -> Path:
 def test_setup_gives_each_new_servo_its_joints_id_and_the_buss_rate(tmp_path: Path) -> None:
     link = PtyLink()
     with DynamixelBusEmulator(link.device, []) as bus:
-        person = Plugger(bus)
+        person = Plugger(bus, _new_servo)
         lines = setup_motors(load_config(_config(tmp_path, link.path)), None, person)
         assert len(lines) == 3 and all("was id 1 at 57600" in line for line in lines)
         # Now plug them all in: each answers at its own id, at 1 Mbit/s only.
         bus.servos[:] = person.plugged
-        with ServoPort(link.path) as p:
+        with DynamixelServoPort(link.path) as p:
             found = p.scan(range(dx.MAX_ID + 1), (FACTORY_BAUD, 1_000_000)).found
         assert sorted((f.id, f.baud) for f in found) == [(i, 1_000_000) for i in (1, 2, 4)]
         # The official SDK agrees.
@@ -99,7 +76,7 @@ def test_setup_refuses_to_go_on_while_two_servos_are_connected(tmp_path: Path) -
     stray = _new_servo()  # a second servo left plugged in
     stray.poke("ID", 9)
     with DynamixelBusEmulator(link.device, []) as bus:
-        person = Plugger(bus, extra=[stray])
+        person = Plugger(bus, _new_servo, extra=[stray])
         asked = 0
 
         def wait() -> None:

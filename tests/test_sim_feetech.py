@@ -445,15 +445,21 @@ def test_angle_limits_clamp_the_goal_and_raise_the_angle_bit(rig: Rig) -> None:
 
 
 def test_offset_encoding_matches_the_table_and_covers_4095() -> None:
+    # One encoding for the table's register (the driver's reads and writes) and the emulator.
     reg = T["Homing_Offset"]
     for value in range(-4095, 4096):
         raw = encode_offset(value)
         assert decode_offset(raw) == value and raw < 8192
-        if abs(value) < 2048:  # what the table's register (sign bit 11) and LeRobot write
-            assert fe.u16(raw) == reg.encode(value)
+        assert fe.u16(raw) == reg.encode(value) and reg.decode(fe.u16(raw)) == value
     assert decode_offset(4096) == 2048 and decode_offset(6144) == -2048
     with pytest.raises(ValueError):
         encode_offset(4096)
+    # What the emulated servo does with a value the table writes beyond 2047.
+    clock = ManualClock()
+    servo = EmulatedStsServo(1, T, FirstOrderActuator(clock), clock)
+    servo.handle(fe.Write(1, reg.address, reg.encode(3000)))
+    assert servo.position_offset == 3000
+    assert servo.peek("Present_Position") == (2048 - 3000) % 4096
 
 
 def test_homing_offset_written_by_the_master_is_subtracted(rig: Rig) -> None:

@@ -5,10 +5,10 @@ Zenoh) and below only the command lines and the experiments, so nothing low ever
 :mod:`~hubotd.config.schema` is what a configuration holds (the settings dataclasses, their
 defaults, the constants), :mod:`~hubotd.config.validation` the generic machinery that checks
 TOML values and words every problem, :mod:`~hubotd.config.loader` the reading of one file into
-the schema with that machinery, :mod:`~hubotd.config.buses` builds the drivers it names,
-:mod:`~hubotd.config.motors` gives the motor tools its Dynamixel bus and joints (``hubotd motors
-setup``, ``calibrate``), and :mod:`~hubotd.config.describe` puts the resolved robot in words
-(``hubotd check-config``).
+the schema with that machinery, :mod:`~hubotd.config.buses` builds the drivers it names (and the
+twin's layout of them), :mod:`~hubotd.config.motors` gives the motor tools its serial motor bus,
+its family and its joints (``hubotd motors setup``, ``calibrate``), and
+:mod:`~hubotd.config.describe` puts the resolved robot in words (``hubotd check-config``).
 """
 
 from hubotd.config.loader import ConfigFileError, apply_endpoints, load_config, read_endpoints

@@ -84,6 +84,7 @@ from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol import feetech as fe
 from hubotd.protocol.control_table import MODELS, XM430_W350, model_by_name
+from hubotd.protocol.feetech_table import OFFSET_MAX as FEETECH_OFFSET_MAX
 from hubotd.recording.recorder import RecordSettings
 from hubotd.sim_backend.layout import EMULATED_KINDS
 
@@ -904,12 +905,14 @@ def _joint(
         lambda v: abs(v) <= 2 * math.pi,
     )
     direction = t.integer("direction", 1, "1 or -1", lambda v: v in (1, -1))
+    homing_max = HOMING_OFFSETS_MAX.get(kind or "")
     homing = t.integer(
         "homing_offset",
         None,
-        f"a Dynamixel Homing_Offset in pulses, |n| <= {HOMING_OFFSET_MAX} (the XM430's range), "
-        "and only on a dynamixel bus (hubotd motors calibrate writes it)",
-        lambda v: kind == "dynamixel" and abs(v) <= HOMING_OFFSET_MAX,
+        "a servo's Homing_Offset in its own units (hubotd motors calibrate writes it): on a "
+        f"dynamixel bus pulses, |n| <= {HOMING_OFFSET_MAX} (the XM430's range); on a feetech "
+        f"bus steps, |n| <= {FEETECH_OFFSET_MAX} (the STS3215's)",
+        lambda v: homing_max is not None and abs(v) <= homing_max,
     )
 
     ref = urdf.get(name)
@@ -1175,6 +1178,10 @@ def _check_watchdogs(
 
 #: The XM430's Homing_Offset range (e-manual, address 20): ±1,044,479 pulses, ±255 turns.
 HOMING_OFFSET_MAX = XM430_W350["Homing_Offset"].valid_max
+#: The largest |Homing_Offset| of each servo kind that has one (the STS3215's: ±4095 steps).
+HOMING_OFFSETS_MAX: Final[Mapping[str, int]] = types.MappingProxyType(
+    {"dynamixel": HOMING_OFFSET_MAX, "feetech": FEETECH_OFFSET_MAX}
+)
 #: The keys a calibration file may set per joint (what ``hubotd motors calibrate`` measures).
 CALIBRATION_KEYS = ("homing_offset", "position_min", "position_max")
 

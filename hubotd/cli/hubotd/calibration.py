@@ -1,11 +1,15 @@
 """``hubotd motors calibrate``: homing offsets from a known pose, the range of motion by hand.
 
-The procedure is :mod:`hubotd.drivers.dynamixel_calibration`'s, for the Dynamixel joints of a
-configuration, on hardware or on the twin; :mod:`hubotd.config.motors` gives it what only the
-configuration knows (the bus, the joints, the URDF's limits, the Homing_Offset range a
-configuration accepts), then writes the calibration file beside the configuration
-(``robot.calibration.toml``) and verifies it by loading the configuration back: the daemon's
-configure writes the same Homing_Offset to the servo every start (a replaced servo gets it too).
+The procedure is :mod:`hubotd.drivers.servo_calibration`'s, with the homing offsets of the
+family of the configuration's serial motor bus (``--bus`` when it has several): Dynamixel
+(:mod:`~hubotd.drivers.dynamixel_calibration`) or Feetech STS
+(:mod:`~hubotd.drivers.feetech_calibration`), on hardware or on a twin.
+:mod:`hubotd.config.motors` gives it what only the configuration knows (the bus, the joints,
+the URDF's limits, the Homing_Offset range a configuration accepts), then writes the calibration
+file beside the configuration (``robot.calibration.toml``) and verifies it by loading the
+configuration back. A Dynamixel's offset goes in the file, and the daemon's configure writes it
+to the servo every start (a replaced servo gets it too); a Feetech servo keeps its own in its
+EEPROM, written unlocked so that it survives a power cycle, and the file holds its limits.
 This module parses the arguments and is the person at the terminal (:class:`TerminalPerson`).
 """
 
@@ -17,13 +21,13 @@ import sys
 from pathlib import Path
 
 from hubotd.config import load_config
-from hubotd.config.motors import calibrate_config, calibration_joints, dynamixel_bus
-from hubotd.drivers.dynamixel_calibration import DEFAULT_MARGIN
+from hubotd.config.motors import calibrate_config, calibration_joints, motor_bus
 from hubotd.drivers.errors import HubotError
+from hubotd.drivers.servo_calibration import DEFAULT_MARGIN
 
 
 class TerminalPerson:
-    """A person at the terminal (a :class:`~hubotd.drivers.dynamixel_setup.Person`): Enter
+    """A person at the terminal (a :class:`~hubotd.drivers.servo_setup.Person`): Enter
     confirms."""
 
     def say(self, text: str) -> None:
@@ -58,7 +62,13 @@ def add_calibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.add_argument(
         "--joints",
         metavar="A,B",
-        help="the joints to calibrate (default: every position joint on the Dynamixel bus)",
+        help="the joints to calibrate (default: every position joint on the bus)",
+    )
+    p.add_argument(
+        "--bus",
+        metavar="NAME",
+        help="the serial motor bus (dynamixel or feetech) whose joints to calibrate; needed "
+        "only when the configuration has more than one",
     )
     p.add_argument(
         "--margin",
@@ -73,14 +83,14 @@ def add_calibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
 def cmd_calibrate(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
-        bus = dynamixel_bus(config)
+        bus = motor_bus(config, args.bus)
         names = calibration_joints(bus, args.joints, args.margin)
     except (HubotError, ValueError) as exc:
         print(f"hubotd motors calibrate: {exc}", file=sys.stderr)
         return 2
     try:
         results, path = calibrate_config(args.config, bus, names, TerminalPerson(), args.margin)
-    except (HubotError, ValueError, KeyboardInterrupt) as exc:
+    except (HubotError, ValueError, KeyboardInterrupt, EOFError) as exc:
         print(
             f"\nhubotd motors calibrate: {exc or 'interrupted'}; nothing written", file=sys.stderr
         )

@@ -1,15 +1,19 @@
-"""``hubotd motors scan|set-id|set-baud``: find Dynamixel servos on a serial bus and set them up.
+"""``hubotd motors scan|set-id|set-baud``: find Dynamixel or Feetech servos on a serial bus and
+set them up.
 
-For a bus nobody has configured yet: servos straight from the box (id 1 at 57600 bit/s), or
-servos whose id and rate are unknown. ``scan`` pings every id at every standard rate of the X
-series and lists who answers; ``set-id`` and ``set-baud`` change one servo's ID (7) or Baud Rate
-(8), EEPROM items, and confirm the change by reading it back from the servo.
+For a bus nobody has configured yet: servos straight from the box (Dynamixel X: id 1 at 57600
+bit/s; Feetech STS: id 1 at 1 Mbit/s), or servos whose id and rate are unknown. ``scan`` pings
+every id at every standard rate of the family (``--protocol``, Dynamixel by default) and lists
+who answers; ``set-id`` and ``set-baud`` change one servo's ID or Baud Rate, EEPROM items, and
+confirm the change by reading it back from the servo (a Feetech servo's EEPROM unlocked for the
+change and locked again, so that it survives a power cycle).
 
 Nothing here needs a config: the port, the ids and the rates come from the command line, and a
-servo's control table from the model number it answers a ping with. The work is
-``hubotd.drivers.dynamixel_setup``'s, through the Dynamixel driver's own transport; this module
-parses the arguments and prints the results. Run these tools with the daemon stopped: two
-masters on one bus garble each other's packets.
+servo's control table from the model number it answers. The work is
+``hubotd.drivers.servo_setup``'s, through the family's driver's own transport
+(``dynamixel_setup``, ``feetech_setup``); this module parses the arguments and prints the
+results. Run these tools with the daemon stopped: two masters on one bus garble each other's
+packets.
 
 Exit codes: 0 done (a scan that found nothing included: it says so); 1 the port cannot be
 opened, or the servos refused or did not confirm the change (torque on, an id already taken, no
@@ -21,23 +25,40 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable, Mapping
+from typing import Any, Final
 
-from hubotd.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, arg_type
-from hubotd.drivers import dynamixel_setup as setup
-from hubotd.drivers.dynamixel_setup import (
-    BAUD_RATES,
-    BaudChange,
-    IdChange,
-    change_baud,
-    change_id,
-    rates_text,
-)
+from hubotd.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from hubotd.config.motors import SETUP_PORTS
+from hubotd.drivers import servo_setup as setup
+from hubotd.drivers.dynamixel_setup import BAUD_RATES
 from hubotd.drivers.errors import SetupError
-from hubotd.protocol import dynamixel as dx
+from hubotd.drivers.servo_setup import BaudChange, IdChange, ServoFamily
 
-# The ids and rates as a person types them: dynamixel_setup's parsers, as argparse types.
-parse_id = arg_type(setup.parse_id)
-parse_baud = arg_type(setup.parse_baud)
+__all__ = ["BAUD_RATES", "add_parser", "print_change"]
+
+#: ``--protocol``: the servo families by the name a person types (the bus kinds' names).
+FAMILIES: Final[Mapping[str, ServoFamily]] = {k: port.family for k, port in SETUP_PORTS.items()}
+DEFAULT_PROTOCOL = "dynamixel"
+
+#: How each option that depends on the family reads its text, by destination: the option as a
+#: usage error names it, and the family's parser. argparse takes the text as it is (the family
+#: is known only once every option is read); :func:`_resolve` converts it.
+_Parse = Callable[[ServoFamily, str], Any]
+_IDS: Final = ("--ids", ServoFamily.parse_ids)
+_BAUDS: Final = ("--baud", ServoFamily.parse_bauds)
+_FROM: Final = ("--from", ServoFamily.parse_id)
+_TO_ID: Final = ("--to", ServoFamily.parse_id)
+_ID: Final = ("--id", ServoFamily.parse_id)
+_TO_BAUD: Final = ("--to", ServoFamily.parse_baud)
+_BAUD: Final = ("--baud", ServoFamily.parse_baud)
+
+
+def _rates_help() -> str:
+    return "; ".join(
+        f"{f.name}: one of {f.rates_text()} bit/s ({f.rate_examples} accepted)"
+        for f in FAMILIES.values()
+    )
 
 
 # ----------------------------------------------------------------------------- commands
@@ -50,12 +71,13 @@ def add_parser(
     take a configuration (``setup``, ``calibrate``: their modules import this one)."""
     p = subparsers.add_parser(
         "motors",
-        help="scan a Dynamixel bus, change a servo's id or baud rate (no config needed); set up "
-        "a new robot's servos one at a time, calibrate them (with its config)",
+        help="scan a Dynamixel or Feetech bus, change a servo's id or baud rate (no config "
+        "needed); set up a new robot's servos one at a time, calibrate them (with its config)",
         description=__doc__.split("\n\n")[1].replace("``", "") if __doc__ else None,
     )
     commands = p.add_subparsers(dest="motors_command", metavar="SUBCOMMAND", required=True)
-    rates = f"one of {rates_text()} bit/s (1M, 4.5M, 57.6k accepted)"
+    rates = _rates_help()
+    max_id = FAMILIES[DEFAULT_PROTOCOL].max_id  # 252 for both families
 
     scan_p = commands.add_parser(
         "scan", help="ping every id at every rate and list the servos that answer"
@@ -63,65 +85,64 @@ def add_parser(
     _add_port(scan_p)
     scan_p.add_argument(
         "--baud",
-        type=arg_type(setup.parse_bauds),
-        default=BAUD_RATES,
+        default="all",
         metavar="all|B",
-        help=f"the rates to try: all (default) or {rates}",
+        help=f"the rates to try: all (default) or one; {rates}",
     )
     scan_p.add_argument(
         "--ids",
-        type=arg_type(setup.parse_ids),
-        default=range(dx.MAX_ID + 1),
+        default=f"0-{max_id}",
         metavar="A-B",
-        help=f"the ids to look for (default 0-{dx.MAX_ID})",
+        help=f"the ids to look for (default 0-{max_id})",
     )
     scan_p.add_argument(
         "--json",
         action="store_true",
         help="print a JSON list of {id, model, model_name, firmware, baud}",
     )
-    scan_p.set_defaults(handler=scan)
+    scan_p.set_defaults(
+        handler=scan, usage_parser=scan_p, family_args={"ids": _IDS, "baud": _BAUDS}
+    )
 
     id_p = commands.add_parser(
         "set-id", help="give one servo another id (torque must be off), then read it back"
     )
     _add_port(id_p)
-    id_p.add_argument(
-        "--from", dest="from_id", type=parse_id, required=True, metavar="A", help="its id now"
-    )
+    id_p.add_argument("--from", dest="from_id", required=True, metavar="A", help="its id now")
     id_p.add_argument(
         "--to",
         dest="to_id",
-        type=parse_id,
         required=True,
         metavar="B",
-        help="its new id, 0-252 (refused when a servo answers to it at any rate)",
+        help=f"its new id, 0-{max_id} (refused when a servo answers to it at any rate)",
     )
     id_p.add_argument(
         "--baud",
-        type=parse_baud,
         metavar="B",
-        help=f"the servo's rate, {rates}; default: found by pinging id A at every rate",
+        help=f"the servo's rate; default: found by pinging id A at every rate. {rates}",
     )
-    id_p.set_defaults(handler=set_id)
+    id_p.set_defaults(
+        handler=set_id,
+        usage_parser=id_p,
+        family_args={"from_id": _FROM, "to_id": _TO_ID, "baud": _BAUD},
+    )
 
     baud_p = commands.add_parser(
         "set-baud", help="move one servo to another rate (torque must be off), then ping it there"
     )
     _add_port(baud_p)
-    baud_p.add_argument(
-        "--id", dest="dxl_id", type=parse_id, required=True, metavar="A", help="its id"
-    )
-    baud_p.add_argument(
-        "--to", dest="to_baud", type=parse_baud, required=True, metavar="BAUD", help=rates
-    )
+    baud_p.add_argument("--id", dest="servo_id", required=True, metavar="A", help="its id")
+    baud_p.add_argument("--to", dest="to_baud", required=True, metavar="BAUD", help=rates)
     baud_p.add_argument(
         "--baud",
-        type=parse_baud,
         metavar="B",
         help="the servo's rate now; default: found by pinging id A at every rate",
     )
-    baud_p.set_defaults(handler=set_baud)
+    baud_p.set_defaults(
+        handler=set_baud,
+        usage_parser=baud_p,
+        family_args={"servo_id": _ID, "to_baud": _TO_BAUD, "baud": _BAUD},
+    )
     return commands
 
 
@@ -132,6 +153,30 @@ def _add_port(p: argparse.ArgumentParser) -> None:
         metavar="P",
         help="the serial port: /dev/ttyUSB0, /dev/serial/by-id/..., or the twin's pty",
     )
+    p.add_argument(
+        "--protocol",
+        choices=tuple(FAMILIES),
+        default=DEFAULT_PROTOCOL,
+        help="the servos' family: dynamixel (Protocol 2.0, the X series; the default) or "
+        "feetech (SCS/STS, the STS3215)",
+    )
+
+
+def _resolve(args: argparse.Namespace) -> ServoFamily:
+    """The family of ``--protocol``, with each option that depends on it converted in place;
+    a bad value is a usage error (exit 2), worded as argparse words its own."""
+    family = FAMILIES[args.protocol]
+    parser: argparse.ArgumentParser = args.usage_parser
+    arguments: Mapping[str, tuple[str, _Parse]] = args.family_args
+    for dest, (flag, parse) in arguments.items():
+        text = getattr(args, dest)
+        if text is None:
+            continue
+        try:
+            setattr(args, dest, parse(family, text))
+        except ValueError as exc:
+            parser.error(f"argument {flag}: {exc}")
+    return family
 
 
 def _fail(command: str, message: str, code: int = EXIT_FAILED) -> int:
@@ -140,11 +185,12 @@ def _fail(command: str, message: str, code: int = EXIT_FAILED) -> int:
 
 
 def scan(args: argparse.Namespace) -> int:
+    _resolve(args)
     try:
-        result = setup.scan(args.port, args.ids, args.baud)
+        result = setup.scan(SETUP_PORTS[args.protocol], args.port, args.ids, args.baud)
     except SetupError as exc:
         return _fail("scan", str(exc))
-    for note in result.notes:
+    for note in result.warnings():
         print(f"hubotd motors scan: warning: {note}", file=sys.stderr)
     if not args.json:
         print(result.text())
@@ -159,11 +205,12 @@ def scan(args: argparse.Namespace) -> int:
 
 
 def set_id(args: argparse.Namespace) -> int:
+    _resolve(args)
     old, new = args.from_id, args.to_id
     if old == new:
         return _fail("set-id", f"--from and --to are both {old}: nothing to change", EXIT_USAGE)
     try:
-        change = change_id(args.port, old, new, args.baud)
+        change = setup.change_id(SETUP_PORTS[args.protocol], args.port, old, new, args.baud)
     except SetupError as exc:
         return _fail("set-id", str(exc))
     print_change(change)
@@ -171,8 +218,10 @@ def set_id(args: argparse.Namespace) -> int:
 
 
 def set_baud(args: argparse.Namespace) -> int:
+    _resolve(args)
+    opener = SETUP_PORTS[args.protocol]
     try:
-        change = change_baud(args.port, args.dxl_id, args.to_baud, args.baud)
+        change = setup.change_baud(opener, args.port, args.servo_id, args.to_baud, args.baud)
     except SetupError as exc:
         return _fail("set-baud", str(exc))
     print_change(change)
