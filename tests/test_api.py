@@ -77,6 +77,9 @@ def test_state_joints_are_published(client: zenoh.Session) -> None:
     s = samples[-1]
     assert s["schema"] == 1 and len(s["joints"]) == 14
     assert set(s["joints"]["r_elbow"]) >= {"position", "velocity", "effort", "temperature", "fault"}
+    # the goal the loop commanded: at rest, the arm holds where it started
+    elbow = s["joints"]["r_elbow"]
+    assert elbow["goal"] == pytest.approx(elbow["position"], abs=0.05)
     # Decimated to 50 Hz from the 100 Hz loop: one sample every second cycle (a dropped one
     # leaves a gap of 4, 6, ...). The rate in Hz is a figure of benchmarks/zenoh_state.py
     # (samples_per_s), not a test: a loaded machine would make it a coin toss.

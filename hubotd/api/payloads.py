@@ -10,7 +10,10 @@ import contextlib
 import json
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the payloads are pure: only the annotation names the daemon
+    from hubotd.service.daemon import Daemon
 
 #: The payload schema this daemon speaks (``"schema": 1`` in every payload).
 SCHEMA = 1
@@ -181,3 +184,25 @@ def number(obj: Mapping[str, Any], key: str) -> float:
     if not math.isfinite(result):
         raise PayloadError(f"field {show(key)} = {show(value)}: expected a finite number")
     return result
+
+
+def joints_payload(daemon: Daemon, now: float) -> dict[str, Any]:
+    """The ``state/joints`` payload (without ``schema``): every joint of every bus that is up,
+    measured, with the goal the last cycle commanded it (None: nothing was sent to it), and the
+    cycle the sample belongs to. What the API publishes and a recording keeps (an experiment's
+    recording builds it the same way, without a Zenoh session)."""
+    goals = daemon.goals
+    joints = {}
+    for bus in daemon.buses:
+        for name, s in bus.states().items():
+            goal = goals.get(name)
+            joints[name] = {
+                "position": s.position,
+                "velocity": s.velocity,
+                "effort": s.effort,
+                "temperature": s.temperature if math.isfinite(s.temperature) else None,
+                "stale": s.stale,
+                "fault": s.fault,
+                "goal": goal if goal is not None and math.isfinite(goal) else None,
+            }
+    return {"t": now, "cycle": daemon.cycles, "joints": joints}

@@ -38,6 +38,7 @@ from hubotd.api.payloads import (
     PayloadError,
     decode,
     encode,
+    joints_payload,
     number,
     show,
 )
@@ -638,18 +639,7 @@ class ZenohApi:
         self._publishers[name].put(data)
 
     def _joints(self, daemon: Daemon, now: float) -> dict[str, Any]:
-        joints = {}
-        for bus in daemon.buses:
-            for name, s in bus.states().items():
-                joints[name] = {
-                    "position": s.position,
-                    "velocity": s.velocity,
-                    "effort": s.effort,
-                    "temperature": s.temperature if math.isfinite(s.temperature) else None,
-                    "stale": s.stale,
-                    "fault": s.fault,
-                }
-        return {"t": now, "cycle": daemon.cycles, "joints": joints}
+        return joints_payload(daemon, now)
 
     def _health(self, daemon: Daemon) -> dict[str, Any]:
         h = daemon.health

@@ -30,6 +30,10 @@ _JOINT_STATE = {
         "temperature": _NUMBER_OR_NULL,
         "stale": {"type": "boolean"},
         "fault": {"type": ["string", "null"]},
+        "goal": {
+            "type": ["number", "null"],
+            "description": "what the last cycle commanded: rad (rad/s for a velocity joint)",
+        },
     },
 }
 

@@ -249,6 +249,8 @@ class Daemon:
         self._base_parts = frozenset(self._part[w] for w in base.wheels) if base else frozenset()
         self.positions: dict[str, float] = {}
         self._hold: dict[str, float] = {}  # position goals being held
+        #: The goals of the last cycle's write, joint side (rad; rad/s for a velocity joint).
+        self._last_goals: dict[str, float] = {}
         # Streams the running motion; a new one pre-empts it without a jump in goal or speed.
         self._executor = TrajectoryExecutor()
         self._twist = (0.0, 0.0)
@@ -276,6 +278,13 @@ class Daemon:
     @property
     def estopped(self) -> bool:
         return self.state is DaemonState.ESTOPPED
+
+    @property
+    def goals(self) -> Mapping[str, float]:
+        """The goals the last cycle wrote, by joint (rad, or rad/s for a velocity joint): what
+        the robot was commanded, beside the positions it measured (``state/joints`` ``goal``,
+        a recording's action). A joint absent was sent nothing."""
+        return self._last_goals
 
     @property
     def cycles(self) -> int:
@@ -443,6 +452,7 @@ class Daemon:
         stopped = self._stopped_parts(states)
         goals = self._goals(self.now(), stopped)
         self._write(goals)
+        self._last_goals = goals
         self._report(states, stopped)
         if self.watchdog_ping is not None:
             self.watchdog_ping()  # from the loop itself: a stalled loop stops the pings
