@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from hubotd import resources
+from hubotd.api.payloads import joints_payload
 from hubotd.app import App, AppConfig, TwinOptions
 from hubotd.behaviours.handover import (
     ARM_JOINTS,
@@ -87,6 +88,7 @@ from hubotd.planning.baselines import BASELINES, BaselineParams, make_proposer
 from hubotd.planning.iga import ValueModel
 from hubotd.planning.kinematics import arm
 from hubotd.planning.preference import PathPreference
+from hubotd.recording.recorder import RecordSettings
 from hubotd.service.daemon import Daemon
 from hubotd.sim_backend.persons import Person, PersonFileError, PersonSpec, load_person_file
 
@@ -344,6 +346,41 @@ def run_handover(args: argparse.Namespace) -> int:
         lock.release()
 
 
+#: Messages the experiment's recorder may hold for its writer: a lockstep run publishes a
+#: state/joints sample every cycle, 35-70 times faster than real time, so the live daemon's
+#: 20,000 (20 s of a paced session) would be a second of this one; 200,000 of about 0.5 kB each
+#: is 100 MB at most.
+RECORD_QUEUE = 200_000
+
+
+def _recording(out: Path) -> RecordSettings:
+    """The run's recording in ``out/recording``: no raw bus traffic, no candump (an export
+    needs the trial events, the joints and the commands, not the bytes)."""
+    return RecordSettings(out / "recording", raw=False, candump=False, queue_size=RECORD_QUEUE)
+
+
+def _record_cycles(daemon: Daemon, recorder: Any) -> None:
+    """Every cycle's state/joints (measured positions, the commanded goals) in the recording:
+    the run has no Zenoh API to publish them, and a dataset wants every frame."""
+
+    def record_state(d: Daemon) -> None:
+        recorder.record_object("state/joints", {"schema": 1, **joints_payload(d, d.now())})
+
+    daemon.on_cycle = record_state
+
+
+def _recorded_events(recorder: Any, context: Mapping[str, str]) -> Any:
+    """The trial loop's events into the recording; a trial's ``started`` event carries the
+    posture the person offered in and who scores (the synthetic person's file)."""
+
+    def on_event(event: dict[str, Any]) -> None:
+        if event.get("event") == "started":
+            event = {**event, "posture": context["posture"], "rater": context["rater"]}
+        recorder.record_object("trial/events", event)
+
+    return on_event
+
+
 def _run(
     args: argparse.Namespace,
     config: Any,
@@ -355,6 +392,8 @@ def _run(
     out: Path = args.out
     done_before = store.trial_count()
     spec: PersonSpec = args.person_spec
+    if getattr(args, "record", False):
+        config = dataclasses.replace(config, record=_recording(out))
     person_seed = derived_seed(args.seed, done_before, 1)
     person = spec.build(person_seed, draw=args.person_draw)
     arm_only = args.twin == "arm"
@@ -378,6 +417,11 @@ def _run(
         assert robot is not None
         daemon = app.daemon_
         app.start_buses()
+        # The trial's posture and who scored, for the recording's started events.
+        context: dict[str, str] = {"posture": "unknown", "rater": f"synthetic:{spec.name}"}
+        recorder = app.recorder
+        if recorder is not None:
+            _record_cycles(daemon, recorder)
         waiter = LockstepWaiter(daemon)
         offers = None
         if args.target_from == "vision":
@@ -394,6 +438,7 @@ def _run(
             single_fsvf=args.single_fsvf,
             # gp is frozen plus a learned preference: what the GP adds is gp − frozen.
             freeze_fsvf=args.arm in ("frozen", "gp"),
+            **({"events": _recorded_events(recorder, context)} if recorder is not None else {}),
         )
         chain = arm("r")
         som_before = loop.som.reference.copy()
@@ -433,6 +478,7 @@ def _run(
                 writer.writerow(CSV_FIELDS)
             for i in range(args.trials):
                 posture, hand = person.offer()
+                context["posture"] = posture
                 target, target_error = hand, 0.0
                 if offers is not None:
                     seen = offers.offer(posture, hand, done_before + i)
@@ -519,6 +565,7 @@ def _run(
     finally:
         sim_s = daemon.now() if daemon is not None else 0.0
         app.close()
+        recorded = app.recorder.stats() if app.recorder is not None else None
 
     if loop is None:  # interrupted before the first trial
         return EXIT_INTERRUPTED
@@ -538,6 +585,16 @@ def _run(
         }
     )
     summary["target_error_mm"] = _target_errors(seen_offers, refused) if seen_offers else None
+    if recorded is not None:
+        # What does not depend on the machine or the hour (the file's name has the start time).
+        kept = {k: recorded.get(k) for k in ("written", "dropped", "files")}
+        summary["recording"] = {"directory": str(out / "recording"), **kept}
+        if recorded.get("dropped"):
+            print(
+                f"hubotd experiment handover: the recording dropped {recorded['dropped']} "
+                "messages (the writer fell behind): an export of it misses those samples",
+                file=sys.stderr,
+            )
     if args.arm == "oracle":
         summary["bound"] = ORACLE_NOTE
     if not args.no_plots:

@@ -110,6 +110,13 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         metavar="DIR",
         help="another run's output directory: its blocks join the Figs 14-15 plot",
     )
+    h.add_argument(
+        "--record",
+        action="store_true",
+        help="keep the run as a recording in DIR/recording (MCAP: the trial events with each "
+        "trial's posture and rater, every cycle's state/joints with the commanded goals, the "
+        "applied commands): what hubotd export lerobot --from DIR turns into a dataset",
+    )
     h.set_defaults(handler=handover.run_handover)
     _add_study(commands)
     _add_imitation(commands)
