@@ -98,6 +98,8 @@ LONGEST_FIRST = (
     "test_hardening_api.py",
     "test_person_plugins.py",
     "test_record_session.py",
+    "test_export_lerobot.py",
+    "test_twin_layout.py",
     "test_api.py",
     "test_zenoh_security.py",
     "test_run.py",

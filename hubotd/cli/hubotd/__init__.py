@@ -1,8 +1,8 @@
 """The ``hubotd`` command: the robot side (daemon, twin, experiments, knowledge and motor tools).
 
 One module per command group (``run``, ``twin``, ``knowledge``, ``check-config``, ``config``,
-``experiment``, ``motors``, ``odrive``, ``record``, ``replay``), each registering its subparser
-in :func:`build_parser`; ``motors setup`` and ``motors calibrate`` (``motor_setup``,
+``experiment``, ``export``, ``motors``, ``odrive``, ``record``, ``replay``), each registering its
+subparser in :func:`build_parser`; ``motors setup`` and ``motors calibrate`` (``motor_setup``,
 ``calibration``) join the ``motors`` group there.
 """
 
@@ -19,6 +19,7 @@ from hubotd.cli.hubotd import (
     check_config,
     config_files,
     experiment,
+    export,
     knowledge,
     motor_setup,
     motors,
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     check_config.add_parser(commands)
     config_files.add_parser(commands)
     experiment.add_parser(commands)
+    export.add_parser(commands)
     motor_commands = motors.add_parser(commands)
     motor_setup.add_setup(motor_commands)
     calibration.add_calibrate(motor_commands)
