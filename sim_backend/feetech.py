@@ -176,6 +176,21 @@ class Stallable(Protocol):
     stalled: bool
 
 
+def _plain_codec(reg: Register) -> tuple[int, bool, int, int, int, int] | None:
+    """(address, two bytes, the sign bit's value or 0, half the raw range of a two's complement
+    register or 0, raw min, raw max) of a one- or two-byte register of the plain encodings:
+    unsigned, two's complement, or sign-magnitude with the sign in its top bit (no bits above
+    it to refuse); None for any other (the homing offset's own encoding, a sign bit below the
+    top), which goes through :class:`Register` itself."""
+    if type(reg) is not Register or reg.size not in (1, 2):
+        return None
+    if reg.sign_bit is not None and reg.sign_bit != 8 * reg.size - 1:
+        return None
+    sign = 1 << reg.sign_bit if reg.sign_bit is not None else 0
+    half = 1 << (8 * reg.size - 1) if reg.signed else 0
+    return reg.address, reg.size == 2, sign, half, reg.raw_min, reg.raw_max
+
+
 def _clip(reg: Register, value: int) -> int:
     return reg.raw_min if value < reg.raw_min else reg.raw_max if value > reg.raw_max else value
 
@@ -238,6 +253,9 @@ class EmulatedStsServo:
             for a in range(r.address, r.address + r.size):
                 self._owner[a] = r
         self._eeprom = frozenset(a for a, r in self._owner.items() if r.area is Area.EEPROM)
+        #: The plain registers' codecs, by name (see :func:`_plain_codec`): the servo reads and
+        #: stores them some 30 times a cycle, so these go without the general Register path.
+        self._plain = {r.name: c for r in table.registers if (c := _plain_codec(r)) is not None}
         #: The memory as the servo uses it; _saved: the EEPROM as it would be at the next power on.
         self._mem = bytearray(factory)
         self._saved = bytearray(factory)
@@ -256,13 +274,33 @@ class EmulatedStsServo:
     # ------------------------------------------------------------------ registers
 
     def _get(self, name: str) -> int:
-        r = self._reg[name]
-        return r.decode(self._mem[r.address : r.address + r.size])
+        plain = self._plain.get(name)
+        if plain is None:
+            r = self._reg[name]
+            return r.decode(self._mem[r.address : r.address + r.size])
+        address, two, sign, half, _, _ = plain
+        mem = self._mem
+        raw = mem[address] | mem[address + 1] << 8 if two else mem[address]
+        if sign:  # sign-magnitude
+            return -(raw & (sign - 1)) if raw & sign else raw
+        if half:  # two's complement
+            return raw - 2 * half if raw >= half else raw
+        return raw
 
     def _put(self, name: str, value: int) -> None:
         """Store a value the servo makes, saturated to the register's range."""
-        r = self._reg[name]
-        self._mem[r.address : r.address + r.size] = r.encode(_clip(r, value))
+        plain = self._plain.get(name)
+        if plain is None:
+            r = self._reg[name]
+            self._mem[r.address : r.address + r.size] = r.encode(_clip(r, value))
+            return
+        address, two, sign, _, low, high = plain
+        value = low if value < low else high if value > high else value
+        # Sign-magnitude: the sign bit and |value|; otherwise the bytes of two's complement.
+        raw = (sign | -value if value < 0 else value) if sign else value & (0xFFFF if two else 0xFF)
+        self._mem[address] = raw & 0xFF
+        if two:
+            self._mem[address + 1] = raw >> 8
 
     def _raw16(self, address: int) -> int:
         return self._mem[address] | self._mem[address + 1] << 8

@@ -760,3 +760,26 @@ def test_inline_bus_answers_before_the_write_returns() -> None:
     finally:
         assert bus.stop()
         assert not bus.running
+
+
+def test_the_servos_fast_register_path_agrees_with_the_table_on_every_value() -> None:
+    """The emulated servo reads and stores its plain registers without the general Register
+    path (for speed): on every raw value each of them holds, and every value it may store
+    (saturated at the register's range), it gives what the table's own codec gives."""
+    from hubotd.sim_backend.feetech import _clip, _plain_codec
+
+    servo = EmulatedStsServo(1)
+    plain = [r for r in STS3215.registers if _plain_codec(r) is not None]
+    assert {"Goal_Position", "Present_Position", "Present_Velocity", "Torque_Limit"} <= {
+        r.name for r in plain
+    }
+    for r in plain:
+        for raw in range(1 << (8 * r.size)):
+            data = raw.to_bytes(r.size, "little")
+            servo._mem[r.address : r.address + r.size] = data  # noqa: SLF001
+            assert servo._get(r.name) == r.decode(data), (r.name, raw)  # noqa: SLF001
+        step = max(1, (r.raw_max - r.raw_min) // 3000)
+        for value in [*range(r.raw_min - 3, r.raw_max + 4, step), r.raw_max, r.raw_max + 1]:
+            servo._put(r.name, value)  # noqa: SLF001
+            stored = bytes(servo._mem[r.address : r.address + r.size])  # noqa: SLF001
+            assert stored == r.encode(_clip(r, value)), (r.name, value)
