@@ -53,9 +53,11 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 
 def export_lerobot(args: argparse.Namespace) -> int:
-    try:
-        from hubotd.export import lerobot
-    except ImportError as exc:  # pyarrow: the export extra
+    from hubotd.export import lerobot
+
+    try:  # before any work: the writer needs it, and a robot's install may lack it
+        import pyarrow  # noqa: F401
+    except ImportError as exc:
         print(f"hubotd export lerobot: {exc}: pip install 'hubotd[export]'", file=sys.stderr)
         return EXIT_USAGE
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else lerobot.ARM_JOINTS
