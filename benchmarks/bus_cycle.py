@@ -37,7 +37,10 @@ The last line is a JSON object with at least ``hubotd_cycles_per_s``, ``sdk_cycl
 ``speedup``,
 ``hubotd_cpu_us_per_cycle`` and ``sdk_cpu_us_per_cycle`` (the SDK figures are its fast mode),
 ``cpu_ratio`` (hubotd's CPU per cycle ÷ the SDK's, fast mode; also under its older name
-``cpu_ratio_hubotd_over_sdk``), ``pty_floor_us_per_cycle`` (the floor's wall time per cycle)
+``cpu_ratio_hubotd_over_sdk``), ``hubotd_missed_cycles`` and ``sdk_missed_cycles`` (cycles
+whose read got no whole reply, counted over every round: a master that loses a status packet
+under load goes on, as on a rough link, and its rate includes the miss),
+``pty_floor_us_per_cycle`` (the floor's wall time per cycle)
 and ``pty_floor_ratio`` (hubotd's wall time per cycle ÷ the floor's: how many kernel round trips
 one hubotd cycle costs, emulator included). ``in_process_*`` keys repeat the masters' figures
 with the emulator on a thread of this process; the floor is measured once, against a child.
@@ -121,7 +124,12 @@ def _measure(cycle: Callable[[int], None], cycles: int) -> Round:
     return (clock() - w0) / cycles, (time.thread_time() - c0) / cycles, walls
 
 
-def hubotd_cycle(path: str) -> tuple[Callable[[int], None], DynamixelBus]:
+#: Cycles a master missed (a reply lost or cut short on a loaded machine), by master: counted
+#: and reported beside the rates rather than ending the run, as a master on a rough link must.
+Missed = dict[str, int]
+
+
+def hubotd_cycle(path: str, missed: Missed) -> tuple[Callable[[int], None], DynamixelBus]:
     joints = [JointConfig(f"j{i}", i, limits=JointLimits(-1.0, 1.0, velocity_max=4.0)) for i in IDS]
     bus = DynamixelBus("dxl", joints, DynamixelBusConfig(port=path))
     if not (bus.configure() and bus.activate()):
@@ -130,7 +138,7 @@ def hubotd_cycle(path: str) -> tuple[Callable[[int], None], DynamixelBus]:
     def cycle(k: int) -> None:
         states = bus.read()
         if not all(s.ok for s in states.values()):
-            raise SystemExit(f"hubotd cycle {k}: joints not read: {states}")
+            missed["hubotd"] = missed.get("hubotd", 0) + 1
         bus.write({f"j{i}": 0.001 * ((k + i) % 200) for i in IDS})
 
     return cycle, bus
@@ -149,10 +157,11 @@ SLOW_EVERY = DynamixelBusConfig(port="-").slow_every
 
 
 def sdk_cycle(
-    path: str, fast: bool, housekeeping: bool = False
+    path: str, fast: bool, missed: Missed, key: str, housekeeping: bool = False
 ) -> tuple[Callable[[int], None], Any]:
     """The SDK's cycle; with ``housekeeping``, also hubotd's housekeeping read every
-    ``slow_every``-th cycle, after the cyclic read (the same work as hubotd's cycle)."""
+    ``slow_every``-th cycle, after the cyclic read (the same work as hubotd's cycle). A cycle
+    whose read got no whole reply is counted in ``missed[key]``."""
     port = sdk.PortHandler(path)
     if not (port.openPort() and port.setBaudRate(1_000_000)):
         raise SystemExit(f"dynamixel-sdk could not open {path}")
@@ -187,15 +196,19 @@ def sdk_cycle(
             writer.addParam(i, list(raw.to_bytes(4, "little")))
         writer.txPacket()
         result = reader.fastSyncRead() if fast else reader.txRxPacket()
-        if result != sdk.COMM_SUCCESS:
-            raise SystemExit(f"sdk cycle {k}: {packet.getTxRxResult(result)}")
+        if result != sdk.COMM_SUCCESS:  # e.g. "There is no status packet!" under load
+            missed[key] = missed.get(key, 0) + 1
+            port.ser.reset_input_buffer()  # a late reply must not be taken for the next one
+            return
         for i in IDS:
             reader.getData(i, cur.address, cur.size)
             reader.getData(i, vel.address, vel.size)
             reader.getData(i, pos.address, pos.size)
         if housekeeping and k % SLOW_EVERY == 0:
             if slow.fastSyncRead() != sdk.COMM_SUCCESS:
-                raise SystemExit(f"sdk cycle {k}: the housekeeping read failed")
+                missed[key] = missed.get(key, 0) + 1
+                port.ser.reset_input_buffer()
+                return
             for i in IDS:
                 slow.getData(i, data_1, 1)  # torque
                 slow.getData(i, data_1 + 1, 1)  # watchdog
@@ -210,7 +223,8 @@ Results = dict[str, list[Round]]
 
 def _rounds(path: str, rounds: int, cycles: int) -> tuple[Results, dict[str, int]]:
     """Alternate the masters on the pty at ``path``; one master on the bus at a time, as on a
-    real bus: each opens and closes its own port outside the timed part."""
+    real bus: each opens and closes its own port outside the timed part. The counters are the
+    driver's, summed, and ``missed_<master>`` for each master (see :data:`Missed`)."""
     results: Results = {
         "hubotd": [],
         "fast": [],
@@ -219,8 +233,9 @@ def _rounds(path: str, rounds: int, cycles: int) -> tuple[Results, dict[str, int
         "hubotd_housekeeping": [],
     }
     counters: dict[str, int] = {}
+    missed: Missed = {}
     for _ in range(rounds):
-        ours, bus = hubotd_cycle(path)
+        ours, bus = hubotd_cycle(path, missed)
         first = bus.cycle + 2  # the bus cycle of the first timed one (after the warm-up)
         measured = _measure(ours, cycles)
         results["hubotd"].append(measured)
@@ -236,9 +251,12 @@ def _rounds(path: str, rounds: int, cycles: int) -> tuple[Results, dict[str, int
             ("plain", False, False),
             ("same_reads", True, True),
         ):
-            theirs, sdk_port = sdk_cycle(path, fast=fast, housekeeping=housekeeping)
+            theirs, sdk_port = sdk_cycle(path, fast, missed, key, housekeeping=housekeeping)
             results[key].append(_measure(theirs, cycles))
             sdk_port.closePort()
+    for master in results:
+        if master != "hubotd_housekeeping":
+            counters[f"missed_{master}"] = missed.get(master, 0)
     return results, counters
 
 
@@ -398,6 +416,12 @@ def _summary(prefix: str, results: Results, counters: dict[str, int]) -> dict[st
         f"{prefix}cpu_ratio": round(h_cpu / f_cpu, 3),
         f"{prefix}cpu_ratio_hubotd_over_sdk": round(h_cpu / f_cpu, 3),  # the older name
         f"{prefix}hubotd_timeouts": counters["timeouts"],
+        # Cycles each master missed (no whole reply), over all its rounds: the rates above
+        # include them, so a master that loses replies is not measured only on its good cycles.
+        f"{prefix}hubotd_missed_cycles": counters["missed_hubotd"],
+        f"{prefix}sdk_missed_cycles": counters["missed_fast"],
+        f"{prefix}sdk_plain_missed_cycles": counters["missed_plain"],
+        f"{prefix}sdk_same_reads_missed_cycles": counters["missed_same_reads"],
         f"{prefix}hubotd_fast_read_fallbacks": counters["fast_read_fallbacks"],
     }
 
