@@ -99,6 +99,7 @@ LONGEST_FIRST = (
     "test_person_plugins.py",
     "test_record_session.py",
     "test_export_lerobot.py",
+    "test_export_video.py",
     "test_twin_layout.py",
     "test_api.py",
     "test_zenoh_security.py",

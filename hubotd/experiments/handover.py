@@ -292,6 +292,19 @@ def run_handover(args: argparse.Namespace) -> int:
             f"hubotd experiment handover: {config.source} has no bus on the twin", file=sys.stderr
         )
         return EXIT_USAGE
+    camera_fps = getattr(args, "camera_fps", 0.0) or 0.0
+    if camera_fps and not (getattr(args, "record", False) and args.physics == "pybullet"):
+        print(
+            "hubotd experiment handover: --camera-fps needs --record and --physics pybullet "
+            "(the head camera renders the world)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    if camera_fps < 0 or camera_fps > 100:
+        print(f"hubotd experiment handover: --camera-fps {camera_fps}: expected 0 … 100",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    args.camera_fps = camera_fps
     rate_hz = args.rate_hz or DEFAULT_RATE_HZ
     if not 1.0 <= rate_hz <= 1000.0:
         print(
@@ -359,12 +372,30 @@ def _recording(out: Path) -> RecordSettings:
     return RecordSettings(out / "recording", raw=False, candump=False, queue_size=RECORD_QUEUE)
 
 
-def _record_cycles(daemon: Daemon, recorder: Any) -> None:
+#: The head camera's frames in a recording (``--camera-fps``): the twin camera's own size.
+CAMERA_FRAME = (320, 240)
+
+
+def _record_cycles(daemon: Daemon, recorder: Any, camera: Any = None, every: int = 0) -> None:
     """Every cycle's state/joints (measured positions, the commanded goals) in the recording:
-    the run has no Zenoh API to publish them, and a dataset wants every frame."""
+    the run has no Zenoh API to publish them, and a dataset wants every frame. With a
+    ``camera``, every ``every``-th cycle also its frame (``camera/head``, JPEG)."""
+    import base64
+
+    from hubotd.perception.sources import encode_frame
 
     def record_state(d: Daemon) -> None:
-        recorder.record_object("state/joints", {"schema": 1, **joints_payload(d, d.now())})
+        now = d.now()
+        recorder.record_object("state/joints", {"schema": 1, **joints_payload(d, now)})
+        if camera is not None and d.cycles % every == 0:
+            frame = camera.render()
+            sec = int(now)
+            recorder.record_object(
+                "camera/head",
+                {"t": now, "cycle": d.cycles, "frame_id": "camera_link", "format": "jpeg",
+                 "timestamp": {"sec": sec, "nsec": int((now - sec) * 1e9)},
+                 "data": base64.b64encode(encode_frame(frame.rgb, "jpeg")).decode("ascii")},
+            )  # fmt: skip
 
     daemon.on_cycle = record_state
 
@@ -421,7 +452,15 @@ def _run(
         context: dict[str, str] = {"posture": "unknown", "rater": f"synthetic:{spec.name}"}
         recorder = app.recorder
         if recorder is not None:
-            _record_cycles(daemon, recorder)
+            camera_every = 0
+            camera = None
+            if args.camera_fps:
+                from hubotd.sim_backend.camera import HeadCamera
+
+                assert robot.world is not None  # --camera-fps needs the world (checked)
+                camera = HeadCamera(robot.world, *CAMERA_FRAME)
+                camera_every = max(1, round(rate_hz / args.camera_fps))
+            _record_cycles(daemon, recorder, camera, camera_every)
         waiter = LockstepWaiter(daemon)
         offers = None
         if args.target_from == "vision":

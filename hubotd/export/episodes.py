@@ -68,6 +68,10 @@ class Episode:
     t: np.ndarray  # (m,) s from the first sample
     state: np.ndarray  # (m, joints) rad, measured
     action: np.ndarray  # (m, joints) rad, commanded
+    #: The head camera's frames, (s from the first sample, the JPEG as base64), the last one
+    #: before the episode first: empty when the recording has no camera. After
+    #: :func:`resample`, one per frame of the clock.
+    images: tuple[tuple[float, str], ...] = ()
 
     @property
     def duration(self) -> float:
@@ -182,6 +186,14 @@ def episodes_from_messages(
     out: list[Episode] = []
 
     ats: list[int] = []  # the samples' log times, ascending (the messages come in that order)
+    camera: list[tuple[int, float, str]] = []  # (log time, loop time, JPEG as base64)
+    camera_ats: list[int] = []
+
+    def images(start_at: int, end_at: int, t0: float) -> tuple[tuple[float, str], ...]:
+        # The frame in view when the episode starts (the last one before it), then its own.
+        first = max(0, bisect.bisect_left(camera_ats, start_at) - 1)
+        last = bisect.bisect_right(camera_ats, end_at)
+        return tuple((t - t0, data) for _, t, data in camera[first:last])
 
     def frames(start_cycle: int, start_at: int, end_at: int) -> list[_Sample]:
         window = samples[bisect.bisect_left(ats, start_at) : bisect.bisect_right(ats, end_at)]
@@ -199,6 +211,7 @@ def episodes_from_messages(
                 np.array([s.t - t0 for s in chosen]),
                 np.array([s.state for s in chosen]),
                 np.array([s.action for s in chosen]),
+                images(chosen[0].at, chosen[-1].at, t0) if camera else (),
             )
         )  # fmt: skip
 
@@ -209,6 +222,15 @@ def episodes_from_messages(
             if sample is not None and (not ats or sample.at >= ats[-1]):
                 samples.append(sample)
                 ats.append(sample.at)
+        elif m.topic == "camera/head":
+            data = _json(m)
+            if (
+                data is not None
+                and isinstance(data.get("t"), int | float)
+                and (isinstance(data.get("data"), str) and m.log_time_ns >= (camera_ats or [0])[-1])
+            ):
+                camera.append((m.log_time_ns, float(data["t"]), data["data"]))
+                camera_ats.append(m.log_time_ns)
         elif m.topic == "daemon/commands":
             data = _json(m)
             if data is not None and data.get("command") == "MoveJoints":
@@ -266,15 +288,26 @@ def episodes_from_messages(
 def resample(episode: Episode, fps: float) -> Episode:
     """The episode on a regular clock: one frame every 1/fps s from its first sample to its
     last, each joint's position and goal interpolated linearly between the samples around it
-    (the recording's samples come at the loop's publishing rate, not a dataset's)."""
+    (the recording's samples come at the loop's publishing rate, not a dataset's), and with a
+    camera, the last image taken by each frame's time."""
     if not 0 < fps <= 1000:
         raise ValueError(f"fps {fps!r}: expected 0 < fps <= 1000")
     count = int(np.floor(episode.duration * fps + 1e-9)) + 1
     grid = np.arange(count) / fps
+
+    frames: tuple[tuple[float, str], ...] = ()
+    if episode.images:  # at each frame, the camera's last image by then (the first before it)
+        times = [t for t, _ in episode.images]
+        picks = np.searchsorted(times, grid + 1e-9, side="right") - 1
+        frames = tuple(
+            (float(g), episode.images[max(0, int(k))][1]) for g, k in zip(grid, picks, strict=True)
+        )
 
     def columns(values: np.ndarray) -> np.ndarray:
         return np.stack(
             [np.interp(grid, episode.t, values[:, j]) for j in range(values.shape[1])], axis=1
         )
 
-    return replace(episode, t=grid, state=columns(episode.state), action=columns(episode.action))
+    return replace(
+        episode, t=grid, state=columns(episode.state), action=columns(episode.action), images=frames
+    )

@@ -2,8 +2,9 @@
 
 The layout is LeRobot's own (``lerobot/datasets/utils.py`` of lerobot 0.4: ``meta/info.json``,
 ``meta/stats.json``, ``meta/tasks.parquet``, ``meta/episodes/chunk-000/file-000.parquet``,
-``data/chunk-000/file-000.parquet``), written with pyarrow alone, so a machine that exports needs
-neither torch nor LeRobot. Each frame has:
+``data/chunk-000/file-000.parquet``, ``videos/<key>/chunk-000/file-000.mp4``), written with
+pyarrow and PyAV alone, so a machine that exports needs neither torch nor LeRobot. Each frame
+has:
 
 - ``observation.state`` (float32, one per joint, rad): the measured joint positions;
 - ``action`` (float32, one per joint, rad): the goals the control loop commanded;
@@ -13,7 +14,9 @@ neither torch nor LeRobot. Each frame has:
   evaluation of the episode, repeated on every frame;
 - ``next.reward`` (float32) and ``next.done`` (bool): the score as a sparse reward, on the last
   frame only (:func:`reward`);
-- LeRobot's own ``timestamp``, ``frame_index``, ``episode_index``, ``index``, ``task_index``.
+- LeRobot's own ``timestamp``, ``frame_index``, ``episode_index``, ``index``, ``task_index``;
+- ``observation.images.head`` (video) when the recording has the head camera: one MP4 beside
+  each data file, a frame per dataset frame.
 
 The episodes' metadata carries the same evaluation (``hubotd/score``, ``hubotd/rater``) with the
 trial, the candidate, the posture and the target, beside LeRobot's columns and each episode's
@@ -162,7 +165,63 @@ def _stats(values: np.ndarray) -> dict[str, list[Any]]:
 
 
 def _numeric(features: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    return [k for k, f in features.items() if f["dtype"] != "string"]
+    return [k for k, f in features.items() if f["dtype"] not in ("string", "video")]
+
+
+#: The head camera's feature, and how its video is encoded: H.264 (libx264, in PyAV's wheels;
+#: LeRobot decodes it with its ``pyav`` backend), a keyframe every 2 frames as LeRobot's own
+#: encoder has it (a frame is found without decoding far), yuv420p.
+IMAGE_KEY: Final = "observation.images.head"
+VIDEO_CODEC: Final = ("libx264", "h264")
+VIDEO_OPTIONS: Final = {"g": "2", "crf": "23"}
+#: Every this-many-th frame goes into an episode's image statistics (they are a sample anyway).
+IMAGE_STATS_EVERY: Final = 5
+
+
+def _image_feature(height: int, width: int, fps: int) -> dict[str, Any]:
+    return {
+        "dtype": "video",
+        "shape": [height, width, 3],
+        "names": ["height", "width", "channels"],
+        "info": {
+            "video.height": height, "video.width": width, "video.codec": VIDEO_CODEC[1],
+            "video.pix_fmt": "yuv420p", "video.is_depth_map": False, "video.fps": fps,
+            "video.channels": 3, "has_audio": False,
+        },
+    }  # fmt: skip
+
+
+def _decode(images: Sequence[tuple[float, str]]) -> list[np.ndarray]:
+    """The JPEG frames (base64) as RGB arrays."""
+    import base64
+
+    from hubotd.perception.sources import decode_frame
+
+    return [decode_frame(base64.b64decode(data)) for _, data in images]
+
+
+def _image_stats(rgb: Sequence[np.ndarray]) -> dict[str, list[Any]]:
+    """LeRobot's statistics of an image feature: per channel, on values scaled to 0..1, each
+    shaped (3, 1, 1) (``count`` is the frames)."""
+    pixels = np.stack(rgb).reshape(-1, 3).astype(np.float64) / 255.0
+    per_channel = _stats(pixels)
+    out = {k: [[[v]] for v in values] for k, values in per_channel.items() if k != "count"}
+    return {**out, "count": [len(rgb)]}
+
+
+def _write_video(path: Path, frames: Sequence[np.ndarray], fps: int) -> None:
+    import av
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    height, width = frames[0].shape[:2]
+    with av.open(str(path), mode="w") as container:
+        stream = container.add_stream(VIDEO_CODEC[0], rate=fps, options=dict(VIDEO_OPTIONS))
+        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+        for rgb in frames:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
 
 
 def _table(columns: Mapping[str, np.ndarray], features: Mapping[str, Mapping[str, Any]]) -> Any:
@@ -244,7 +303,15 @@ def export_lerobot(
     try:
         frames = [resample(e, fps) for e in episodes]
         features = _features(joints)
-        data_features = {k: f for k, f in features.items() if k != "index"}
+        # The camera goes in when every episode has it (a dataset's frames all have a feature).
+        video = all(e.images for e in frames)
+        if video:
+            height, width = _decode(frames[0].images[:1])[0].shape[:2]
+            features[IMAGE_KEY] = _image_feature(height, width, int(fps))
+        data_features = {
+            k: f for k, f in features.items() if k != "index" and f["dtype"] != "video"
+        }
+        image_stats: list[dict[str, list[Any]]] = []
         bytes_per_frame = 4 * (2 * len(joints) + 3) + 8 * 7 + 16
         per_file = max(1, DATA_FILE_MB * 1_000_000 // bytes_per_frame)
         rows: list[dict[str, Any]] = []
@@ -267,6 +334,10 @@ def export_lerobot(
             pq.write_table(_table(columns, ordered), path, compression="snappy")
             for k in numeric:
                 everything[k].append(columns[k])
+            if video:  # the batch's frames as one MP4 beside its data file, episode after episode
+                rgb = [image for e in batch for image in _decode(e.images)]
+                where = VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=chunk, file_index=file)
+                _write_video(tmp / where, rgb, int(fps))
             start = index
             for n, e in enumerate(batch):
                 length = len(e.t)
@@ -291,6 +362,18 @@ def export_lerobot(
                 for k in numeric:
                     for stat, value in _stats(columns[k][sl]).items():
                         row[f"stats/{k}/{stat}"] = value
+                if video:
+                    offset = (start - index) / fps  # where the episode starts in its video
+                    row |= {
+                        f"videos/{IMAGE_KEY}/chunk_index": chunk,
+                        f"videos/{IMAGE_KEY}/file_index": file,
+                        f"videos/{IMAGE_KEY}/from_timestamp": offset,
+                        f"videos/{IMAGE_KEY}/to_timestamp": offset + length / fps,
+                    }
+                    stats = _image_stats(rgb[sl][::IMAGE_STATS_EVERY])
+                    image_stats.append(stats)
+                    for stat, value in stats.items():
+                        row[f"stats/{IMAGE_KEY}/{stat}"] = value
                 rows.append(row)
                 start += length
             index += count
@@ -316,7 +399,22 @@ def export_lerobot(
         episodes_path.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(pa.Table.from_pylist(rows), episodes_path)
         pq.write_table(_tasks_table(), tmp / "meta" / "tasks.parquet")
-        stats = {k: _stats(np.concatenate(everything[k])) for k in numeric}
+        stats: dict[str, Any] = {k: _stats(np.concatenate(everything[k])) for k in numeric}
+        if video:  # the episodes' statistics pooled, weighted by their frames (LeRobot's way)
+            counts = np.array([s["count"][0] for s in image_stats], dtype=float)
+            pooled: dict[str, Any] = {"count": [int(counts.sum())]}
+            for stat in ("mean", *(f"q{round(q * 100):02d}" for q in QUANTILES)):
+                values = np.array([s[stat] for s in image_stats], dtype=float)
+                pooled[stat] = np.average(values, axis=0, weights=counts).tolist()
+            pooled["min"] = np.min([s["min"] for s in image_stats], axis=0).tolist()
+            pooled["max"] = np.max([s["max"] for s in image_stats], axis=0).tolist()
+            means = np.array([s["mean"] for s in image_stats], dtype=float)
+            spread = (
+                np.array([s["std"] for s in image_stats], dtype=float) ** 2
+                + (means - np.array(pooled["mean"])) ** 2
+            )
+            pooled["std"] = np.sqrt(np.average(spread, axis=0, weights=counts)).tolist()
+            stats[IMAGE_KEY] = pooled
         (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
         info = {
             "codebase_version": CODEBASE_VERSION,
@@ -330,7 +428,7 @@ def export_lerobot(
             "fps": int(fps),
             "splits": {"train": f"0:{len(rows)}"},
             "data_path": DATA_PATH,
-            "video_path": None,
+            "video_path": VIDEO_PATH if video else None,
             "features": features,
             "hubotd": {
                 "version": __version__,

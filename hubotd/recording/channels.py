@@ -118,6 +118,26 @@ _SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "required": ["cycle", "t", "command"],
         },
     ),
+    # Foxglove's own schema (its Image panel shows it), with the loop's time and cycle beside.
+    "camera/head": (
+        "foxglove.CompressedImage",
+        {
+            "title": "camera/head: the head camera's frame (an experiment's --camera-fps)",
+            "type": "object",
+            "properties": {
+                "timestamp": {
+                    "type": "object",
+                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                },
+                "frame_id": {"type": "string"},
+                "data": {"type": "string", "contentEncoding": "base64"},
+                "format": {"type": "string"},
+                "t": {"type": "number", "description": "the loop's clock, s"},
+                "cycle": {"type": "integer", "description": "the control cycle it was taken in"},
+            },
+            "required": ["data", "format"],
+        },
+    ),
     # Families: one channel per query key, one per bus.
     "cmd/": (
         "hubot.Request",

@@ -117,6 +117,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "trial's posture and rater, every cycle's state/joints with the commanded goals, the "
         "applied commands): what hubotd export lerobot --from DIR turns into a dataset",
     )
+    h.add_argument(
+        "--camera-fps",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="with --record and --physics pybullet: the head camera's frames too, this many a "
+        "second of the robot's time (JPEG; the dataset's observation.images.head; default off)",
+    )
     h.set_defaults(handler=handover.run_handover)
     _add_study(commands)
     _add_imitation(commands)
