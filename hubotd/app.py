@@ -347,7 +347,20 @@ class App:
             )
 
         daemon.on_command = on_command
-        return recorder.start()
+        recorder.start()
+        world = self.robot.world if self.robot is not None else None
+        if rec.camera_fps and world is not None:
+            from hubotd.recording.camera import FRAME_SIZE, CameraFeed
+            from hubotd.sim_backend.camera import HeadCamera
+
+            feed = CameraFeed(
+                HeadCamera(world, *FRAME_SIZE), recorder.record_object,
+                lambda: (daemon.now(), daemon.cycles), rec.camera_fps,
+            ).start()  # fmt: skip
+            self._stack.callback(feed.stop)  # before the recorder closes: no frame after it
+        elif rec.camera_fps:
+            log.warning("[record] camera_fps: no twin world to film (hardware, or --physics none)")
+        return recorder
 
     def _metadata(self) -> dict[str, str]:
         """What ``hubotd replay`` needs to rebuild this session's twin, and what a reader wants

@@ -120,3 +120,47 @@ def test_lerobot_decodes_the_video(exported: tuple[Path, Path]) -> None:
     info = json.loads((ds / "meta" / "info.json").read_text())
     assert got["frames"] == info["total_frames"] and got["shape"] == [3, 240, 320]
     assert 0.0 < got["mean"] < 1.0  # a picture, scaled to 0..1, not a blank
+
+
+def test_a_daemon_on_the_twin_records_its_camera_on_a_thread_of_its_own(tmp_path: Path) -> None:
+    """``[record] camera_fps``: while the loop runs, the feed films the twin's world at wall-clock
+    rate, each frame stamped with the loop's time and cycle then, and stops before the file is
+    closed."""
+    import dataclasses
+    import time
+
+    from hubotd.app import App, AppConfig, TwinOptions
+    from hubotd.config import load_config, sim_config_path
+    from hubotd.recording.reader import iter_files, read_recording
+
+    config = load_config(sim_config_path()).override(record=tmp_path / "rec")
+    assert config.record is not None
+    config = dataclasses.replace(config, record=dataclasses.replace(config.record, camera_fps=5))
+    spec = AppConfig(config, twin=TwinOptions(physics="pybullet"), paced=False)
+    with App(spec) as app:
+        app.start_buses()
+        end = time.monotonic() + 2.0  # wall time for the feed's thread to take a few frames
+        while time.monotonic() < end:
+            app.daemon_.cycle()
+        cycles = app.daemon_.cycles
+    rec = read_recording(next(iter_files(tmp_path / "rec")))
+    frames = [m.json() for m in rec.of("camera/head")]
+    assert len(frames) >= 2, rec.topics()
+    assert rec.schemas["camera/head"] == "foxglove.CompressedImage"
+    image = decode_frame(base64.b64decode(frames[0]["data"]))
+    assert image.shape == (240, 320, 3) and image.std() > 0  # a picture, not a blank
+    stamps = [(f["cycle"], f["t"]) for f in frames]
+    assert stamps == sorted(stamps) and stamps[-1][0] <= cycles
+
+
+def test_camera_fps_in_the_config_is_range_checked(tmp_path: Path) -> None:
+    from hubotd.config import load_config, sim_config_path
+    from hubotd.config.loader import ConfigFileError
+
+    text = sim_config_path().read_text() + '\n[record]\ndirectory = "rec"\ncamera_fps = 40\n'
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigFileError, match=r"record.camera_fps = 40: expected frames per"):
+        load_config(path)
+    path.write_text(text.replace("camera_fps = 40", "camera_fps = 5"))
+    assert load_config(path).record.camera_fps == 5  # type: ignore[union-attr]

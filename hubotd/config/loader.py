@@ -390,6 +390,9 @@ def _record(top: Table, base_dir: Path) -> RecordSettings | None:
     live = flag("live", d.live)
     host = t.string("live_host", d.live_host, "an IP address, e.g. 127.0.0.1", bool)
     port = t.integer("live_port", d.live_port, "a TCP port, 1..65535", lambda v: 1 <= v <= 65535)
+    camera = t.number(
+        "camera_fps", d.camera_fps, "frames per second, 0 (off) .. 30", lambda v: 0 <= v <= 30
+    )
     t.finish()
     if host is not None and not is_loopback(f"tcp/{host}:1"):
         t.report.note(
@@ -408,6 +411,7 @@ def _record(top: Table, base_dir: Path) -> RecordSettings | None:
         live=live,
         live_host=host if host is not None else d.live_host,
         live_port=port if port is not None else d.live_port,
+        camera_fps=camera if camera is not None else d.camera_fps,
     )
 
 

@@ -372,30 +372,17 @@ def _recording(out: Path) -> RecordSettings:
     return RecordSettings(out / "recording", raw=False, candump=False, queue_size=RECORD_QUEUE)
 
 
-#: The head camera's frames in a recording (``--camera-fps``): the twin camera's own size.
-CAMERA_FRAME = (320, 240)
-
-
 def _record_cycles(daemon: Daemon, recorder: Any, camera: Any = None, every: int = 0) -> None:
     """Every cycle's state/joints (measured positions, the commanded goals) in the recording:
     the run has no Zenoh API to publish them, and a dataset wants every frame. With a
     ``camera``, every ``every``-th cycle also its frame (``camera/head``, JPEG)."""
-    import base64
-
-    from hubotd.perception.sources import encode_frame
+    from hubotd.recording.camera import TOPIC, camera_message
 
     def record_state(d: Daemon) -> None:
         now = d.now()
         recorder.record_object("state/joints", {"schema": 1, **joints_payload(d, now)})
         if camera is not None and d.cycles % every == 0:
-            frame = camera.render()
-            sec = int(now)
-            recorder.record_object(
-                "camera/head",
-                {"t": now, "cycle": d.cycles, "frame_id": "camera_link", "format": "jpeg",
-                 "timestamp": {"sec": sec, "nsec": int((now - sec) * 1e9)},
-                 "data": base64.b64encode(encode_frame(frame.rgb, "jpeg")).decode("ascii")},
-            )  # fmt: skip
+            recorder.record_object(TOPIC, camera_message(camera.render().rgb, now, d.cycles))
 
     daemon.on_cycle = record_state
 
@@ -455,10 +442,11 @@ def _run(
             camera_every = 0
             camera = None
             if args.camera_fps:
+                from hubotd.recording.camera import FRAME_SIZE
                 from hubotd.sim_backend.camera import HeadCamera
 
                 assert robot.world is not None  # --camera-fps needs the world (checked)
-                camera = HeadCamera(robot.world, *CAMERA_FRAME)
+                camera = HeadCamera(robot.world, *FRAME_SIZE)
                 camera_every = max(1, round(rate_hz / args.camera_fps))
             _record_cycles(daemon, recorder, camera, camera_every)
         waiter = LockstepWaiter(daemon)

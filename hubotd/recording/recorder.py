@@ -72,6 +72,10 @@ class RecordSettings:
     live: bool = False
     live_host: str = "127.0.0.1"
     live_port: int = 8765
+    #: Frames per second of wall time of the twin's head camera (``camera/head``, JPEG), on a
+    #: daemon whose twin has a world; 0: none. 5 keeps a person's hand readable in a dataset at
+    #: about 60 kB/s; the render runs on a thread of its own, never in the control loop.
+    camera_fps: float = 0.0
 
 
 class Output(Protocol):
