@@ -263,3 +263,30 @@ def test_bad_per_and_bad_fps_raise_value_error_saying_what_is_expected() -> None
     for fps in (0.0, -30.0, 1001.0, math.nan, math.inf):
         with pytest.raises(ValueError, match=r"fps .*: expected 0 < fps <= 1000"):
             resample(e, fps)
+
+
+def test_an_authenticated_scorer_is_the_rater_even_when_its_query_is_recorded_late() -> None:
+    """With the remote profile's mutual TLS, the API records each eval query with the sender's
+    certificate name: that user rates the candidate, whether the query's record comes before
+    or (answered only after the commit) after the ``scored`` event. A refused query, or one
+    without a user, names nobody."""
+    s = Session()
+    s.event(event="started", trial=1, unit=0, target=TARGET_1)  # a live daemon's: no rater
+    for h in (1, 2, 3):
+        s.command()
+        s.run(10)
+        s.event(event="candidate", trial=1, h=h, H=3, unit=0)
+        query = {"key": "eval", "request": {"trial": 1, "h": h, "score": h}, "ok": True}
+        if h == 1:  # recorded before its scored event
+            s._put("eval", {**query, "user": "alice"})  # noqa: SLF001
+            s.event(event="scored", trial=1, h=h, score=h)
+        elif h == 2:  # after: the query's record waited for the commit
+            s.event(event="scored", trial=1, h=h, score=h)
+            s._put("eval", {**query, "user": "bob"})  # noqa: SLF001
+            s._put("eval", {**query, "user": "mallory", "ok": False})  # noqa: SLF001
+        else:  # no mutual TLS: no user
+            s._put("eval", {**query, "user": None})  # noqa: SLF001
+            s.event(event="scored", trial=1, h=h, score=h)
+    s.event(event="finished", trial=1, unit=0, best_score=1)
+    raters = [e.rater for e in episodes_from_messages(s.messages)]
+    assert raters == ["alice", "bob", "unknown"]

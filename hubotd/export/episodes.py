@@ -11,7 +11,9 @@ commanded it, with the control cycle) and every command the loop applied. An epi
   best score.
 
 Each carries the trial's target and posture (its ``started`` event), the score, the rater (the
-event's ``rater``; ``unknown`` where the recording does not say), and the samples of the chosen
+``scored`` event's ``rater``; else the authenticated user of the ``eval`` query that gave the
+score, which the remote profile's mutual TLS names; else the ``started`` event's, an
+experiment's person; ``unknown`` where the recording does not say), and the samples of the chosen
 joints: time from the episode's first sample, the measured positions and the commanded goals (a
 joint the loop sent nothing takes its measured position as the goal). A candidate skipped or
 never scored makes no episode; in an aborted trial, the candidates scored before the abort stay
@@ -173,12 +175,32 @@ def _score(data: dict[str, Any]) -> int | None:
     return score
 
 
+def _eval_users(messages: Sequence[Message]) -> dict[tuple[int, int], str]:
+    """(trial, h) -> the authenticated user of the ``eval`` query that scored it (the API
+    records each query with the sender's certificate name, or null without mutual TLS). Read
+    first: a query is recorded once answered, which may come after its ``scored`` event."""
+    users: dict[tuple[int, int], str] = {}
+    for m in messages:
+        if m.topic != "eval":
+            continue
+        data = _json(m)
+        request = data.get("request") if data is not None else None
+        if data is None or not data.get("ok") or not isinstance(request, dict):
+            continue
+        user, trial, h = data.get("user"), request.get("trial"), request.get("h")
+        if isinstance(user, str) and user and isinstance(trial, int) and isinstance(h, int):
+            users[(trial, h)] = user
+    return users
+
+
 def episodes_from_messages(
     messages: Iterable[Message], joints: Sequence[str] = ARM_JOINTS, per: str = "candidate"
 ) -> list[Episode]:
     """The episodes of a recording's messages (log-time order), in the order they ended."""
     if per not in PER:
         raise ValueError(f"per {per!r}: expected one of {', '.join(PER)}")
+    messages = list(messages)
+    users = _eval_users(messages)
     samples: list[_Sample] = []
     moves: list[int] = []  # the log times of the applied MoveJoints, ascending
     move_cycles: list[int] = []  # and their cycles
@@ -265,7 +287,7 @@ def episodes_from_messages(
                 score = _score(data)
                 if score is None:
                     continue
-                rater = str(data.get("rater") or trial.rater)
+                rater = str(data.get("rater") or users.get((number, h)) or trial.rater)
                 trial.scores[h] = (score, rater)
                 if per == "candidate":
                     shown_at = trial.shown[h]
