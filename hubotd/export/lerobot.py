@@ -174,6 +174,9 @@ def _numeric(features: Mapping[str, Mapping[str, Any]]) -> list[str]:
 IMAGE_KEY: Final = "observation.images.head"
 VIDEO_CODEC: Final = ("libx264", "h264")
 VIDEO_OPTIONS: Final = {"g": "2", "crf": "23"}
+#: The most frames one MP4 holds: LeRobot's 500 MB video files at the 1.2 kB a 320x240 H.264
+#: frame took here (a 1,102-frame export: 1.35 MB), with room for busier pictures.
+VIDEO_FRAMES_PER_FILE: Final = 200_000
 #: Every this-many-th frame goes into an episode's image statistics (they are a sample anyway).
 IMAGE_STATS_EVERY: Final = 5
 
@@ -192,12 +195,19 @@ def _image_feature(height: int, width: int, fps: int) -> dict[str, Any]:
 
 
 def _decode(images: Sequence[tuple[float, str]]) -> list[np.ndarray]:
-    """The JPEG frames (base64) as RGB arrays."""
+    """The JPEG frames (base64) as RGB arrays; an image that stands for several frames (the
+    camera is slower than the dataset's clock) is decoded once."""
     import base64
 
     from hubotd.perception.sources import decode_frame
 
-    return [decode_frame(base64.b64decode(data)) for _, data in images]
+    seen: dict[str, np.ndarray] = {}
+    out = []
+    for _, data in images:
+        if data not in seen:
+            seen[data] = decode_frame(base64.b64decode(data))
+        out.append(seen[data])
+    return out
 
 
 def _image_stats(rgb: Sequence[np.ndarray]) -> dict[str, list[Any]]:
@@ -209,19 +219,31 @@ def _image_stats(rgb: Sequence[np.ndarray]) -> dict[str, list[Any]]:
     return {**out, "count": [len(rgb)]}
 
 
-def _write_video(path: Path, frames: Sequence[np.ndarray], fps: int) -> None:
-    import av
+class _VideoWriter:
+    """One MP4 of a data file's episodes, written episode by episode (a long dataset's frames
+    never all sit in memory at once)."""
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    height, width = frames[0].shape[:2]
-    with av.open(str(path), mode="w") as container:
-        stream = container.add_stream(VIDEO_CODEC[0], rate=fps, options=dict(VIDEO_OPTIONS))
-        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+    def __init__(self, path: Path, width: int, height: int, fps: int) -> None:
+        import av
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._av = av
+        self._container = av.open(str(path), mode="w")
+        self._stream = self._container.add_stream(
+            VIDEO_CODEC[0], rate=fps, options=dict(VIDEO_OPTIONS)
+        )
+        self._stream.width, self._stream.height, self._stream.pix_fmt = width, height, "yuv420p"
+
+    def add(self, frames: Sequence[np.ndarray]) -> None:
         for rgb in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+            frame = self._av.VideoFrame.from_ndarray(rgb, format="rgb24")
+            for packet in self._stream.encode(frame):
+                self._container.mux(packet)
+
+    def close(self) -> None:
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
 
 
 def _table(columns: Mapping[str, np.ndarray], features: Mapping[str, Mapping[str, Any]]) -> Any:
@@ -305,6 +327,7 @@ def export_lerobot(
         features = _features(joints)
         # The camera goes in when every episode has it (a dataset's frames all have a feature).
         video = all(e.images for e in frames)
+        height = width = 0
         if video:
             height, width = _decode(frames[0].images[:1])[0].shape[:2]
             features[IMAGE_KEY] = _image_feature(height, width, int(fps))
@@ -314,6 +337,8 @@ def export_lerobot(
         image_stats: list[dict[str, list[Any]]] = []
         bytes_per_frame = 4 * (2 * len(joints) + 3) + 8 * 7 + 16
         per_file = max(1, DATA_FILE_MB * 1_000_000 // bytes_per_frame)
+        if video:  # and the MP4 beside it within LeRobot's 500 MB (1.2 kB a 320x240 frame here)
+            per_file = min(per_file, VIDEO_FRAMES_PER_FILE)
         rows: list[dict[str, Any]] = []
         index = chunk = file = files = 0
         batch: list[Episode] = []
@@ -334,10 +359,10 @@ def export_lerobot(
             pq.write_table(_table(columns, ordered), path, compression="snappy")
             for k in numeric:
                 everything[k].append(columns[k])
+            writer = None
             if video:  # the batch's frames as one MP4 beside its data file, episode after episode
-                rgb = [image for e in batch for image in _decode(e.images)]
                 where = VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=chunk, file_index=file)
-                _write_video(tmp / where, rgb, int(fps))
+                writer = _VideoWriter(tmp / where, width, height, int(fps))
             start = index
             for n, e in enumerate(batch):
                 length = len(e.t)
@@ -362,7 +387,9 @@ def export_lerobot(
                 for k in numeric:
                     for stat, value in _stats(columns[k][sl]).items():
                         row[f"stats/{k}/{stat}"] = value
-                if video:
+                if writer is not None:
+                    rgb = _decode(e.images)
+                    writer.add(rgb)
                     offset = (start - index) / fps  # where the episode starts in its video
                     row |= {
                         f"videos/{IMAGE_KEY}/chunk_index": chunk,
@@ -370,12 +397,14 @@ def export_lerobot(
                         f"videos/{IMAGE_KEY}/from_timestamp": offset,
                         f"videos/{IMAGE_KEY}/to_timestamp": offset + length / fps,
                     }
-                    stats = _image_stats(rgb[sl][::IMAGE_STATS_EVERY])
+                    stats = _image_stats(rgb[::IMAGE_STATS_EVERY])
                     image_stats.append(stats)
                     for stat, value in stats.items():
                         row[f"stats/{IMAGE_KEY}/{stat}"] = value
                 rows.append(row)
                 start += length
+            if writer is not None:
+                writer.close()
             index += count
             batch.clear()
             files += 1
