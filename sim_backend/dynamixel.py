@@ -35,13 +35,11 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from enum import IntEnum
-from types import TracebackType
-
-import serial
 
 from hubotd.protocol import dynamixel as dx
 from hubotd.protocol.control_table import XM430_W350, Area, ControlTable, Register
 from hubotd.protocol.errors import ProtocolError, UnknownCommandError
+from hubotd.sim_backend.bus_server import SerialBusServer
 from hubotd.sim_backend.physics import (
     Actuator,
     ActuatorCommand,
@@ -1167,7 +1165,7 @@ class BusStats:
     unheard: int = 0  # instruction packets sent at a line rate no servo listens at
 
 
-class DynamixelBusEmulator:
+class DynamixelBusEmulator(SerialBusServer[EmulatedServo]):
     """A half-duplex Dynamixel bus of emulated servos on a byte port, served by one thread.
 
     The thread reads with a short timeout (so it can stop and poll), feeds a
@@ -1205,6 +1203,8 @@ class DynamixelBusEmulator:
     a switch, which is why the lockstep twin has none (its CAN link is inline too).
     """
 
+    _stats: BusStats
+
     def __init__(
         self,
         port: BytePort,
@@ -1220,40 +1220,22 @@ class DynamixelBusEmulator:
         sleep: Callable[[float], None] = time.sleep,
         name: str = "dxl-bus-emulator",
     ) -> None:
-        if not 0 < poll_interval <= 0.005:
-            raise ValueError(f"poll_interval {poll_interval!r}: expected 0 < interval <= 0.005 s")
-        self.port = port
-        self.servos: list[EmulatedServo] = list(servos)
+        super().__init__(
+            port, servos, poll_interval=poll_interval, honour_return_delay=honour_return_delay,
+            sleep=sleep, name=name,
+        )  # fmt: skip
         self.corrupt_rate = corrupt_rate
         self.drop_rate = drop_rate
         self.garbage_rate = garbage_rate
         self.rx_drop_rate = rx_drop_rate
-        self.poll_interval = poll_interval
-        self.honour_return_delay = honour_return_delay
-        self.name = name
-        self._sleep = sleep
         self._rng = random.Random(fault_rng_seed)
         self._parser = dx.PacketParser()
         self._stats = BusStats()
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._inline = False
         #: The exception that ended the thread (the port closed under it), if any.
         self.error: BaseException | None = None
         #: Called with every valid request before the servos handle it (e.g. to advance a
         #: lockstep simulation clock once per control cycle). Runs on the bus thread.
         self.on_request: Callable[[dx.AnyRequest], None] | None = None
-
-    def __repr__(self) -> str:
-        ids = [s.id for s in self.servos]
-        return f"<DynamixelBusEmulator {self.name} ids={ids} running={self.running}>"
-
-    # ------------------------------------------------------------------ public API
-
-    @property
-    def running(self) -> bool:
-        return self._inline or (self._thread is not None and self._thread.is_alive())
 
     @property
     def stats(self) -> BusStats:
@@ -1269,130 +1251,12 @@ class DynamixelBusEmulator:
                 garbage_bytes=p.garbage_bytes,
             )
 
-    def servo(self, dxl_id: int) -> EmulatedServo:
-        for s in self.servos:
-            if s.id == dxl_id:
-                return s
-        raise KeyError(f"no emulated servo with id {dxl_id} on {self.name}")
-
-    def start(self) -> DynamixelBusEmulator:
-        if self.running:
-            raise RuntimeError(f"{self.name} is already running")
-        self._stop.clear()
-        self.error = None
-        self.port.timeout = self.poll_interval  # the read timeout paces stop checks and polls
-        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-        self._thread.start()
-        return self
-
-    def start_inline(self) -> DynamixelBusEmulator:
-        """Serve the port without a thread (see the class docstring); ``stop()`` ends it."""
-        if self.running:
-            raise RuntimeError(f"{self.name} is already running")
-        serve = getattr(self.port, "serve_inline", None)
-        if serve is None:
-            raise TypeError(f"{self.name}: port {self.port!r} cannot be served inline")
-        self.error = None
-        self.port.timeout = 0  # read what is there: the whole packet is, when the hook runs
-        serve(self._serve_pending)
-        self._inline = True
-        return self
-
-    def _serve_pending(self) -> None:
-        port = self.port
-        try:
-            waiting = port.in_waiting
-            if not waiting:
-                return
-            data = port.read(waiting)
-        except OSError as exc:  # the port closed under us
-            self.error = exc
-            return
-        for _delay, chunk in self._process(data):
-            if not self._send(chunk):
-                return
-
-    def stop(self, timeout: float = 1.0) -> bool:
-        """Stop the thread; True once it has ended. Idempotent; bounded by ``timeout``."""
-        if self._inline:
-            serve = getattr(self.port, "serve_inline", None)
-            if serve is not None:
-                serve(None)
-            self._inline = False
-        self._stop.set()
-        thread = self._thread
-        if thread is None:
-            return True
-        thread.join(timeout)
-        if thread.is_alive():
-            return False
-        self._thread = None
-        return True
-
-    def __enter__(self) -> DynamixelBusEmulator:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
-
-    def process(self, data: bytes) -> list[bytes]:
-        """Feed received bytes; return the byte chunks the bus would send (no delays, no I/O)."""
-        return [chunk for _, chunk in self._process(data)]
-
     def poll(self) -> None:
         """Poll every servo (watchdogs, temperature) now."""
         with self._lock:
             self._stats.watchdog_polls += 1
             for s in self.servos:
                 s.poll()
-
-    # ------------------------------------------------------------------ the thread
-
-    def _run(self) -> None:
-        port = self.port
-        line_baudrate: Callable[[], int | None] | None = getattr(port, "line_baudrate", None)
-        next_poll = 0.0
-        while not self._stop.is_set():
-            try:
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(waiting)
-            except OSError as exc:  # serial.SerialException included: the port went away
-                self.error = exc
-                return
-            if data:
-                # Sampled now: the client sets its rate before it writes and keeps it until the
-                # replies are in (or it gave up on them), so this is the rate the bytes came at.
-                baud = None if line_baudrate is None else line_baudrate()
-                for delay, chunk in self._process(data, baud):
-                    if delay > 0 and self.honour_return_delay:
-                        self._sleep(delay)
-                    if not self._send(chunk):
-                        return
-            now = time.monotonic()
-            if now >= next_poll:
-                self.poll()
-                next_poll = now + self.poll_interval
-
-    def _send(self, chunk: bytes) -> bool:
-        """Write one chunk; False when the port is gone and the thread must end."""
-        try:
-            self.port.write(chunk)
-        except serial.SerialTimeoutException:  # the client stopped reading: lose the reply
-            self._stats.write_errors += 1
-            return True
-        except OSError as exc:  # the port is closed
-            self.error = exc
-            return False
-        self._stats.replies_sent += 1
-        return True
 
     # ------------------------------------------------------------------ dispatch
 

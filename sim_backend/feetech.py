@@ -90,10 +90,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
-from types import TracebackType
 from typing import Protocol, runtime_checkable
-
-import serial
 
 from hubotd.protocol import feetech as fe
 from hubotd.protocol.control_table import Area, ControlTable, Register
@@ -113,6 +110,7 @@ from hubotd.protocol.feetech_table import (
     decode_offset,
     encode_offset,
 )
+from hubotd.sim_backend.bus_server import SerialBusServer
 from hubotd.sim_backend.physics import (
     Actuator,
     ActuatorCommand,
@@ -804,7 +802,7 @@ class FeetechBusStats:
     polls: int = 0
 
 
-class FeetechBusEmulator:
+class FeetechBusEmulator(SerialBusServer[EmulatedStsServo]):
     """A half-duplex Feetech bus of emulated servos on one byte port at one baud rate.
 
     The thread (:meth:`start`) reads the port with a short timeout, feeds a
@@ -829,6 +827,8 @@ class FeetechBusEmulator:
     sees it). The rates can be changed while running.
     """
 
+    _stats: FeetechBusStats
+
     def __init__(
         self,
         port: BytePort,
@@ -847,41 +847,23 @@ class FeetechBusEmulator:
     ) -> None:
         if baudrate not in BAUD_RATES.values():
             raise ValueError(f"baudrate {baudrate!r} is not an STS rate")
-        if not 0 < poll_interval <= 0.005:
-            raise ValueError(f"poll_interval {poll_interval!r}: expected 0 < interval <= 0.005 s")
-        self.port = port
-        self.servos: list[EmulatedStsServo] = list(servos)
+        super().__init__(
+            port, servos, poll_interval=poll_interval, honour_return_delay=honour_return_delay,
+            sleep=sleep, name=name,
+        )  # fmt: skip
         #: The line rate where the port has none of its own.
         self.baudrate = baudrate
         self.corrupt_rate = corrupt_rate
         self.drop_rate = drop_rate
         self.garbage_rate = garbage_rate
         self.rx_drop_rate = rx_drop_rate
-        self.poll_interval = poll_interval
-        self.honour_return_delay = honour_return_delay
-        self.name = name
-        self._sleep = sleep
         self._rng = random.Random(fault_rng_seed)
         self._parser = fe.PacketParser(fe.PacketKind.INSTRUCTION)
         self._stats = FeetechBusStats()
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._inline = False
         #: The exception that ended the thread (the port closed under it), if any.
         self.error: BaseException | None = None
         #: Called with every valid request before the servos handle it (a lockstep clock).
         self.on_request: Callable[[fe.AnyRequest], None] | None = None
-
-    def __repr__(self) -> str:
-        ids = [s.id for s in self.servos]
-        return f"<FeetechBusEmulator {self.name} ids={ids} running={self.running}>"
-
-    # ------------------------------------------------------------------ public API
-
-    @property
-    def running(self) -> bool:
-        return self._inline or (self._thread is not None and self._thread.is_alive())
 
     @property
     def stats(self) -> FeetechBusStats:
@@ -897,129 +879,12 @@ class FeetechBusEmulator:
                 garbage_bytes=p.garbage_bytes,
             )
 
-    def servo(self, servo_id: int) -> EmulatedStsServo:
-        for s in self.servos:
-            if s.id == servo_id:
-                return s
-        raise KeyError(f"no emulated servo with id {servo_id} on {self.name}")
-
-    def start(self) -> FeetechBusEmulator:
-        if self.running:
-            raise RuntimeError(f"{self.name} is already running")
-        self._stop.clear()
-        self.error = None
-        self.port.timeout = self.poll_interval  # the read timeout paces stop checks and polls
-        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-        self._thread.start()
-        return self
-
-    def start_inline(self) -> FeetechBusEmulator:
-        """Serve an in-memory port without a thread: each write of the master is handled in
-        the master's thread before the write returns. ``stop()`` ends it."""
-        if self.running:
-            raise RuntimeError(f"{self.name} is already running")
-        serve = getattr(self.port, "serve_inline", None)
-        if serve is None:
-            raise TypeError(f"{self.name}: port {self.port!r} cannot be served inline")
-        self.error = None
-        self.port.timeout = 0
-        serve(self._serve_pending)
-        self._inline = True
-        return self
-
-    def stop(self, timeout: float = 1.0) -> bool:
-        """Stop serving; True once the thread has ended. Idempotent, bounded by ``timeout``."""
-        if self._inline:
-            serve = getattr(self.port, "serve_inline", None)
-            if serve is not None:
-                serve(None)
-            self._inline = False
-        self._stop.set()
-        thread = self._thread
-        if thread is None:
-            return True
-        thread.join(timeout)
-        if thread.is_alive():
-            return False
-        self._thread = None
-        return True
-
-    def __enter__(self) -> FeetechBusEmulator:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
-
-    def process(self, data: bytes) -> list[bytes]:
-        """Feed received bytes; return the replies the bus would send (no delays, no I/O)."""
-        return [chunk for _, chunk in self._process(data)]
-
     def poll(self) -> None:
         """Poll every servo (present values, protections) now."""
         with self._lock:
             self._stats.polls += 1
             for s in self.servos:
                 s.poll()
-
-    # ------------------------------------------------------------------ serving
-
-    def _serve_pending(self) -> None:
-        port = self.port
-        try:
-            waiting = port.in_waiting
-            data = port.read(waiting) if waiting else b""
-        except OSError as exc:  # the port closed under us
-            self.error = exc
-            return
-        for _delay, chunk in self._process(data):
-            if not self._send(chunk):
-                return
-
-    def _run(self) -> None:
-        port = self.port
-        line_baudrate: Callable[[], int | None] | None = getattr(port, "line_baudrate", None)
-        next_poll = 0.0
-        while not self._stop.is_set():
-            try:
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(waiting)
-            except OSError as exc:  # serial.SerialException included: the port went away
-                self.error = exc
-                return
-            if data:
-                # The rate the client had set when these bytes came (it keeps it until the
-                # replies are in or given up).
-                baud = None if line_baudrate is None else line_baudrate()
-                for delay, chunk in self._process(data, baud):
-                    if delay > 0 and self.honour_return_delay:
-                        self._sleep(delay)
-                    if not self._send(chunk):
-                        return
-            now = time.monotonic()
-            if now >= next_poll:
-                self.poll()
-                next_poll = now + self.poll_interval
-
-    def _send(self, chunk: bytes) -> bool:
-        """Write one reply; False when the port is gone and serving must end."""
-        try:
-            self.port.write(chunk)
-        except serial.SerialTimeoutException:  # the client stopped reading: the reply is lost
-            self._stats.write_errors += 1
-            return True
-        except OSError as exc:
-            self.error = exc
-            return False
-        self._stats.replies_sent += 1
-        return True
 
     # ------------------------------------------------------------------ dispatch
 
