@@ -236,6 +236,7 @@ class App:
             som=self.config.som_params(),
             fsvf=self.config.fsvf_params(),
             trials=self.config.trial_params(),
+            evaluation=self.config.evaluation,
             **kwargs,
         )
         self.handover = loop

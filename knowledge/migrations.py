@@ -184,10 +184,47 @@ def _v2(db: Database) -> None:
     _execute_all(db, _V2)
 
 
+# Raters (several people score one robot, docs/learning.md "Raters"): one row per person's answer
+# about a candidate, beside the evaluation the learner made of it. A score is 0-9; a pairwise
+# choice says whether candidate `versus` (A) or this one (B) was better, or neither. The scores
+# stored before raters existed become ratings of the rater "unknown", so every evaluation has at
+# least one rating. `evaluations.value` is what the learner was given when it is not the integer
+# score itself (a panel's mean, a pairwise model's estimate); NULL means it is `score`.
+_V3 = """
+CREATE TABLE ratings (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    trial_id INTEGER NOT NULL REFERENCES trials (id),
+    h INTEGER NOT NULL CHECK (h >= 1),
+    rater TEXT NOT NULL CHECK (length(rater) BETWEEN 1 AND 64),
+    time TEXT NOT NULL,
+    score INTEGER CHECK (score BETWEEN 0 AND 9),
+    choice TEXT CHECK (choice IN ('a', 'same', 'b')),
+    versus INTEGER CHECK (versus >= 1),
+    seconds REAL CHECK (seconds >= 0),
+    UNIQUE (trial_id, h, rater),
+    CHECK ((score IS NULL) != (choice IS NULL)),
+    CHECK ((choice IS NULL) = (versus IS NULL))
+) STRICT;
+
+CREATE INDEX ratings_rater ON ratings (rater);
+
+INSERT INTO ratings (trial_id, h, rater, time, score)
+    SELECT trial_id, h, 'unknown', time, score FROM evaluations ORDER BY id;
+
+ALTER TABLE evaluations ADD COLUMN value REAL CHECK (value IS NULL OR value BETWEEN 0 AND 9)
+"""
+
+
+def _v3(db: Database) -> None:
+    """Raters: every person's score or choice per candidate, the old ones as "unknown"."""
+    _execute_all(db, _V3)
+
+
 #: Every step, in order. ``MIGRATIONS[-1].version`` is the version this code writes.
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _v1),
     Migration(2, "gesture memory", _v2),
+    Migration(3, "raters", _v3),
 )
 
 #: The schema version this code reads and writes.

@@ -135,6 +135,24 @@ class FSVFParams:
             raise ValueError(f"FSVF width_factor {self.width_factor}: must be > 0")
 
 
+#: The most raters one candidate may wait for: a family, a ward's shift, a lab's session.
+MAX_PANEL = 16
+
+
+@dataclass(frozen=True, slots=True)
+class EvaluationParams:
+    """Who scores a hand-to-hand candidate (``[evaluation]``; the paper has one person)."""
+
+    # Raters each candidate waits for, up to the score timeout; the learner is given the mean
+    # of the scores that came (one at least: none is a person who walked away, and the trial is
+    # aborted as with one rater). 1 is the paper's single evaluator.
+    panel: int = 1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.panel, bool) or not 1 <= self.panel <= MAX_PANEL:
+            raise ValueError(f"panel {self.panel!r}: expected 1 … {MAX_PANEL} raters")
+
+
 @dataclass(frozen=True, slots=True)
 class TrialParams:
     """How the daemon runs hand-to-hand trials (the paper leaves these to the implementation)."""

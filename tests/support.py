@@ -285,3 +285,27 @@ class Plugger:
 
     def done(self) -> bool:
         return True
+
+
+def write_old_evaluation(
+    store: Any, trial: int, h: int, score: int, trajectory: Any, fsvf: Any, unit: int
+) -> None:
+    """What ``record_evaluation`` wrote before raters existed (schema versions 1 and 2): an
+    evaluation row and the FSVF it updated, for a store opened with older migrations, whose
+    file lacks the later columns and tables the current method writes."""
+    from hubotd.knowledge.store.models import _fsvf_columns
+    from hubotd.knowledge.store.values import _encode, _utc_now
+
+    blob, shape = _encode(trajectory)
+    now = _utc_now()
+    # The store has no public writer of old rows: this reaches into its transaction on purpose.
+    with store._locked(), store._write() as db:  # noqa: SLF001
+        db["evaluations"].insert(
+            {"trial_id": trial, "h": h, "time": now, "score": score, "trajectory": blob,
+             "trajectory_shape": shape, "fsvf_unit": unit}
+        )  # fmt: skip
+        db["fsvf"].upsert({"unit": unit, **_fsvf_columns(fsvf), "updated": now}, pk="unit")
+        db.execute(
+            "UPDATE trials SET evaluations = evaluations + 1, best_score = ? WHERE id = ?",
+            [score, trial],
+        )

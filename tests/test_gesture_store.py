@@ -29,6 +29,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from support import write_old_evaluation
 
 from hubotd.knowledge.fsvf import StateValueFunction
 from hubotd.knowledge.migrations import MIGRATIONS, SCHEMA_VERSION
@@ -172,7 +173,7 @@ def fail_at_statement(store: KnowledgeStore, k: int) -> Callable[[], int]:
 def test_a_new_file_has_the_gesture_tables_and_no_gesture_memory(
     store: KnowledgeStore, db_path: Path
 ) -> None:
-    assert SCHEMA_VERSION == 2 and MIGRATIONS[1].name == "gesture memory"
+    assert SCHEMA_VERSION >= 2 and MIGRATIONS[1].name == "gesture memory"
     conn = sqlite3.connect(db_path)
     tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     strict = {r[1] for r in conn.execute("PRAGMA table_list") if r[5]}
@@ -563,7 +564,8 @@ def test_an_export_of_schema_version_1_is_refused_with_a_way_forward(
     with pytest.raises(SchemaVersionError) as err:
         store.import_json(exported)
     assert str(err.value) == (
-        "the export is schema version 1, this database is schema version 2; import it with "
+        f"the export is schema version 1, this database is schema version {SCHEMA_VERSION}; "
+        "import it with "
         "the hubotd that wrote it, then open the database with this one to migrate it"
     )
     assert store.is_empty()
@@ -591,7 +593,7 @@ def test_a_v1_file_migrates_on_open_keeping_its_data(db_path: Path) -> None:
         trial = old.start_trial(np.array([0.3, -0.2, 0.9]), 4, label="standing")
         fsvf = StateValueFunction(FSVFParams())
         fsvf.update(rng.uniform(0.0, 0.5, (6, 3)), 3)
-        old.record_evaluation(trial, 1, 3, rng.normal(size=(6, 4)), fsvf=fsvf)
+        write_old_evaluation(old, trial, 1, 3, rng.normal(size=(6, 4)), fsvf, 4)
         old.finish_trial(trial, 3, rng.normal(size=(6, 4)), som)
         created = old.meta()["created"]
     assert snapshot(db_path)[0] == 1
@@ -616,23 +618,27 @@ def test_a_v1_file_migrates_on_open_keeping_its_data(db_path: Path) -> None:
         assert loaded is not None and loaded.reference.tobytes() == som.reference.tobytes()
         assert (s.meta()["robot_id"], s.meta()["created"]) == ("old-robot", created)
         assert (after["gesture_memory"], after["gestures"]) == (None, [])
-        # Every v1 row is still there, unchanged.
-        assert table_rows(db_path, V1_TABLES) == v1_rows
+        # Every v1 row is still there, unchanged (later steps may add columns after them).
+        now_rows = table_rows(db_path, V1_TABLES)
+        assert {
+            t: [row[: len(old_row)] for row, old_row in zip(rows, v1_rows[t], strict=True)]
+            for t, rows in now_rows.items()
+        } == v1_rows
         # Gestures can be recorded in the migrated file.
         assert record(s, 1) == 1
         assert_memory_is_gesture(s.load_gesture_memory(), 1)
         assert s.integrity_check() == "ok"
-    assert after["counters"] == {"trials": 1, "evaluations": 1}
+    assert after["counters"] == {"trials": 1, "evaluations": 1, "ratings": 1}
 
     conn = sqlite3.connect(db_path)
     assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
     logged = conn.execute("SELECT version, name FROM schema_migrations").fetchall()
-    assert logged == [(1, "initial schema"), (2, "gesture memory")]
+    assert logged == [(1, "initial schema"), (2, "gesture memory"), (3, "raters")]
     conn.close()
     with KnowledgeStore(db_path, readonly=True) as again:
         assert again.gesture_count() == 1 and again.trial_count() == 1
     # The v1 code now refuses the file instead of ignoring the gesture memory.
-    with pytest.raises(SchemaVersionError, match="schema version 2 is newer"):
+    with pytest.raises(SchemaVersionError, match=f"schema version {SCHEMA_VERSION} is newer"):
         KnowledgeStore(db_path, migrations=MIGRATIONS[:1])
 
 

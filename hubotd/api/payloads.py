@@ -12,6 +12,8 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+from hubotd.knowledge.raters import UNKNOWN, check_rater
+
 if TYPE_CHECKING:  # the payloads are pure: only the annotation names the daemon
     from hubotd.service.daemon import Daemon
 
@@ -172,6 +174,25 @@ def decode(
             names = show(", ".join(extra), 120).strip("'")
             raise PayloadError(f"unknown field(s) {names}: expected {expected}")
     return obj
+
+
+def rater_of(value: object, user: str | None) -> str:
+    """Who gives an ``eval`` score: the link's authenticated user when the session knows one
+    (a client cannot score as someone else), else the payload's ``rater`` (free text, checked),
+    else "unknown"."""
+    if user is not None:
+        if value is not None and (not isinstance(value, str) or value.strip() != user):
+            raise PayloadError(
+                f"rater {show(value)}: this link is authenticated as {user!r}, and a client "
+                "scores only as its own user (leave rater out, or send that name)"
+            )
+        value = user
+    if value is None:
+        return UNKNOWN
+    try:
+        return check_rater(value)
+    except ValueError as exc:
+        raise PayloadError(str(exc)) from None
 
 
 def number(obj: Mapping[str, Any], key: str) -> float:

@@ -40,6 +40,7 @@ from hubotd.api.payloads import (
     encode,
     joints_payload,
     number,
+    rater_of,
     show,
 )
 from hubotd.drivers.base import ControlMode, MotorBus
@@ -66,6 +67,10 @@ _MAX_SENDERS = 1024
 #: Keys whose handler is also given the query's (sender, sequence number): the e-stop and the
 #: reset, whose order a sender decides (a reset sent before an e-stop never undoes it).
 _SEQUENCED = frozenset({"cmd/estop", "cmd/reset"})
+
+#: The handlers that are told the authenticated user of the query's link (or None): a score is
+#: given as that user.
+_AS_USER = frozenset({"eval"})
 
 #: Keys that only look: a query on any key expression that reaches them is answered (a key
 #: space browser's ``get hubot/**`` may read them). Every other key acts on the robot and acts
@@ -214,7 +219,7 @@ class ZenohApi:
             "cmd/handover": (self._on_handover, ("target",)),
             "cmd/reboot": (self._on_reboot, ("joint",)),
             "cmd/clear_errors": (self._on_clear_errors, ("axis",)),
-            "eval": (self._on_eval, ("trial", "h", "score")),
+            "eval": (self._on_eval, ("trial", "h", "score", "rater")),
             "knowledge/stats": (self._on_knowledge_stats, ()),
         }
 
@@ -279,6 +284,7 @@ class ZenohApi:
             addressed = frozenset({key, f"hubot/*/{name}"} if name == "cmd/estop" else {key})
         needs_payload = name in _NEEDS_PAYLOAD
         sequenced = name in _SEQUENCED
+        as_user = name in _AS_USER
         not_addressed = (
             f"a query on {{ke}} is not addressed to this robot's {name}: it acts only on "
             f"{' or '.join(sorted(addressed or ()))} exactly; nothing changed"
@@ -337,6 +343,8 @@ class ZenohApi:
                     request = decode(raw, allowed=fields, max_bytes=max_bytes)
                     if sequenced:
                         reply = handler(request, self._sequence(query))
+                    elif as_user:
+                        reply = handler(request, self._sender(query)[1])
                     else:
                         reply = handler(request)
                 except ValueError as exc:  # PayloadError, and the loop's own refusals
@@ -548,17 +556,18 @@ class ZenohApi:
     def _on_clear_errors(self, obj: dict[str, Any]) -> dict[str, Any]:
         return self._recover(obj, "clear_errors", "axis")
 
-    def _on_eval(self, obj: dict[str, Any]) -> dict[str, Any]:
+    def _on_eval(self, obj: dict[str, Any], user: str | None = None) -> dict[str, Any]:
         ints = {}
         for key in ("trial", "h", "score"):
             value = obj.get(key)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PayloadError(f"field {key!r} = {show(value)}: expected an integer")
             ints[key] = value
-        error = self._loop().submit_score(ints["trial"], ints["h"], ints["score"])
+        rater = rater_of(obj.get("rater"), user)
+        error = self._loop().submit_score(ints["trial"], ints["h"], ints["score"], rater)
         if error:
             raise PayloadError(error)
-        return ints
+        return {**ints, "rater": rater}
 
     def _on_knowledge_stats(self, _obj: dict[str, Any]) -> dict[str, Any]:
         loop = self._loop()

@@ -45,7 +45,8 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from hubotd.knowledge.fsvf import StateValueFunction
-from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
+from hubotd.knowledge.params import EvaluationParams, FSVFParams, SOMParams, TrialParams
+from hubotd.knowledge.raters import UNKNOWN, Rating, check_rater
 from hubotd.knowledge.som import SelfOrganizingMap
 from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
 from hubotd.planning.baselines import Proposer
@@ -122,11 +123,12 @@ class TrialResult:
     trial: int
     unit: int
     target: tuple[float, float, float]
-    scores: tuple[int, ...]
+    #: What the learner was given per candidate: a score, or a panel's mean.
+    scores: tuple[float, ...]
     aborted: bool
 
     @property
-    def best_score(self) -> int | None:
+    def best_score(self) -> float | None:
         return min(self.scores) if self.scores else None
 
     @property
@@ -142,8 +144,31 @@ class _Pending:
     trial: int
     h: int
     score: int
+    rater: str = UNKNOWN
+    received: float = field(default_factory=time.monotonic)
     done: threading.Event = field(default_factory=threading.Event)
     error: str = ""
+
+
+@dataclass(slots=True)
+class _Answer:
+    """What the learner is given for one candidate: ``value`` (the score, or a panel's mean),
+    who gave it, and the ratings to store with the evaluation in its transaction (None: one
+    score by "unknown", an experiment's scorer) with ``last`` the sender still to be answered."""
+
+    trial: int
+    h: int
+    value: float
+    raters: list[str]
+    ratings: tuple[Rating, ...] | None = None
+    last: _Pending | None = None
+
+
+def _repeated(rater: str, trial: int, h: int) -> str:
+    return (
+        f"rater {rater!r} already scored trial {trial} candidate {h}: "
+        "one score per rater and candidate"
+    )
 
 
 def _storage_failure(exc: BaseException) -> bool:
@@ -219,6 +244,7 @@ class HandoverLoop:
         waiter: Waiter | None = None,
         single_fsvf: bool = False,
         freeze_fsvf: bool = False,
+        evaluation: EvaluationParams | None = None,
     ) -> None:
         self.daemon = daemon
         self.store = store
@@ -227,6 +253,8 @@ class HandoverLoop:
         self.fsvf_params = fsvf or FSVFParams()
         self.events = events or (lambda _event: None)
         self.trial_params = trials or TrialParams()
+        #: Raters each candidate waits for ([evaluation] panel; the paper: 1).
+        self.panel = (evaluation or EvaluationParams()).panel
         # Explicit timeouts (tests) win over the configured ones.
         self.score_timeout = score_timeout or self.trial_params.score_timeout_s
         self.display_timeout = display_timeout or self.trial_params.display_timeout_s
@@ -254,11 +282,13 @@ class HandoverLoop:
         self._fsvfs: dict[int, StateValueFunction] = {}
         #: Per unit, its last scores (FSVFParams.baseline_window): the baseline eq. 9 learns
         #: against when [learning.fsvf] target = "baseline".
-        self._recent: dict[int, collections.deque[int]] = {}
+        self._recent: dict[int, collections.deque[float]] = {}
         self._targets: queue.Queue[np.ndarray] = queue.Queue(maxsize=8)
         self._scores: queue.Queue[_Pending] = queue.Queue(maxsize=8)
         self._lock = threading.Lock()
         self._awaiting: tuple[int, int] | None = None  # (trial, h) a score is wanted for
+        self._answered: set[str] = set()  # the raters who scored the awaited candidate
+        self._shown_at = 0.0  # time.monotonic() when the awaited candidate was announced
         self.current_trial: int | None = None
         self.current_unit: int | None = None  # the SOM unit of the running (or last) trial
         self._stop = threading.Event()
@@ -319,16 +349,25 @@ class HandoverLoop:
             )
         self._targets.put_nowait(point)
 
-    def submit_score(self, trial: int, h: int, score: int, timeout: float = 5.0) -> str:
-        """Hand a person's score to the running trial; "" once it is committed, else why not."""
+    def submit_score(
+        self, trial: int, h: int, score: int, rater: str = UNKNOWN, timeout: float = 5.0
+    ) -> str:
+        """Hand ``rater``'s score to the running trial; "" once it is committed, else why not."""
         if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
             return f"score {score!r} out of range: expected an integer 0 (excellent) .. 9"
+        try:
+            rater = check_rater(rater)
+        except ValueError as exc:
+            return str(exc)
         with self._lock:
             awaiting = self._awaiting
+            repeated = awaiting == (trial, h) and rater in self._answered
         if awaiting != (trial, h):
             wanted = f"trial {awaiting[0]} h {awaiting[1]}" if awaiting else "no score"
             return f"stale: trial {trial} h {h} is not awaiting a score (awaiting {wanted})"
-        pending = _Pending(trial, h, score)
+        if repeated:
+            return _repeated(rater, trial, h)
+        pending = _Pending(trial, h, score, rater)
         try:
             self._scores.put_nowait(pending)
         except queue.Full:
@@ -417,7 +456,7 @@ class HandoverLoop:
             self._fsvfs[unit] = stored or StateValueFunction(self.fsvf_params)
         return self._fsvfs[unit]
 
-    def _recent_scores(self, unit: int) -> collections.deque[int]:
+    def _recent_scores(self, unit: int) -> collections.deque[float]:
         if unit not in self._recent:
             n = self.fsvf_params.baseline_window
             self._recent[unit] = collections.deque(self.store.recent_scores(unit, n), maxlen=n)
@@ -510,7 +549,7 @@ class HandoverLoop:
         target_t = (float(target[0]), float(target[1]), float(target[2]))
         trial = self.store.start_trial(target_t, unit, label=label)
         self.current_trial = trial
-        scores: list[int] = []
+        scores: list[float] = []
 
         def ended(aborted: bool) -> TrialResult:
             self.current_trial = None
@@ -560,7 +599,9 @@ class HandoverLoop:
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h, "reason": why})
                 return ended(True)
+            shown_from = time.monotonic()
             self._display(candidate)
+            shown_to = time.monotonic()
             if self.daemon.state is not DaemonState.RUNNING:  # e-stopped: the trial ends here
                 log.warning(
                     "trial %d: the robot is %s; trial aborted", trial, self.daemon.state.value
@@ -571,12 +612,18 @@ class HandoverLoop:
             if scorer is None:  # awaiting before the event: a client may answer at once
                 with self._lock:
                     self._awaiting = (trial, h)
+                    self._answered = set()
+                    self._shown_at = time.monotonic()
+            # "display": when the arm showed it (time.monotonic(), the clock of state/joints'
+            # "t"), so that a client can replay what it measured then without moving the arm.
             self.events(
                 {"event": "candidate", "trial": trial, "h": h, "H": h_max, "unit": unit,
-                 "fitness": fitness, "awaiting_score": scorer is None}
+                 "fitness": fitness, "awaiting_score": scorer is None, "panel": self.panel,
+                 "display": [shown_from, shown_to]}
             )  # fmt: skip
+            answer: _Answer | None
             if scorer is None:
-                pending = self._wait_score(trial, h)
+                answer = self._wait_panel(trial, h)
             else:
                 score = scorer(trial, h, candidate, hand_path)
                 if score is None:  # the evaluator skipped it: nothing stored, nothing learned
@@ -587,17 +634,18 @@ class HandoverLoop:
                     continue
                 if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
                     raise ValueError(f"scorer gave {score!r}: expected an integer 0 .. 9 or None")
-                pending = _Pending(trial, h, score)
-            if pending is None:
+                answer = _Answer(trial, h, score, [UNKNOWN])
+            if answer is None:
                 log.warning("trial %d: no score for candidate %d; trial aborted", trial, h)
                 self._move_to(q0)
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
+            value = answer.value
             if fsvf is None:  # a baseline: no FSVF to update or store
-                self._commit(pending, candidate, hand_path)
+                self._commit(answer, candidate, hand_path)
                 assert proposer is not None
-                proposer.tell(candidate, pending.score)
+                proposer.tell(candidate, value)
             else:
                 weights = fsvf.weights.copy()
                 recent = self._recent_scores(unit)
@@ -605,21 +653,22 @@ class HandoverLoop:
                     baseline = None
                     if self.fsvf_params.target == "baseline":
                         # A unit's first score has nothing to be better or worse than.
-                        baseline = statistics.fmean(recent) if recent else float(pending.score)
-                    fsvf.update(hand_path, pending.score, baseline)  # eq. 9
+                        baseline = statistics.fmean(recent) if recent else float(value)
+                    fsvf.update(hand_path, value, baseline)  # eq. 9
 
                 def undo(f: StateValueFunction = fsvf, w: np.ndarray = weights) -> None:
                     # Not committed: the FSVF in memory must not keep what the store never got.
                     f.weights[...] = w
 
-                self._commit(pending, candidate, hand_path, unit, fsvf, undo)
-                recent.append(pending.score)
-            scores.append(pending.score)
-            self.events({"event": "scored", "trial": trial, "h": h, "score": pending.score})
+                self._commit(answer, candidate, hand_path, unit, fsvf, undo)
+                recent.append(value)
+            scores.append(value)
+            self.events({"event": "scored", "trial": trial, "h": h, "score": value,
+                         "raters": answer.raters})  # fmt: skip
             self._move_to(q0)  # back to the start for the next candidate
-            if pending.score < best_score:
-                best_score, best_traj = pending.score, candidate
-            if pending.score == 0:
+            if value < best_score:
+                best_score, best_traj = value, candidate
+            if value == 0:
                 break
         if proposer is not None:
             proposer.end()
@@ -633,7 +682,7 @@ class HandoverLoop:
         try:
             self.store.finish_trial(
                 trial,
-                int(best_score),
+                round(best_score),
                 best_traj,
                 None if self.single_fsvf or proposer is not None else self.som,
                 replace=self.trial_params.stored_trajectory,
@@ -644,14 +693,12 @@ class HandoverLoop:
             self.som.reference[...] = som_before["reference"]
             self.som.updates = int(som_before["updates"])
             raise
-        self.events(
-            {"event": "finished", "unit": unit, "trial": trial, "best_score": int(best_score)}
-        )
+        self.events({"event": "finished", "unit": unit, "trial": trial, "best_score": best_score})
         return ended(False)
 
     def _commit(
         self,
-        pending: _Pending,
+        answer: _Answer,
         candidate: np.ndarray,
         hand_path: np.ndarray,
         unit: int | None = None,
@@ -665,23 +712,30 @@ class HandoverLoop:
         hears why (a full disk: "not stored"), and the trial fails: a ValueError (the store's
         check of a value) as a RuntimeError naming the candidate, anything else as itself.
         """
+        # A panel's mean is stored as its nearest integer (a half to the even one) beside the
+        # exact value the learner was given.
+        score = round(answer.value)
+        exact = None if score == answer.value else float(answer.value)
+        error = ""
         try:
             self.store.record_evaluation(
-                pending.trial, pending.h, pending.score, candidate, fsvf_unit=unit, fsvf=fsvf,
-                hand_path=hand_path,
+                answer.trial, answer.h, score, candidate, fsvf_unit=unit, fsvf=fsvf,
+                hand_path=hand_path, value=exact, ratings=answer.ratings,
             )  # fmt: skip
         except BaseException as exc:
             if undo is not None:
                 undo()
-            pending.error = str(exc) or type(exc).__name__
+            error = str(exc) or type(exc).__name__
             if _storage_failure(exc):  # the sender hears it was not stored, and why
-                pending.error = f"not stored: {_failure_reason(exc)}; the trial is aborted"
+                error = f"not stored: {_failure_reason(exc)}; the trial is aborted"
             if not isinstance(exc, ValueError):
                 raise
         finally:
-            pending.done.set()  # the sender is answered only after the commit
-        if pending.error:
-            raise RuntimeError(f"trial {pending.trial} h {pending.h}: {pending.error}")
+            if answer.last is not None:  # the sender is answered only after the commit
+                answer.last.error = error
+                answer.last.done.set()
+        if error:
+            raise RuntimeError(f"trial {answer.trial} h {answer.h}: {error}")
 
     def _arm_temperatures(self) -> dict[str, float]:
         temps: dict[str, float] = {}
@@ -715,22 +769,69 @@ class HandoverLoop:
             return f"the arm did not cool to {p.resume_below_c:g} °C in {p.cooling_timeout_s:g} s"
         return self.daemon.stopped_part_of(ARM_JOINTS) or ""
 
-    def _wait_score(self, trial: int, h: int) -> _Pending | None:
+    def _wait_panel(self, trial: int, h: int) -> _Answer | None:
+        """The raters' scores of candidate ``h``, until the panel is full or the score timeout.
+
+        Each score but the one that fills the panel is stored as it comes (its sender is
+        answered then); that last one is stored with the evaluation, in its transaction. At the
+        timeout the scores that came are the answer; with none, None (the trial aborts)."""
         deadline = time.monotonic() + self.score_timeout
+        got: list[_Pending] = []
         try:
             while not self._stop.is_set() and time.monotonic() < deadline:
                 try:
                     pending = self._scores.get(timeout=0.2)
                 except queue.Empty:
                     continue
-                if (pending.trial, pending.h) == (trial, h):
-                    return pending
-                pending.error = f"stale: trial {pending.trial} h {pending.h}"
-                pending.done.set()
-            return None
+                if (pending.trial, pending.h) != (trial, h):
+                    pending.error = f"stale: trial {pending.trial} h {pending.h}"
+                    pending.done.set()
+                    continue
+                if any(p.rater == pending.rater for p in got):  # two sent at once
+                    pending.error = _repeated(pending.rater, trial, h)
+                    pending.done.set()
+                    continue
+                with self._lock:
+                    self._answered.add(pending.rater)
+                got.append(pending)
+                if len(got) == self.panel:
+                    return self._answer(trial, h, got, last=pending)
+                if not self._store_rating(pending):
+                    got.remove(pending)
+                    with self._lock:
+                        self._answered.discard(pending.rater)
+                    continue
+                self.events({"event": "rated", "trial": trial, "h": h, "rater": pending.rater,
+                             "raters": [p.rater for p in got], "panel": self.panel})  # fmt: skip
+            return self._answer(trial, h, got, last=None) if got else None
         finally:
             with self._lock:
                 self._awaiting = None
+                self._answered = set()
+
+    def _rating(self, pending: _Pending) -> Rating:
+        seconds = max(0.0, pending.received - self._shown_at)
+        return Rating(pending.rater, score=pending.score, seconds=seconds)
+
+    def _answer(self, trial: int, h: int, got: list[_Pending], last: _Pending | None) -> _Answer:
+        scores = [p.score for p in got]
+        value: float = scores[0] if len(scores) == 1 else statistics.fmean(scores)
+        ratings = () if last is None else (self._rating(last),)
+        return _Answer(trial, h, value, [p.rater for p in got], ratings, last)
+
+    def _store_rating(self, pending: _Pending) -> bool:
+        """Store one panel member's score on its own and answer its sender; False when the
+        store refused it (the sender hears why, and the candidate waits on)."""
+        try:
+            self.store.record_rating(pending.trial, pending.h, self._rating(pending))
+        except (ValueError, KnowledgeStoreError, sqlite3.Error, OSError) as exc:
+            pending.error = str(exc) or type(exc).__name__
+            if _storage_failure(exc):
+                pending.error = f"not stored: {_failure_reason(exc)}"
+            return False
+        finally:
+            pending.done.set()
+        return True
 
     @property
     def last_display(self) -> np.ndarray:

@@ -77,7 +77,13 @@ from hubotd.drivers.cansimple import DEFAULT_WATCHDOG_ENDPOINTS, WatchdogEndpoin
 from hubotd.drivers.dynamixel import DynamixelBusConfig
 from hubotd.drivers.errors import ConfigError
 from hubotd.drivers.feetech import FeetechBusConfig
-from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams, WorkspaceBox
+from hubotd.knowledge.params import (
+    EvaluationParams,
+    FSVFParams,
+    SOMParams,
+    TrialParams,
+    WorkspaceBox,
+)
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.kinematics import URDF_PATH, UrdfJoint, parse_joints
 from hubotd.protocol import cansimple as cs
@@ -1121,9 +1127,17 @@ def _imitation(top: Table) -> ImitationSettings:
     return ImitationSettings(**_param_tables(top, "imitation", _IMITATION))
 
 
+def _evaluation(top: Table) -> EvaluationParams:
+    """``[evaluation]``: its fields override :class:`EvaluationParams`'s by name."""
+    made = _param_tables(top, "", {"evaluation": EvaluationParams})
+    params: EvaluationParams = made.get("evaluation", EvaluationParams())
+    return params
+
+
 def _param_tables(top: Table, name: str, classes: Mapping[str, type[Any]]) -> dict[str, Any]:
-    """``[name.section]`` tables, each overriding fields of one frozen dataclass by name."""
-    t = top.table(name)
+    """``[name.section]`` tables (``[section]`` for the name ""), each overriding fields of one
+    frozen dataclass by name."""
+    t = top.table(name) if name else top
     if t is None:
         return {}
     made: dict[str, Any] = {}
@@ -1154,7 +1168,8 @@ def _param_tables(top: Table, name: str, classes: Mapping[str, type[Any]]) -> di
         except (ValueError, TypeError) as exc:
             values = ", ".join(f"{k} = {show(s.data[k])}" for k in overrides)
             s.report.note(s.key, f"{exc} (given: {values})")
-    t.finish()
+    if name:  # the top table is finished by the loader, once every table has been read
+        t.finish()
     return made
 
 
@@ -1285,6 +1300,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     joints = _joints(top, kinds, parse_joints(urdf))
     learning = _learning(top)
     imitation = _imitation(top)
+    evaluation = _evaluation(top)
     record = _record(top, base_dir)
     parts = _parts(top, joints)
     base = _base(top, joints)
@@ -1302,6 +1318,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         joints=_frozen_map(joints),
         learning=learning,
         imitation=imitation,
+        evaluation=evaluation,
         record=record,
         parts=types.MappingProxyType(parts),
         base=base,

@@ -46,7 +46,7 @@ from hubotd.drivers.dynamixel import DynamixelBusConfig
 from hubotd.drivers.errors import ConfigError
 from hubotd.drivers.feetech import FeetechBusConfig
 from hubotd.knowledge.gesture_som import GestureSOMParams
-from hubotd.knowledge.params import FSVFParams, SOMParams, TrialParams
+from hubotd.knowledge.params import EvaluationParams, FSVFParams, SOMParams, TrialParams
 from hubotd.knowledge.snn import SNNParams
 from hubotd.perception.glove import GloveParams
 from hubotd.perception.locate import HandTargetParams
@@ -424,6 +424,8 @@ class HubotConfig:
     joints: Mapping[str, JointSettings]  # in file order
     learning: LearningSettings = field(default_factory=LearningSettings)
     imitation: ImitationSettings = field(default_factory=ImitationSettings)
+    #: ``[evaluation]``: who scores the hand-to-hand candidates (a panel of raters).
+    evaluation: EvaluationParams = field(default_factory=EvaluationParams)
     #: ``[record]``: the session recording (``docs/recording.md``), None when not recorded.
     record: RecordSettings | None = None
     #: ``[parts]``: which joints move and stop together (a fault stops its whole part), by
@@ -614,6 +616,7 @@ class HubotConfig:
             "imitation": {
                 f.name: _plain(getattr(self.imitation, f.name)) for f in fields(self.imitation)
             },
+            "evaluation": _plain(self.evaluation),
         }
 
 

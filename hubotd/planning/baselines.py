@@ -160,7 +160,7 @@ class Proposer(Protocol):
         """The next candidate, a trajectory (m, n) within the joint limits."""
         ...
 
-    def tell(self, trajectory: FloatArray, score: int | None) -> None:
+    def tell(self, trajectory: FloatArray, score: float | None) -> None:
         """The person's score 0-9 of the last proposed ``trajectory`` (None: skipped)."""
         ...
 
@@ -368,7 +368,7 @@ class RandomProposer(_Baseline):
         self.trial  # noqa: B018  (raises before begin())
         return self._path(self._uniform_theta())
 
-    def tell(self, trajectory: FloatArray, score: int | None) -> None:
+    def tell(self, trajectory: FloatArray, score: float | None) -> None:
         """A random search learns nothing."""
 
 
@@ -430,7 +430,7 @@ class MemoryProposer(_Baseline):
         moved = base + bump[:, None] * noise[None, :]
         return self._retarget(np.clip(moved, self.limits[:, 0], self.limits[:, 1]))
 
-    def tell(self, trajectory: FloatArray, score: int | None) -> None:
+    def tell(self, trajectory: FloatArray, score: float | None) -> None:
         if score is None:
             return
         if self._best_score is None or score < self._best_score:
@@ -524,7 +524,7 @@ class CmaesProposer(_AskedTheta):
         self._pending = theta
         return self._path(theta)
 
-    def tell(self, trajectory: FloatArray, score: int | None) -> None:
+    def tell(self, trajectory: FloatArray, score: float | None) -> None:
         if score is None:
             self._requeue_pending()
             return
@@ -677,7 +677,7 @@ class BoProposer(_AskedTheta):
         self._pending = theta
         return self._path(theta)
 
-    def tell(self, trajectory: FloatArray, score: int | None) -> None:
+    def tell(self, trajectory: FloatArray, score: float | None) -> None:
         if score is None:  # skipped: no data
             self._pending = None
             return

@@ -9,6 +9,7 @@ import sqlite3
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from hubotd.knowledge.raters import UNKNOWN, Rating, check_rater
 from hubotd.knowledge.store.base import StoreBase
 from hubotd.knowledge.store.errors import ImportRefusedError, SchemaVersionError
 from hubotd.knowledge.store.records import TRIAL_STATUSES
@@ -34,6 +35,7 @@ _DATA_TABLES = (
     "som_units",
     "trials",
     "evaluations",
+    "ratings",
     "fsvf",
     "best_trajectories",
     "gesture_snn",
@@ -43,7 +45,11 @@ _DATA_TABLES = (
 )
 
 #: The AUTOINCREMENT counters an export carries.
-_COUNTERS = ("trials", "evaluations", "gestures")
+_COUNTERS = ("trials", "evaluations", "ratings", "gestures")
+
+#: The export versions :meth:`Exchange.import_json` reads: this schema's, and version 2's (from
+#: before raters), whose scores become ratings of the rater "unknown" as the migration makes them.
+IMPORTABLE_VERSIONS = (2, 3)
 
 
 class Exchange(StoreBase):
@@ -62,6 +68,9 @@ class Exchange(StoreBase):
             fsvf_units = db.execute("SELECT count(*) FROM fsvf").fetchone()[0]
             traj_units = db.execute("SELECT count(*) FROM best_trajectories").fetchone()[0]
             gestures = db.execute("SELECT count(*) FROM gestures").fetchone()[0]
+            n_ratings, n_raters = db.execute(
+                "SELECT count(*), count(DISTINCT rater) FROM ratings"
+            ).fetchone()
             gesture_units = db.execute("SELECT count(*) FROM gesture_trajectories").fetchone()[0]
         return {
             "schema_version": self.schema_version,
@@ -70,6 +79,8 @@ class Exchange(StoreBase):
             "last_trial": last,
             "evaluations": int(n_eval),
             "mean_score": None if mean is None else float(mean),
+            "ratings": int(n_ratings),
+            "raters": int(n_raters),
             "som": None if som is None else {"grid": list(som[:3]), "updates": int(som[3])},
             "fsvf_units": int(fsvf_units),
             "trajectory_units": int(traj_units),
@@ -188,8 +199,23 @@ class Exchange(StoreBase):
                     "trajectory": array(r, "trajectory"),
                     "hand_path": array(r, "hand_path"),
                     "fsvf_unit": r["fsvf_unit"],
+                    "value": r["value"],
                 }
                 for r in rows["evaluations"]
+            ],
+            "ratings": [
+                {
+                    "id": r["id"],
+                    "trial_id": r["trial_id"],
+                    "h": r["h"],
+                    "rater": r["rater"],
+                    "time": r["time"],
+                    "score": r["score"],
+                    "choice": r["choice"],
+                    "versus": r["versus"],
+                    "seconds": r["seconds"],
+                }
+                for r in rows["ratings"]
             ],
             "gesture_memory": gesture_memory,
             "gestures": [
@@ -220,7 +246,8 @@ class Exchange(StoreBase):
     def import_json(self, data: Mapping[str, Any], *, replace: bool = False) -> None:
         """Load an :meth:`export_json` document, in one transaction.
 
-        Refuses another schema version (:class:`SchemaVersionError`) and, unless ``replace``,
+        Refuses a schema version other than :data:`IMPORTABLE_VERSIONS`
+        (:class:`SchemaVersionError`) and, unless ``replace``,
         a database that already holds trials, gestures or models (:class:`ImportRefusedError`).
         Invalid content is a ValueError naming the place in the document; nothing is written
         then.
@@ -228,13 +255,13 @@ class Exchange(StoreBase):
         if not isinstance(data, Mapping) or data.get("format") != EXPORT_FORMAT:
             raise ValueError(f'not a knowledge export: no "format": "{EXPORT_FORMAT}" field')
         version = data.get("schema_version")
-        if version != self.schema_version:
+        if version not in IMPORTABLE_VERSIONS or version > self.schema_version:
             raise SchemaVersionError(
                 f"the export is schema version {version!r}, this database is schema version "
                 f"{self.schema_version}; import it with the hubotd that wrote it, then open "
                 "the database with this one to migrate it"
             )
-        rows = _import_rows(data)
+        rows = _import_rows(data, version)
         with self._locked():
             self._check_writable()
             try:
@@ -278,6 +305,14 @@ def _opt_text(value: object, where: str) -> str | None:
     return value
 
 
+def _opt_value(value: object, where: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 9:
+        raise ValueError(f"{where}: {value!r} is not a number 0 … 9 or null")
+    return float(value)
+
+
 def _text(value: object, where: str) -> str:
     if not isinstance(value, str):
         raise ValueError(f"{where}: {value!r} is not a string")
@@ -295,8 +330,10 @@ def _blob(value: object, where: str, shape: Sequence[int | None]) -> tuple[bytes
     return _encode(_float_array(value, where, shape))
 
 
-def _import_rows(data: Mapping[str, Any]) -> dict[str, Any]:
-    """The export's content as table rows, every field checked (the schema checks it again)."""
+def _import_rows(data: Mapping[str, Any], version: int) -> dict[str, Any]:
+    """The export's content as table rows, every field checked (the schema checks it again).
+
+    A version 2 export has no raters: each of its scores becomes a rating by "unknown"."""
     rows: dict[str, Any] = {t: [] for t in _DATA_TABLES}
     meta = data.get("meta", {})
     if not isinstance(meta, Mapping):
@@ -413,6 +450,46 @@ def _import_rows(data: Mapping[str, Any]) -> dict[str, Any]:
                 "hand_path": None if hand_blob is None else hand_blob[0],
                 "hand_path_shape": None if hand_blob is None else hand_blob[1],
                 "fsvf_unit": None if unit is None else _check_index(unit, f"{where}.fsvf_unit", 0),
+                "value": _opt_value(e.get("value"), f"{where}.value"),
+            }
+        )
+
+    if version < 3:
+        if "ratings" in data:
+            raise ValueError("ratings: a schema version 2 export has none")
+        rows["ratings"] = [
+            {"trial_id": e["trial_id"], "h": e["h"], "rater": UNKNOWN, "time": e["time"],
+             "score": e["score"]}
+            for e in rows["evaluations"]
+        ]  # fmt: skip
+    for i, r in enumerate(_list(data, "ratings")):
+        where = f"ratings[{i}]"
+        score = _field(r, "score", where)
+        choice = _field(r, "choice", where)
+        versus = _field(r, "versus", where)
+        seconds = _field(r, "seconds", where)
+        try:
+            rating = Rating(
+                rater=_text(_field(r, "rater", where), f"{where}.rater"),
+                score=None if score is None else check_score(score, f"{where}.score"),
+                choice=choice,
+                versus=None if versus is None else _check_index(versus, f"{where}.versus", 1),
+                seconds=None if seconds is None else _check_error(seconds, f"{where}.seconds"),
+            )
+            check_rater(rating.rater)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        rows["ratings"].append(
+            {
+                "id": _check_index(_field(r, "id", where), f"{where}.id", 1),
+                "trial_id": _check_index(_field(r, "trial_id", where), f"{where}.trial_id", 1),
+                "h": _check_index(_field(r, "h", where), f"{where}.h", 1),
+                "rater": rating.rater,
+                "time": _text(_field(r, "time", where), f"{where}.time"),
+                "score": rating.score,
+                "choice": rating.choice,
+                "versus": rating.versus,
+                "seconds": rating.seconds,
             }
         )
 

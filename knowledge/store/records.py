@@ -44,6 +44,26 @@ class EvaluationRecord:
     trajectory: FloatArray
     hand_path: FloatArray | None
     fsvf_unit: int | None
+    #: What the learner was given: ``score`` itself, or a panel's mean or a pairwise model's
+    #: estimate, of which ``score`` is the nearest integer.
+    value: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class RatingRecord:
+    """One rater's answer about candidate ``h`` of a trial: a ``score`` 0–9, or a ``choice``
+    ('a', 'same', 'b') between candidate ``versus`` (A) and this one (B); ``seconds`` from the
+    end of the display to the answer, when known."""
+
+    id: int
+    trial_id: int
+    h: int
+    rater: str
+    time: str
+    score: int | None
+    choice: str | None
+    versus: int | None
+    seconds: float | None
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,10 +11,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.raters import UNKNOWN, Rating
 from hubotd.knowledge.som import SelfOrganizingMap
 from hubotd.knowledge.store.base import StoreBase
 from hubotd.knowledge.store.models import _fsvf_columns, _som_rows
-from hubotd.knowledge.store.records import EvaluationRecord, TrialRecord
+from hubotd.knowledge.store.records import EvaluationRecord, RatingRecord, TrialRecord
 from hubotd.knowledge.store.values import (
     _check_index,
     _decode,
@@ -70,17 +71,28 @@ class Trials(StoreBase):
         fsvf_unit: int | None = None,
         fsvf: StateValueFunction | None = None,
         hand_path: object | None = None,
+        *,
+        value: float | None = None,
+        ratings: tuple[Rating, ...] | None = None,
     ) -> int:
         """Store the ``h``-th human score of a running trial and the FSVF it updated, atomically.
 
         ``trajectory`` is the displayed one (configurations × joints, rad); ``hand_path`` the
         hand positions (n, 3) m eq. 9 was applied at, if given. ``fsvf`` is stored as the FSVF of
-        ``fsvf_unit`` (default: the trial's unit). Returns the evaluation's id. A stale trial, a
-        repeated ``h`` or a score outside 0–9 is a ValueError and writes nothing.
+        ``fsvf_unit`` (default: the trial's unit). ``value`` is what the learner was given when
+        it is not ``score`` (a panel's mean; ``score`` is then its nearest integer). ``ratings``
+        are stored in the same transaction (None: one score ``score`` by the rater "unknown";
+        ``()``: none, they were stored as they came with :meth:`record_rating`). Returns the
+        evaluation's id. A stale trial, a repeated ``h``, a rater who already answered or a
+        score outside 0–9 is a ValueError and writes nothing.
         """
         trial_id = _check_index(trial_id, "trial id", 1)
         h = _check_index(h, "evaluation index h", 1)
         s = check_score(score)
+        if value is not None and not 0.0 <= float(value) <= 9.0:
+            raise ValueError(f"evaluation value {value!r}: expected a number 0 … 9")
+        if ratings is None:
+            ratings = (Rating(UNKNOWN, score=s),)
         traj = _encode(_float_array(trajectory, "displayed trajectory", (None, None)))
         path = None
         if hand_path is not None:
@@ -115,8 +127,12 @@ class Trials(StoreBase):
                         "hand_path": None if path is None else path[0],
                         "hand_path_shape": None if path is None else path[1],
                         "fsvf_unit": fsvf_unit,
+                        "value": None if value is None else float(value),
                     }
                 )
+                evaluation_id = int(table.last_pk)
+                for rating in ratings:
+                    self._insert_rating(db, trial_id, h, rating, now)
                 best = trial["best_score"]
                 db["trials"].update(
                     trial_id,
@@ -127,7 +143,69 @@ class Trials(StoreBase):
                 )
                 if arrays is not None:
                     db["fsvf"].upsert({"unit": fsvf_unit, **arrays, "updated": now}, pk="unit")
-                return int(table.last_pk)
+                return evaluation_id
+
+    def record_rating(self, trial_id: int, h: int, rating: Rating) -> int:
+        """Store one rater's answer about candidate ``h`` of a running trial, on its own (a
+        panel's answers before the last one); returns its id. A rater who already answered this
+        candidate is a ValueError, and nothing is written."""
+        trial_id = _check_index(trial_id, "trial id", 1)
+        h = _check_index(h, "evaluation index h", 1)
+        if not isinstance(rating, Rating):
+            raise ValueError(f"rating {rating!r}: expected a Rating")
+        with self._locked():
+            self._check_writable()
+            with self._write() as db:
+                self._running_trial(trial_id)
+                return self._insert_rating(db, trial_id, h, rating, _utc_now())
+
+    def _insert_rating(self, db: Any, trial_id: int, h: int, rating: Rating, now: str) -> int:
+        taken = db.execute(
+            "SELECT 1 FROM ratings WHERE trial_id = ? AND h = ? AND rater = ?",
+            [trial_id, h, rating.rater],
+        ).fetchone()
+        if taken:
+            raise ValueError(
+                f"rater {rating.rater!r} already answered trial {trial_id} candidate {h}: "
+                "one answer per rater and candidate"
+            )
+        table = db["ratings"].insert(
+            {
+                "trial_id": trial_id,
+                "h": h,
+                "rater": rating.rater,
+                "time": now,
+                "score": None if rating.score is None else check_score(rating.score),
+                "choice": rating.choice,
+                "versus": rating.versus,
+                "seconds": None if rating.seconds is None else float(rating.seconds),
+            }
+        )
+        return int(table.last_pk)
+
+    def ratings(self, trial_id: int | None = None) -> list[RatingRecord]:
+        """Every rater's answer (of one trial if given), in the order they were recorded."""
+        sql = "SELECT * FROM ratings"
+        params: list[Any] = []
+        if trial_id is not None:
+            sql += " WHERE trial_id = ?"
+            params.append(trial_id)
+        with self._locked(), self._read() as db:
+            rows = list(db.query(sql + " ORDER BY id", params))
+        return [
+            RatingRecord(
+                id=int(r["id"]),
+                trial_id=int(r["trial_id"]),
+                h=int(r["h"]),
+                rater=r["rater"],
+                time=r["time"],
+                score=None if r["score"] is None else int(r["score"]),
+                choice=r["choice"],
+                versus=None if r["versus"] is None else int(r["versus"]),
+                seconds=None if r["seconds"] is None else float(r["seconds"]),
+            )
+            for r in rows
+        ]
 
     def finish_trial(
         self,
@@ -195,15 +273,17 @@ class Trials(StoreBase):
                 self._running_trial(trial_id)
                 db["trials"].update(trial_id, {"status": "aborted", "finished": _utc_now()})
 
-    def recent_scores(self, unit: int, n: int) -> list[int]:
-        """The last ``n`` scores whose FSVF update went to ``unit``, oldest first."""
+    def recent_scores(self, unit: int, n: int) -> list[float]:
+        """The last ``n`` values the learner was given whose FSVF update went to ``unit``
+        (a score, or a panel's mean), oldest first."""
         k = _check_index(unit, "unit", 0)
         with self._locked(), self._read() as db:
             rows = db.execute(
-                "SELECT score FROM evaluations WHERE fsvf_unit = ? ORDER BY id DESC LIMIT ?",
+                "SELECT coalesce(value, score) FROM evaluations WHERE fsvf_unit = ? "
+                "ORDER BY id DESC LIMIT ?",
                 [k, int(n)],
             ).fetchall()
-        return [int(r[0]) for r in reversed(rows)]
+        return [float(r[0]) for r in reversed(rows)]
 
     def trial(self, trial_id: int) -> TrialRecord | None:
         with self._locked(), self._read() as db:
@@ -263,4 +343,5 @@ def _evaluation_record(r: Mapping[str, Any]) -> EvaluationRecord:
         trajectory=_decode(r["trajectory"], r["trajectory_shape"], f"evaluation {r['id']}"),
         hand_path=hand,
         fsvf_unit=None if r["fsvf_unit"] is None else int(r["fsvf_unit"]),
+        value=float(r["score"] if r["value"] is None else r["value"]),
     )
