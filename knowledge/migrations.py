@@ -190,6 +190,10 @@ def _v2(db: Database) -> None:
 # stored before raters existed become ratings of the rater "unknown", so every evaluation has at
 # least one rating. `evaluations.value` is what the learner was given when it is not the integer
 # score itself (a panel's mean, a pairwise model's estimate); NULL means it is `score`.
+# With [evaluation] per_rater the robot keeps one SOM, FSVF and best trajectory set per rater:
+# `trials.rater` names whose set a trial used and trained (NULL: the shared set of the v1
+# tables), and the rater_* tables hold the sets; a unit's FSVF and trajectory a rater's set lacks
+# are the shared set's, which is how a new rater starts from the shared knowledge.
 _V3 = """
 CREATE TABLE ratings (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -211,12 +215,47 @@ CREATE INDEX ratings_rater ON ratings (rater);
 INSERT INTO ratings (trial_id, h, rater, time, score)
     SELECT trial_id, h, 'unknown', time, score FROM evaluations ORDER BY id;
 
-ALTER TABLE evaluations ADD COLUMN value REAL CHECK (value IS NULL OR value BETWEEN 0 AND 9)
+ALTER TABLE evaluations ADD COLUMN value REAL CHECK (value IS NULL OR value BETWEEN 0 AND 9);
+
+ALTER TABLE trials ADD COLUMN rater TEXT CHECK (rater IS NULL OR length(rater) BETWEEN 1 AND 64);
+
+CREATE TABLE rater_som (
+    rater TEXT PRIMARY KEY CHECK (length(rater) BETWEEN 1 AND 64),
+    grid TEXT NOT NULL,                             -- JSON [nx, ny, nz]
+    updates INTEGER NOT NULL CHECK (updates >= 0),
+    reference BLOB NOT NULL CHECK (length(reference) > 0 AND length(reference) % 24 = 0),
+    updated TEXT NOT NULL
+) STRICT;
+
+CREATE TABLE rater_fsvf (
+    rater TEXT NOT NULL CHECK (length(rater) BETWEEN 1 AND 64),
+    unit INTEGER NOT NULL CHECK (unit >= 0),
+    centres BLOB NOT NULL,
+    centres_shape TEXT NOT NULL,
+    widths BLOB NOT NULL,
+    widths_shape TEXT NOT NULL,
+    weights BLOB NOT NULL,
+    weights_shape TEXT NOT NULL,
+    updated TEXT NOT NULL,
+    PRIMARY KEY (rater, unit)
+) STRICT;
+
+CREATE TABLE rater_best_trajectories (
+    rater TEXT NOT NULL CHECK (length(rater) BETWEEN 1 AND 64),
+    unit INTEGER NOT NULL CHECK (unit >= 0),
+    trajectory BLOB NOT NULL,
+    trajectory_shape TEXT NOT NULL,
+    score INTEGER NOT NULL CHECK (score BETWEEN 0 AND 9),
+    trial_id INTEGER NOT NULL REFERENCES trials (id),
+    updated TEXT NOT NULL,
+    PRIMARY KEY (rater, unit)
+) STRICT
 """
 
 
 def _v3(db: Database) -> None:
-    """Raters: every person's score or choice per candidate, the old ones as "unknown"."""
+    """Raters: every person's score or choice per candidate (the old ones as "unknown"), and
+    one learned set per rater."""
     _execute_all(db, _V3)
 
 

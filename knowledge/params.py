@@ -135,6 +135,9 @@ class FSVFParams:
             raise ValueError(f"FSVF width_factor {self.width_factor}: must be > 0")
 
 
+#: How a rater answers about a candidate: a score 0–9, or a choice against the one before it.
+EVALUATION_MODES = ("score", "pairwise")
+
 #: The most raters one candidate may wait for: a family, a ward's shift, a lab's session.
 MAX_PANEL = 16
 
@@ -147,10 +150,38 @@ class EvaluationParams:
     # of the scores that came (one at least: none is a person who walked away, and the trial is
     # aborted as with one rater). 1 is the paper's single evaluator.
     panel: int = 1
+    # "score": each candidate gets a score 0–9 (the paper). "pairwise": from the second
+    # candidate of a trial on, the rater says whether it or the one before it was better (or
+    # neither), and a Bradley–Terry fit of the trial's choices gives the learner its scores
+    # (hubotd/knowledge/pairwise.py, docs/learning.md "Pairwise mode").
+    mode: str = "score"
+    # Score points per unit of Bradley–Terry log-strength: with pairwise_alpha 0.1 one decisive
+    # choice between two candidates puts them 2.0 points apart (θ = ±0.896), about a person's
+    # step between two candidates they tell apart.
+    pairwise_scale: float = 1.116
+    # choix's ridge on the strengths: a chain of wins has no finite maximum without one; 0.1
+    # keeps a trial's five candidates within about ±1.2 points of the middle after 4 choices.
+    pairwise_alpha: float = 0.1
+    # One SOM, FSVF and best trajectory set per rater instead of one for everyone: a trial
+    # named for a rater (cmd/handover's "rater") uses and trains that rater's set, which starts
+    # from the shared set (the one trials named for nobody train), and only that rater scores
+    # it. A robot then learns each person it meets; the paper has one person, so one set.
+    per_rater: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.panel, bool) or not 1 <= self.panel <= MAX_PANEL:
             raise ValueError(f"panel {self.panel!r}: expected 1 … {MAX_PANEL} raters")
+        if self.per_rater and self.panel > 1:
+            raise ValueError(
+                f"per_rater with panel {self.panel}: a trial learns one rater's preferences, so "
+                "one rater scores it (panel = 1)"
+            )
+        if self.mode not in EVALUATION_MODES:
+            raise ValueError(f"mode {self.mode!r}: expected 'score' or 'pairwise'")
+        for name in ("pairwise_scale", "pairwise_alpha"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 100.0:
+                raise ValueError(f"{name} {value}: expected 0 < value <= 100")
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 #: The rater of a score given before raters were recorded, or by a client that named none.
 UNKNOWN = "unknown"
 
+#: What a learning curve over every rater is called (so no rater may have the name).
+ALL_RATERS = "*"
+
 #: The longest rater name, in characters: a person's name or a study's participant code fits;
 #: the schema checks it too.
 MAX_RATER_LENGTH = 64
@@ -33,6 +36,8 @@ def check_rater(name: object) -> str:
         raise ValueError(
             f"rater name of {len(trimmed)} characters: expected at most {MAX_RATER_LENGTH}"
         )
+    if trimmed == ALL_RATERS:
+        raise ValueError(f"rater name {ALL_RATERS!r} is reserved for every rater together")
     if not trimmed.isprintable():
         bad = next(c for c in trimmed if not c.isprintable())
         raise ValueError(

@@ -1,10 +1,12 @@
-"""What ``hubotd knowledge show|export|import`` do with a knowledge database file.
+"""What ``hubotd knowledge show|export|import|raters|export-scores`` do with a knowledge database.
 
 :func:`summary` reads a database read-only into one JSON-ready object and :func:`summary_text`
 puts it in words; :func:`export_text` is the whole database as JSON text and
 :func:`write_atomically` writes it so a backup is whole or absent; :func:`parse_export` checks an
 export's text and :class:`Importer` loads it under the writer lock; :func:`import_text` is the
-two, with every problem in one line (:class:`ImportProblem`). The command line
+two, with every problem in one line (:class:`ImportProblem`). :func:`rater_report` is how the
+raters use the scale and agree (:mod:`hubotd.knowledge.agreement`) and :func:`rater_report_text`
+puts it in words; :func:`scores_csv` is every rating as CSV text. The command line
 (``hubotd.cli.hubotd.knowledge``) parses the arguments, reads the input, prints, and chooses the
 exit codes.
 """
@@ -12,6 +14,8 @@ exit codes.
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import os
 import tempfile
@@ -19,6 +23,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from hubotd.knowledge import agreement
+from hubotd.knowledge.agreement import SCORE_COLUMNS, score_rows
+from hubotd.knowledge.raters import UNKNOWN
 from hubotd.knowledge.store import (
     ImportRefusedError,
     KnowledgeStore,
@@ -106,6 +113,66 @@ def write_atomically(path: Path, text: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+# ---------------------------------------------------------------------- raters
+
+
+def rater_report(db: Path) -> dict[str, Any]:
+    """How each rater used the scale (:func:`rater_summary`), Krippendorff's α over the
+    candidates two or more named raters scored and how many those are (``alpha_units``), and the
+    learning curve per rater (:func:`learning_curve`), as one object; opened read-only."""
+    with KnowledgeStore(db, readonly=True) as store:
+        trials = store.trials()
+        ratings = store.ratings()
+    return agreement.report(trials, ratings)
+
+
+def rater_report_text(doc: Mapping[str, Any]) -> str:
+    """A :func:`rater_report` in words: a table of the raters, then the agreement."""
+    raters = doc["raters"]
+    if not raters:
+        return "no ratings yet"
+    width = max(5, *(len(name) for name in raters))
+    lines = [f"{'rater':<{width}}  scores  choices  mean  scale used"]
+    for name, r in raters.items():
+        mean = "-" if r["mean"] is None else f"{r['mean']:.2f}"
+        used = "-"
+        if r["count"]:
+            used = f"{r['range_used']:.0%} ({r['min']}-{r['max']})"
+        lines.append(f"{name:<{width}}  {r['count']:>6}  {r['choices']:>7}  {mean:>4}  {used}")
+    units, alpha = doc["alpha_units"], doc["alpha"]
+    # "unknown" may be several people, so it is never one of the raters compared.
+    scope = f"candidates scored by 2 or more raters (not {UNKNOWN!r})"
+    if alpha is not None:
+        lines.append(f"Krippendorff's alpha (ordinal): {alpha:.3f} over {units} {scope}")
+    elif units:
+        lines.append(
+            f"Krippendorff's alpha (ordinal): undefined over {units} {scope}: "
+            "every score is the same"
+        )
+    else:
+        lines.append(f"Krippendorff's alpha (ordinal): none: no {scope}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- export-scores
+
+
+def scores_csv(db: Path) -> str:
+    """Every rating as CSV text, a header row of :data:`SCORE_COLUMNS` first (:func:`score_rows`;
+    an empty cell is a value that is absent); opened read-only."""
+    with KnowledgeStore(db, readonly=True) as store:
+        trials = store.trials()
+        evaluations = store.evaluations()
+        ratings = store.ratings()
+    out = io.StringIO()
+    # "\n" rather than the csv module's "\r\n": the text goes to a terminal, a pipe or a file
+    # on this machine, and every CSV reader takes either.
+    writer = csv.DictWriter(out, fieldnames=SCORE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(score_rows(trials, evaluations, ratings))
+    return out.getvalue()
 
 
 # ---------------------------------------------------------------------- import

@@ -44,6 +44,7 @@ from hubotd.api.payloads import (
     show,
 )
 from hubotd.drivers.base import ControlMode, MotorBus
+from hubotd.knowledge import agreement
 from hubotd.service.daemon import Brake, Daemon, MoveJoints, Recover, SetTwist
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
@@ -205,6 +206,8 @@ class ZenohApi:
         # order, then request" one step against another callback thread.
         self._safety_lock = threading.Lock()
         self._safety_sn: dict[str, int] = {}
+        #: knowledge/stats' raters report and the (trials, evaluations, ratings) it was made at.
+        self._rater_report: tuple[tuple[int, int, int], dict[str, Any]] | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -216,10 +219,10 @@ class ZenohApi:
             "cmd/mode": (self._on_mode, ("mode",)),
             "cmd/joints": (self._on_joints, ("goals",)),
             "cmd/base": (self._on_base, ("v", "w")),
-            "cmd/handover": (self._on_handover, ("target",)),
+            "cmd/handover": (self._on_handover, ("target", "rater")),
             "cmd/reboot": (self._on_reboot, ("joint",)),
             "cmd/clear_errors": (self._on_clear_errors, ("axis",)),
-            "eval": (self._on_eval, ("trial", "h", "score", "rater")),
+            "eval": (self._on_eval, ("trial", "h", "score", "choice", "rater")),
             "knowledge/stats": (self._on_knowledge_stats, ()),
         }
 
@@ -519,8 +522,13 @@ class ZenohApi:
         point = tuple(number({f"target[{i}]": v}, f"target[{i}]") for i, v in enumerate(target))
         loop = self._loop()
         self._refuse_when_part_stopped(loop.joints)
-        loop.submit_target(point)
-        return {"target": list(point)}
+        # Whose set of knowledge the trial trains ([evaluation] per_rater): named by whoever
+        # starts it (an operator), so any free-text name, checked as a score's rater is.
+        rater = obj.get("rater")
+        if rater is not None:
+            rater = rater_of(rater, None)
+        loop.submit_target(point, rater)
+        return {"target": list(point), **({} if rater is None else {"rater": rater})}
 
     def _recover(self, obj: dict[str, Any], command: str, field: str) -> dict[str, Any]:
         """Queue a Recover for the joint named in ``field``: a faulted one of a bus whose
@@ -557,25 +565,52 @@ class ZenohApi:
         return self._recover(obj, "clear_errors", "axis")
 
     def _on_eval(self, obj: dict[str, Any], user: str | None = None) -> dict[str, Any]:
+        # A score 0-9, or in pairwise mode a choice against the candidate before: one of them.
+        if ("score" in obj) == ("choice" in obj):
+            raise PayloadError(
+                "expected a field 'score' (0 excellent .. 9) or, in pairwise mode, 'choice' "
+                "('a', 'same' or 'b'): exactly one of them"
+            )
+        keys = ("trial", "h", "score") if "score" in obj else ("trial", "h")
         ints = {}
-        for key in ("trial", "h", "score"):
+        for key in keys:
             value = obj.get(key)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PayloadError(f"field {key!r} = {show(value)}: expected an integer")
             ints[key] = value
         rater = rater_of(obj.get("rater"), user)
-        error = self._loop().submit_score(ints["trial"], ints["h"], ints["score"], rater)
+        loop = self._loop()
+        if "score" in obj:
+            error = loop.submit_score(ints["trial"], ints["h"], ints["score"], rater)
+            reply: dict[str, Any] = ints
+        else:
+            choice = obj["choice"]
+            if not isinstance(choice, str):
+                raise PayloadError(f"field 'choice' = {show(choice)}: expected 'a', 'same' or 'b'")
+            error = loop.submit_choice(ints["trial"], ints["h"], choice, rater)
+            reply = {**ints, "choice": choice}
         if error:
             raise PayloadError(error)
-        return {**ints, "rater": rater}
+        return {**reply, "rater": rater}
 
     def _on_knowledge_stats(self, _obj: dict[str, Any]) -> dict[str, Any]:
         loop = self._loop()
+        store = loop.store
+        counts = (store.trial_count(), store.evaluation_count(), store.rating_count())
+        # The raters' report reads every trial and rating: computed again only when a trial or a
+        # rating was added since, so that a page polling it costs three counts. (One reference
+        # assigned whole: two callback threads at once compute it twice at worst.)
+        cached = self._rater_report
+        if cached is None or cached[0] != counts:
+            cached = (counts, agreement.report(store.trials(), store.ratings()))
+            self._rater_report = cached
         return {
-            "trials": loop.store.trial_count(),
-            "evaluations": loop.store.evaluation_count(),
+            "trials": counts[0],
+            "evaluations": counts[1],
+            "ratings": counts[2],
             "current_trial": loop.current_trial,
             "awaiting": list(loop.awaiting()) if loop.awaiting() else None,
+            **cached[1],
         }
 
     def trial_event(self, event: Mapping[str, Any]) -> None:

@@ -45,10 +45,11 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from hubotd.knowledge.fsvf import StateValueFunction
+from hubotd.knowledge.pairwise import choice_scores
 from hubotd.knowledge.params import EvaluationParams, FSVFParams, SOMParams, TrialParams
-from hubotd.knowledge.raters import UNKNOWN, Rating, check_rater
+from hubotd.knowledge.raters import CHOICES, UNKNOWN, Rating, check_choice, check_rater
 from hubotd.knowledge.som import SelfOrganizingMap
-from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError
+from hubotd.knowledge.store import KnowledgeStore, KnowledgeStoreError, StoredTrajectory
 from hubotd.planning.baselines import Proposer
 from hubotd.planning.iga import IGAParams, InteractiveGA, ValueModel
 from hubotd.planning.kinematics import KinematicChain, arm
@@ -70,6 +71,12 @@ ABORT_RETRY_S = 5.0
 #: and teaches nothing; the next candidate follows). Without one, scores come from
 #: :meth:`HandoverLoop.submit_score`.
 Scorer = Callable[[int, int, np.ndarray, np.ndarray], int | None]
+
+#: In pairwise mode, the experiments' evaluator instead: called the same way for every candidate,
+#: it returns the choice between the candidate before it (A) and this one (B), "a", "same" or
+#: "b" (what it returns for the first candidate, which has nothing before it, is not used), or
+#: None to skip the comparison.
+Chooser = Callable[[int, int, np.ndarray, np.ndarray], str | None]
 
 
 class Waiter(Protocol):
@@ -143,11 +150,26 @@ class _Pending:
 
     trial: int
     h: int
-    score: int
+    score: int | None
     rater: str = UNKNOWN
+    choice: str | None = None
     received: float = field(default_factory=time.monotonic)
     done: threading.Event = field(default_factory=threading.Event)
     error: str = ""
+
+
+@dataclass(slots=True)
+class _KnowledgeSet:
+    """One learned set the trials use and train: a SOM and, per unit, its FSVF and its last
+    scores, loaded from the store on first use. The shared set (``rater`` None), or with
+    ``[evaluation] per_rater`` one per rater, which starts from the shared one."""
+
+    rater: str | None
+    som: SelfOrganizingMap
+    fsvfs: dict[int, StateValueFunction] = field(default_factory=dict)
+    #: Per unit, its last scores (FSVFParams.baseline_window): the baseline eq. 9 learns
+    #: against when [learning.fsvf] target = "baseline".
+    recent: dict[int, collections.deque[float]] = field(default_factory=dict)
 
 
 @dataclass(slots=True)
@@ -162,6 +184,8 @@ class _Answer:
     raters: list[str]
     ratings: tuple[Rating, ...] | None = None
     last: _Pending | None = None
+    #: Pairwise mode: each rater's choice between the candidate before and this one.
+    choices: list[str] = field(default_factory=list)
 
 
 def _repeated(rater: str, trial: int, h: int) -> str:
@@ -253,8 +277,18 @@ class HandoverLoop:
         self.fsvf_params = fsvf or FSVFParams()
         self.events = events or (lambda _event: None)
         self.trial_params = trials or TrialParams()
-        #: Raters each candidate waits for ([evaluation] panel; the paper: 1).
-        self.panel = (evaluation or EvaluationParams()).panel
+        #: Who scores, and how ([evaluation]): raters per candidate (the paper: 1), and scores
+        #: 0–9 or pairwise choices.
+        self.evaluation = evaluation or EvaluationParams()
+        self.panel = self.evaluation.panel
+        self.pairwise = self.evaluation.mode == "pairwise"
+        self.per_rater = self.evaluation.per_rater
+        if self.pairwise and self.fsvf_params.target != "baseline":
+            raise ValueError(
+                'pairwise mode ([evaluation] mode = "pairwise") gives scores relative to the '
+                'trial: [learning.fsvf] target must be "baseline", not '
+                f"{self.fsvf_params.target!r}"
+            )
         # Explicit timeouts (tests) win over the configured ones.
         self.score_timeout = score_timeout or self.trial_params.score_timeout_s
         self.display_timeout = display_timeout or self.trial_params.display_timeout_s
@@ -276,14 +310,16 @@ class HandoverLoop:
             self.limits[:, 1],
         )  # fmt: skip
         self._check_fsvf_target()
-        self.som = store.load_som(self.som_params) or SelfOrganizingMap.random(
+        shared_som = store.load_som(self.som_params) or SelfOrganizingMap.random(
             self.som_params, self.rng
         )
-        self._fsvfs: dict[int, StateValueFunction] = {}
-        #: Per unit, its last scores (FSVFParams.baseline_window): the baseline eq. 9 learns
-        #: against when [learning.fsvf] target = "baseline".
-        self._recent: dict[int, collections.deque[float]] = {}
-        self._targets: queue.Queue[np.ndarray] = queue.Queue(maxsize=8)
+        self._shared = _KnowledgeSet(None, shared_som)
+        #: The learned sets by rater (None: the shared one), and the running trial's.
+        self._sets: dict[str | None, _KnowledgeSet] = {None: self._shared}
+        self._active = self._shared
+        #: The rater whose set the awaited candidate's trial trains (per_rater), else None.
+        self._trial_rater: str | None = None
+        self._targets: queue.Queue[tuple[np.ndarray, str | None]] = queue.Queue(maxsize=8)
         self._scores: queue.Queue[_Pending] = queue.Queue(maxsize=8)
         self._lock = threading.Lock()
         self._awaiting: tuple[int, int] | None = None  # (trial, h) a score is wanted for
@@ -331,8 +367,25 @@ class HandoverLoop:
         if self._thread is not None:
             self._thread.join(timeout)
 
-    def submit_target(self, target: tuple[float, float, float]) -> None:
-        """Queue a handover at ``target`` (m, base frame); raises queue.Full when 8 wait."""
+    @property
+    def som(self) -> SelfOrganizingMap:
+        """The shared set's SOM (a rater's own, with per_rater: :meth:`som_of`)."""
+        return self._shared.som
+
+    def som_of(self, rater: str | None) -> SelfOrganizingMap:
+        """The SOM of ``rater``'s set (None: the shared one), made on first use."""
+        return self._set_of(rater).som
+
+    def submit_target(self, target: tuple[float, float, float], rater: str | None = None) -> None:
+        """Queue a handover at ``target`` (m, base frame), for ``rater``'s set of knowledge with
+        ``[evaluation] per_rater`` (None: the shared one); raises queue.Full when 8 wait."""
+        if rater is not None:
+            if not self.per_rater:
+                raise ValueError(
+                    f"rater {rater!r}: this robot learns one set for everyone ([evaluation] "
+                    "per_rater = false); a trial is for no rater in particular"
+                )
+            rater = check_rater(rater)
         point = np.asarray(target, dtype=float)
         if point.shape != (3,) or not np.all(np.isfinite(point)):
             raise ValueError(f"target {show_target(target)}: expected three finite numbers (m)")
@@ -347,7 +400,7 @@ class HandoverLoop:
                 f"target {show_target(target)} is outside the workspace [{lo}] .. [{hi}] m "
                 "([learning.fsvf] workspace)"
             )
-        self._targets.put_nowait(point)
+        self._targets.put_nowait((point, rater))
 
     def submit_score(
         self, trial: int, h: int, score: int, rater: str = UNKNOWN, timeout: float = 5.0
@@ -355,19 +408,50 @@ class HandoverLoop:
         """Hand ``rater``'s score to the running trial; "" once it is committed, else why not."""
         if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
             return f"score {score!r} out of range: expected an integer 0 (excellent) .. 9"
+        if self.pairwise:
+            return (
+                'this robot asks for pairwise choices ([evaluation] mode = "pairwise"): send '
+                "choice 'a' (the candidate before was better), 'same' or 'b', not a score"
+            )
+        return self._submit(_Pending(trial, h, score), rater, timeout)
+
+    def submit_choice(
+        self, trial: int, h: int, choice: str, rater: str = UNKNOWN, timeout: float = 5.0
+    ) -> str:
+        """Hand ``rater``'s choice between candidate ``h − 1`` (A) and ``h`` (B) to the running
+        trial; "" once it is committed, else why not."""
         try:
-            rater = check_rater(rater)
+            check_choice(choice)
         except ValueError as exc:
             return str(exc)
+        if not self.pairwise:
+            return (
+                'this robot asks for scores 0-9 ([evaluation] mode = "score"): send a score, '
+                "not a choice"
+            )
+        return self._submit(_Pending(trial, h, None, choice=choice), rater, timeout)
+
+    def _submit(self, pending: _Pending, rater: str, timeout: float) -> str:
+        trial, h = pending.trial, pending.h
+        try:
+            pending.rater = check_rater(rater)
+        except ValueError as exc:
+            return str(exc)
+        rater = pending.rater
         with self._lock:
             awaiting = self._awaiting
             repeated = awaiting == (trial, h) and rater in self._answered
+            owner = self._trial_rater
         if awaiting != (trial, h):
             wanted = f"trial {awaiting[0]} h {awaiting[1]}" if awaiting else "no score"
             return f"stale: trial {trial} h {h} is not awaiting a score (awaiting {wanted})"
         if repeated:
             return _repeated(rater, trial, h)
-        pending = _Pending(trial, h, score, rater)
+        if owner is not None and rater != owner:
+            return (
+                f"trial {trial} learns {owner!r}'s preferences ([evaluation] per_rater): only "
+                f"{owner!r} scores it, not {rater!r}"
+            )
         try:
             self._scores.put_nowait(pending)
         except queue.Full:
@@ -387,11 +471,11 @@ class HandoverLoop:
             if self._unwritten_aborts and time.monotonic() >= self._next_abort_retry:
                 self.write_pending_aborts()
             try:
-                target = self._targets.get(timeout=0.2)
+                target, rater = self._targets.get(timeout=0.2)
             except queue.Empty:
                 continue
             try:
-                self.last_trial = self.run_trial(target).trial
+                self.last_trial = self.run_trial(target, rater=rater).trial
             except Exception as exc:  # one broken trial must not end the robot's learning
                 if not _storage_failure(exc):  # a refused write: run_trial's warning said it
                     log.exception("handover trial failed")
@@ -446,21 +530,55 @@ class HandoverLoop:
                 "again", trial, reason,
             )  # fmt: skip
 
-    def fsvf_for(self, unit: int) -> StateValueFunction:
-        """The FSVF of ``unit`` as the loop uses it (loaded from the store on first use)."""
-        return self._fsvf(unit)
+    def fsvf_for(self, unit: int, rater: str | None = None) -> StateValueFunction:
+        """The FSVF of ``unit`` as the loop uses it (loaded from the store on first use), in the
+        shared set or ``rater``'s."""
+        return self._fsvf(unit, self._set_of(rater))
 
-    def _fsvf(self, unit: int) -> StateValueFunction:
-        if unit not in self._fsvfs:
-            stored = self.store.load_fsvf(unit, self.fsvf_params)
-            self._fsvfs[unit] = stored or StateValueFunction(self.fsvf_params)
-        return self._fsvfs[unit]
+    def _set_of(self, rater: str | None) -> _KnowledgeSet:
+        """``rater``'s set (None: the shared one); a rater new to the robot starts from a copy of
+        the shared SOM, and each unit from the shared set's FSVF, scores and trajectory."""
+        ks = self._sets.get(rater)
+        if ks is None:
+            som = self.store.load_som(self.som_params, rater) or SelfOrganizingMap.from_arrays(
+                self.som_params, self._shared.som.to_arrays()
+            )
+            ks = self._sets[rater] = _KnowledgeSet(rater, som)
+        return ks
 
-    def _recent_scores(self, unit: int) -> collections.deque[float]:
-        if unit not in self._recent:
+    def _stored_fsvf(self, unit: int, ks: _KnowledgeSet) -> StateValueFunction | None:
+        stored = self.store.load_fsvf(unit, self.fsvf_params, ks.rater)
+        if stored is None and ks.rater is not None:  # from the shared knowledge, as it is now
+            shared = self._shared.fsvfs.get(unit) or self._stored_fsvf(unit, self._shared)
+            if shared is not None:
+                stored = StateValueFunction.from_arrays(self.fsvf_params, shared.to_arrays())
+        return stored
+
+    def _fsvf(self, unit: int, ks: _KnowledgeSet | None = None) -> StateValueFunction:
+        ks = ks or self._active
+        if unit not in ks.fsvfs:
+            ks.fsvfs[unit] = self._stored_fsvf(unit, ks) or StateValueFunction(self.fsvf_params)
+        return ks.fsvfs[unit]
+
+    def _recent_scores(
+        self, unit: int, ks: _KnowledgeSet | None = None
+    ) -> collections.deque[float]:
+        ks = ks or self._active
+        if unit not in ks.recent:
             n = self.fsvf_params.baseline_window
-            self._recent[unit] = collections.deque(self.store.recent_scores(unit, n), maxlen=n)
-        return self._recent[unit]
+            scores = self.store.recent_scores(unit, n, ks.rater)
+            if not scores and ks.rater is not None:
+                scores = list(self._recent_scores(unit, self._shared))
+            ks.recent[unit] = collections.deque(scores, maxlen=n)
+        return ks.recent[unit]
+
+    def _best_trajectory(self, unit: int) -> StoredTrajectory | None:
+        """The active set's stored trajectory of ``unit``; a rater's set without one has the
+        shared set's."""
+        stored = self.store.best_trajectory(unit, self._active.rater)
+        if stored is None and self._active.rater is not None:
+            stored = self.store.best_trajectory(unit)
+        return stored
 
     def _donor(self, unit: int) -> int | None:
         """The unit a fresh ``unit`` starts from: the trained one (a stored trajectory) whose
@@ -470,7 +588,7 @@ class HandoverLoop:
         trained = [u for u in self.store.trajectory_units() if u != unit]
         if not trained:
             return None
-        ref = self.som.reference
+        ref = self._active.som.reference
         gaps = np.linalg.norm(ref[trained] - ref[unit][None], axis=1)
         return trained[int(np.argmin(gaps))]
 
@@ -478,16 +596,17 @@ class HandoverLoop:
         """``unit``'s FSVF and the trajectory to seed the GA with; a unit never trained starts
         from its nearest trained unit's FSVF, scores and trajectory (measured: most units
         were used once or twice in 100 trials, each starting from nothing)."""
-        stored = self.store.best_trajectory(unit)
+        stored = self._best_trajectory(unit)
         if stored is not None:
             return self._fsvf(unit), np.asarray(stored.trajectory), None
         donor = self._donor(unit)
         if donor is None:
             return self._fsvf(unit), None, None
-        given = self.store.best_trajectory(donor)
+        given = self._best_trajectory(donor)
         assert given is not None  # trajectory_units() listed it
-        if unit not in self._fsvfs and self.store.load_fsvf(unit, self.fsvf_params) is None:
-            self._fsvfs[unit] = StateValueFunction.from_arrays(
+        ks = self._active
+        if unit not in ks.fsvfs and self._stored_fsvf(unit, ks) is None:
+            ks.fsvfs[unit] = StateValueFunction.from_arrays(
                 self.fsvf_params, self._fsvf(donor).to_arrays()
             )
             if not self._recent_scores(unit):
@@ -504,10 +623,15 @@ class HandoverLoop:
         label: str | None = None,
         value_model: ValueModel | None = None,
         proposer: Proposer | None = None,
+        chooser: Chooser | None = None,
+        rater: str | None = None,
     ) -> TrialResult:
         """One whole trial towards ``target`` on the calling thread (see the module docstring).
 
-        Scores come from ``scorer`` when given (experiments), else from :meth:`submit_score`.
+        Scores come from ``scorer`` when given (experiments), else from :meth:`submit_score`;
+        in pairwise mode choices come from ``chooser``, else from :meth:`submit_choice`.
+        ``rater``: with ``[evaluation] per_rater``, whose set of knowledge the trial uses and
+        trains, and who alone scores it (None: the shared set, anybody).
         ``label`` is stored with the trial (e.g. the synthetic person's posture). The GA plans
         with the selected unit's FSVF, or with ``value_model`` when given (a study's oracle
         bound). With ``proposer`` (a study's baseline, :mod:`hubotd.planning.baselines`) neither
@@ -519,11 +643,17 @@ class HandoverLoop:
         :meth:`write_pending_aborts`), and the exception propagates.
         """
         target = np.asarray(target, dtype=float).reshape(3)
+        if (scorer is not None and self.pairwise) or (chooser is not None and not self.pairwise):
+            mode = self.evaluation.mode
+            raise ValueError(f"{mode} mode takes {'a chooser' if self.pairwise else 'a scorer'}")
+        if proposer is not None and self.pairwise:
+            raise ValueError("the baselines learn from scores 0-9, not from pairwise choices")
         # The database first says what earlier events said: a trial that failed is aborted.
         self.write_pending_aborts()
         self._round = 0
         try:
-            return self._trial(target, scorer, label, value_model, proposer)
+            self._active = self._set_of(rater if self.per_rater else None)
+            return self._trial(target, scorer, label, value_model, proposer, chooser)
         except BaseException as exc:
             trial, self.current_trial = self.current_trial, None
             if trial is not None:
@@ -542,12 +672,14 @@ class HandoverLoop:
         label: str | None,
         value_model: ValueModel | None = None,
         proposer: Proposer | None = None,
+        chooser: Chooser | None = None,
     ) -> TrialResult:
-        unit = 0 if self.single_fsvf or proposer is not None else int(self.som.winner(target))
+        ks = self._active
+        unit = 0 if self.single_fsvf or proposer is not None else int(ks.som.winner(target))
         self.current_unit = unit
         fsvf, seed, donor = self._start_from(unit) if proposer is None else (None, None, None)
         target_t = (float(target[0]), float(target[1]), float(target[2]))
-        trial = self.store.start_trial(target_t, unit, label=label)
+        trial = self.store.start_trial(target_t, unit, label=label, rater=ks.rater)
         self.current_trial = trial
         scores: list[float] = []
 
@@ -575,9 +707,15 @@ class HandoverLoop:
                                    "target": target.tolist()}  # fmt: skip
         if donor is not None:
             started["from_unit"] = donor
+        if ks.rater is not None:
+            started["rater"] = ks.rater
         self.events(started)
         best_score, best_traj, h_max = math.inf, None, self.iga_params.max_human_evaluations
         shown: list[np.ndarray] = []  # this trial's displayed hand paths
+        displayed: list[np.ndarray] = []  # and trajectories: pairwise evaluates candidates late
+        choices: list[tuple[int, int, str]] = []  # pairwise: (A, B, choice), 0-based candidates
+        learned: set[int] = set()  # pairwise: the candidates the learner was given a score of
+        evaluate = chooser if self.pairwise else scorer
         for h in range(1, h_max + 1):
             if self._stop.is_set():
                 break
@@ -593,6 +731,7 @@ class HandoverLoop:
                 candidate = np.asarray(proposer.propose(), dtype=float)
                 hand_path = np.asarray(self.chain.positions(candidate))
             shown.append(hand_path)
+            displayed.append(candidate)
             why = self._arm_unavailable(trial)
             if why:  # a faulted arm would display nothing and be scored for it
                 log.warning("trial %d: %s; trial aborted", trial, why)
@@ -609,59 +748,69 @@ class HandoverLoop:
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
-            if scorer is None:  # awaiting before the event: a client may answer at once
+            # A pairwise trial's first candidate has nothing to be compared with: it is shown,
+            # and judged against the second.
+            asks = not (self.pairwise and h == 1)
+            if evaluate is None and asks:  # awaiting before the event: a client may answer
                 with self._lock:
                     self._awaiting = (trial, h)
                     self._answered = set()
                     self._shown_at = time.monotonic()
+                    self._trial_rater = ks.rater
             # "display": when the arm showed it (time.monotonic(), the clock of state/joints'
             # "t"), so that a client can replay what it measured then without moving the arm.
-            self.events(
-                {"event": "candidate", "trial": trial, "h": h, "H": h_max, "unit": unit,
-                 "fitness": fitness, "awaiting_score": scorer is None, "panel": self.panel,
-                 "display": [shown_from, shown_to]}
-            )  # fmt: skip
+            announced: dict[str, Any] = {
+                "event": "candidate", "trial": trial, "h": h, "H": h_max, "unit": unit,
+                "fitness": fitness, "awaiting_score": evaluate is None and not self.pairwise,
+                "panel": self.panel, "display": [shown_from, shown_to],
+            }  # fmt: skip
+            if self.pairwise:
+                announced["awaiting_choice"] = evaluate is None and asks
+                if h > 1:
+                    announced["versus"] = h - 1
+            self.events(announced)
             answer: _Answer | None
-            if scorer is None:
+            if evaluate is None:
+                if not asks:
+                    self._move_to(q0)
+                    continue
                 answer = self._wait_panel(trial, h)
             else:
-                score = scorer(trial, h, candidate, hand_path)
-                if score is None:  # the evaluator skipped it: nothing stored, nothing learned
+                given = evaluate(trial, h, candidate, hand_path)
+                if not asks:
+                    self._move_to(q0)
+                    continue
+                if given is None:  # the evaluator skipped it: nothing stored, nothing learned
                     if proposer is not None:
                         proposer.tell(candidate, None)
                     self.events({"event": "skipped", "trial": trial, "h": h})
                     self._move_to(q0)
                     continue
-                if isinstance(score, bool) or not isinstance(score, int) or not 0 <= score <= 9:
-                    raise ValueError(f"scorer gave {score!r}: expected an integer 0 .. 9 or None")
-                answer = _Answer(trial, h, score, [UNKNOWN])
+                answer = self._given(trial, h, given)
             if answer is None:
-                log.warning("trial %d: no score for candidate %d; trial aborted", trial, h)
+                log.warning("trial %d: no answer for candidate %d; trial aborted", trial, h)
                 self._move_to(q0)
                 self.store.abort_trial(trial)
                 self.events({"event": "aborted", "trial": trial, "h": h})
                 return ended(True)
+            if self.pairwise:
+                # Every rater's choice between the candidate before (A) and this one (B), then
+                # the trial's choices fitted again: the candidates not yet evaluated (the first
+                # one with the first choice, then this one) are given their estimate.
+                choices.extend((h - 2, h - 1, c) for c in answer.choices)
+                estimate = self._choice_scores(h, choices)
+                for k in [k for k in range(h) if k not in learned]:
+                    own = answer if k == h - 1 else _Answer(trial, k + 1, 0.0, [], ratings=())
+                    own.value = float(estimate[k])
+                    self._learn(own, displayed[k], shown[k], unit, fsvf, proposer)
+                    learned.add(k)
+                    scores.append(own.value)
+                    self.events({"event": "scored", "trial": trial, "h": k + 1,
+                                 "score": own.value, "raters": own.raters})  # fmt: skip
+                self._move_to(q0)
+                continue
             value = answer.value
-            if fsvf is None:  # a baseline: no FSVF to update or store
-                self._commit(answer, candidate, hand_path)
-                assert proposer is not None
-                proposer.tell(candidate, value)
-            else:
-                weights = fsvf.weights.copy()
-                recent = self._recent_scores(unit)
-                if not self.freeze_fsvf:
-                    baseline = None
-                    if self.fsvf_params.target == "baseline":
-                        # A unit's first score has nothing to be better or worse than.
-                        baseline = statistics.fmean(recent) if recent else float(value)
-                    fsvf.update(hand_path, value, baseline)  # eq. 9
-
-                def undo(f: StateValueFunction = fsvf, w: np.ndarray = weights) -> None:
-                    # Not committed: the FSVF in memory must not keep what the store never got.
-                    f.weights[...] = w
-
-                self._commit(answer, candidate, hand_path, unit, fsvf, undo)
-                recent.append(value)
+            self._learn(answer, candidate, hand_path, unit, fsvf, proposer)
             scores.append(value)
             self.events({"event": "scored", "trial": trial, "h": h, "score": value,
                          "raters": answer.raters})  # fmt: skip
@@ -670,11 +819,16 @@ class HandoverLoop:
                 best_score, best_traj = value, candidate
             if value == 0:
                 break
+        if self.pairwise and learned:
+            # The best is the one all of the trial's choices rank first (ties: the earliest).
+            final = self._choice_scores(len(displayed), choices)
+            k = min(learned, key=lambda i: (final[i], i))
+            best_score, best_traj = float(final[k]), displayed[k]
         if proposer is not None:
             proposer.end()
-        som_before = self.som.to_arrays()
+        som_before = ks.som.to_arrays()
         if not self.single_fsvf and proposer is None:
-            self.som.update(target)  # eq. 5, after the trial
+            ks.som.update(target)  # eq. 5, after the trial
         if best_traj is None:  # stopped before any score
             self.store.abort_trial(trial)
             self.events({"event": "aborted", "trial": trial, "h": 0})
@@ -684,17 +838,65 @@ class HandoverLoop:
                 trial,
                 round(best_score),
                 best_traj,
-                None if self.single_fsvf or proposer is not None else self.som,
+                None if self.single_fsvf or proposer is not None else ks.som,
                 replace=self.trial_params.stored_trajectory,
             )
         except BaseException:
             # Not stored: the map in memory is trained once per finished trial, as the stored
             # one is, so this trial's update goes.
-            self.som.reference[...] = som_before["reference"]
-            self.som.updates = int(som_before["updates"])
+            ks.som.reference[...] = som_before["reference"]
+            ks.som.updates = int(som_before["updates"])
             raise
         self.events({"event": "finished", "unit": unit, "trial": trial, "best_score": best_score})
         return ended(False)
+
+    def _choice_scores(self, n: int, choices: list[tuple[int, int, str]]) -> np.ndarray:
+        e = self.evaluation
+        return choice_scores(n, choices, scale=e.pairwise_scale, alpha=e.pairwise_alpha)
+
+    def _given(self, trial: int, h: int, given: object) -> _Answer:
+        """An experiment evaluator's answer, checked: a score, or in pairwise mode a choice."""
+        if self.pairwise:
+            if not isinstance(given, str) or given not in CHOICES:
+                raise ValueError(f"chooser gave {given!r}: expected 'a', 'same', 'b' or None")
+            rating = Rating(UNKNOWN, choice=given, versus=h - 1)
+            return _Answer(trial, h, 0.0, [UNKNOWN], ratings=(rating,), choices=[given])
+        if isinstance(given, bool) or not isinstance(given, int) or not 0 <= given <= 9:
+            raise ValueError(f"scorer gave {given!r}: expected an integer 0 .. 9 or None")
+        return _Answer(trial, h, given, [UNKNOWN])
+
+    def _learn(
+        self,
+        answer: _Answer,
+        candidate: np.ndarray,
+        hand_path: np.ndarray,
+        unit: int,
+        fsvf: StateValueFunction | None,
+        proposer: Proposer | None,
+    ) -> None:
+        """Give the learner one candidate's value (eq. 9 on its unit's FSVF, or a baseline's
+        proposer) and store it, with its ratings and the FSVF, in one transaction."""
+        value = answer.value
+        if fsvf is None:  # a baseline: no FSVF to update or store
+            self._commit(answer, candidate, hand_path)
+            assert proposer is not None
+            proposer.tell(candidate, value)
+            return
+        weights = fsvf.weights.copy()
+        recent = self._recent_scores(unit)
+        if not self.freeze_fsvf:
+            baseline = None
+            if self.fsvf_params.target == "baseline":
+                # A unit's first score has nothing to be better or worse than.
+                baseline = statistics.fmean(recent) if recent else float(value)
+            fsvf.update(hand_path, value, baseline)  # eq. 9
+
+        def undo(f: StateValueFunction = fsvf, w: np.ndarray = weights) -> None:
+            # Not committed: the FSVF in memory must not keep what the store never got.
+            f.weights[...] = w
+
+        self._commit(answer, candidate, hand_path, unit, fsvf, undo)
+        recent.append(value)
 
     def _commit(
         self,
@@ -808,16 +1010,23 @@ class HandoverLoop:
             with self._lock:
                 self._awaiting = None
                 self._answered = set()
+                self._trial_rater = None
 
     def _rating(self, pending: _Pending) -> Rating:
         seconds = max(0.0, pending.received - self._shown_at)
+        if pending.choice is not None:
+            return Rating(pending.rater, choice=pending.choice, versus=pending.h - 1,
+                          seconds=seconds)  # fmt: skip
         return Rating(pending.rater, score=pending.score, seconds=seconds)
 
     def _answer(self, trial: int, h: int, got: list[_Pending], last: _Pending | None) -> _Answer:
-        scores = [p.score for p in got]
-        value: float = scores[0] if len(scores) == 1 else statistics.fmean(scores)
+        scores = [p.score for p in got if p.score is not None]
+        value: float = 0.0  # pairwise: the fit of the trial's choices gives it
+        if scores:
+            value = scores[0] if len(scores) == 1 else statistics.fmean(scores)
         ratings = () if last is None else (self._rating(last),)
-        return _Answer(trial, h, value, [p.rater for p in got], ratings, last)
+        choices = [p.choice for p in got if p.choice is not None]
+        return _Answer(trial, h, value, [p.rater for p in got], ratings, last, choices)
 
     def _store_rating(self, pending: _Pending) -> bool:
         """Store one panel member's score on its own and answer its sender; False when the

@@ -1306,6 +1306,14 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     base = _base(top, joints)
     top.finish()
     _check_watchdogs(report, control, buses)
+    if evaluation.mode == "pairwise" and learning.fsvf.target != "baseline":
+        # Pairwise scores are relative to their trial: only their differences from a unit's
+        # recent mean mean anything, which is what the "baseline" target learns from.
+        report.note(
+            "evaluation.mode",
+            'mode "pairwise" gives scores relative to the trial: it needs [learning.fsvf] '
+            f'target = "baseline" (it is {learning.fsvf.target!r})',
+        )
     _raise_if_any(report, source)
     assert robot_id is not None
     return HubotConfig(

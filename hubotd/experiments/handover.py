@@ -77,6 +77,7 @@ from hubotd.experiments.common import (
     write_json_atomic,
     write_timing,
 )
+from hubotd.knowledge.pairwise import prefer
 from hubotd.knowledge.store import (
     EvaluationRecord,
     KnowledgeStore,
@@ -112,6 +113,10 @@ DEFAULT_PERSON = resources.person_file("comfort-field")
 #: The arms of a study (``--arm``): the paper, its comparison, two controls, and the baselines
 #: a researcher would try instead (hubotd.planning.baselines), at the same human budget.
 ARMS = ("multi", "single", "frozen", "oracle", "gp", *BASELINES)
+
+#: The arms that can learn from pairwise choices: the paper's learner and its controls (the
+#: baselines and gp learn from scores 0-9).
+PAIRWISE_ARMS = ("multi", "single", "frozen", "oracle")
 #: A run stops when more than this share of its person's scores were refused (a plug-in that
 #: raises or says NaN), once it has asked for at least MIN_ASKED: a broken person is not a study.
 MAX_FAILED_SHARE = 0.10
@@ -178,7 +183,7 @@ class RunSnapshots:
 
 def block_summary(
     trials: Sequence[TrialRecord],
-    scores_by_trial: Mapping[int, Sequence[int]],
+    scores_by_trial: Mapping[int, Sequence[float]],
     size: int = BLOCK,
 ) -> list[dict[str, Any]]:
     """Figs 14-15 per block of ``size`` finished trials, in trial order.
@@ -262,6 +267,17 @@ def run_handover(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"hubotd experiment handover: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    evaluation = getattr(args, "evaluation", None) or config.evaluation.mode
+    if evaluation == "pairwise" and args.arm not in PAIRWISE_ARMS:
+        print(
+            f"hubotd experiment handover: --arm {args.arm} learns from scores 0-9; pairwise "
+            f"choices go with {', '.join(PAIRWISE_ARMS)}",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    config = dataclasses.replace(
+        config, evaluation=dataclasses.replace(config.evaluation, mode=evaluation)
+    )
     vision = args.target_from == "vision"
     if args.physics is None:  # the head camera needs the world; the display alone does not
         args.physics = "pybullet" if vision else "none"
@@ -427,6 +443,9 @@ def _run(
     display_errors: list[float] = []
     skipped = [0]  # candidates the person skipped or whose score was refused
     results: list[TrialResult] = []
+    # The person's own scores of every display: what the learner was given in score mode, and
+    # in pairwise mode the measure of the run (the learner hears only choices made from them).
+    person_scores: dict[int, list[int]] = {}
     snapshots = RunSnapshots()  # for the figures
     seen_offers: list[Any] = []  # SeenOffer with --target-from vision
     refused = 0  # located targets outside the workspace (the daemon refuses them too)
@@ -556,6 +575,7 @@ def _run(
                         return None
                     if preference is not None:  # what the learner planned, and its score
                         preference.observe(target, hand_path, score)
+                    person_scores.setdefault(trial, []).append(score)
                     best[0] = min(best[0], score)
                     writer.writerow(
                         [trial, h, loop.current_unit, posture, *np.round(target, 4).tolist(),
@@ -569,9 +589,33 @@ def _run(
                     value = PersonOracle(person, posture, hand)
                 if preference is not None and preference.ready:
                     value = preference.value_model(target)
-                result = loop.run_trial(
-                    target, scorer=scorer, label=posture, value_model=value, proposer=proposer
-                )
+                if loop.pairwise:
+                    before: list[int | None] = [None]  # the person's score of candidate h − 1
+
+                    def chooser(
+                        trial: int,
+                        h: int,
+                        trajectory: np.ndarray,
+                        hand_path: np.ndarray,
+                        scorer: Any = scorer,
+                        before: list[int | None] = before,
+                    ) -> str | None:
+                        # The same person answers another question: which of the last two
+                        # displays they would score better, from their own (noisy) scores.
+                        now = scorer(trial, h, trajectory, hand_path)
+                        previous, before[0] = before[0], now
+                        if h == 1 or now is None or previous is None:
+                            return None
+                        return prefer(previous, now)
+
+                    result = loop.run_trial(
+                        target, label=posture, value_model=value, chooser=chooser
+                    )
+                else:
+                    result = loop.run_trial(
+                        target, scorer=scorer, label=posture, value_model=value,
+                        proposer=proposer,
+                    )  # fmt: skip
                 if offers is not None:
                     offers.leave()
                 results.append(result)
@@ -596,7 +640,9 @@ def _run(
 
     if loop is None:  # interrupted before the first trial
         return EXIT_INTERRUPTED
-    summary = _summary(args, store, db_path, mode, rate_hz, person, person_seed, loop, results)
+    summary = _summary(
+        args, store, db_path, mode, rate_hz, person, person_seed, loop, results, person_scores
+    )
     write_timing(out, time.monotonic() - wall_start, sim_s)
     summary["run"].update(
         {
@@ -711,10 +757,16 @@ def _summary(
     person_seed: int,
     loop: HandoverLoop,
     results: Sequence[TrialResult],
+    person_scores: Mapping[int, Sequence[int]],
 ) -> dict[str, Any]:
     trials = store.trials()
-    by_trial = scores_by_trial(store.evaluations())
-    this_run = [s for r in results for s in r.scores]
+    by_trial: Mapping[int, Sequence[float]] = scores_by_trial(store.evaluations())
+    this_run: list[float] = [s for r in results for s in r.scores]
+    if loop.pairwise:
+        # The learner's scores are its model's estimates, relative to each trial: the run is
+        # measured by the person's own scores of the same displays.
+        by_trial = person_scores
+        this_run = [s for r in results for s in person_scores.get(r.trial, ())]
     return {
         "experiment": "handover",
         "mode": mode,
@@ -732,6 +784,7 @@ def _summary(
             "som": dataclasses.asdict(loop.som_params),
             "fsvf": dataclasses.asdict(loop.fsvf_params),
             "trial_loop": dataclasses.asdict(loop.trial_params),
+            "evaluation": dataclasses.asdict(loop.evaluation),
             "person": person.spec.parameters(person_seed, args.person_draw),
             "person_kind": person.spec.kind,
             "person_file": Path(args.person).name,
@@ -740,6 +793,10 @@ def _summary(
         "run": {
             "trials": len(results),
             "evaluations": len(this_run),
+            # What the person was asked: a score per candidate, or a choice per pair.
+            "answers": sum(
+                len(r.scores) - (1 if loop.pairwise and r.scores else 0) for r in results
+            ),
             "aborted": sum(r.aborted for r in results),
             "avg_score": round(statistics.fmean(this_run), 4) if this_run else None,
         },

@@ -5,6 +5,7 @@ checked, then one transaction), as ``hubotd knowledge show|export|import`` use t
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -38,6 +39,9 @@ _DATA_TABLES = (
     "ratings",
     "fsvf",
     "best_trajectories",
+    "rater_som",
+    "rater_fsvf",
+    "rater_best_trajectories",
     "gesture_snn",
     "gesture_som",
     "gestures",
@@ -183,11 +187,46 @@ class Exchange(StoreBase):
                     "target": _vector(r["target"], f"trial {r['id']} target").tolist(),
                     "unit": r["unit"],
                     "label": r["label"],
+                    "rater": r["rater"],
                     "status": r["status"],
                     "best_score": r["best_score"],
                     "evaluations": r["evaluations"],
                 }
                 for r in rows["trials"]
+            ],
+            "rater_soms": [
+                {
+                    "rater": r["rater"],
+                    "grid_shape": json.loads(r["grid"]),
+                    "updates": r["updates"],
+                    "reference": _decode(
+                        r["reference"], json.dumps([len(r["reference"]) // 24, 3]), "reference"
+                    ).tolist(),
+                    "updated": r["updated"],
+                }
+                for r in rows["rater_som"]
+            ],
+            "rater_fsvfs": [
+                {
+                    "rater": r["rater"],
+                    "unit": r["unit"],
+                    "centres": array(r, "centres"),
+                    "widths": array(r, "widths"),
+                    "weights": array(r, "weights"),
+                    "updated": r["updated"],
+                }
+                for r in rows["rater_fsvf"]
+            ],
+            "rater_best_trajectories": [
+                {
+                    "rater": r["rater"],
+                    "unit": r["unit"],
+                    "trajectory": array(r, "trajectory"),
+                    "score": r["score"],
+                    "trial_id": r["trial_id"],
+                    "updated": r["updated"],
+                }
+                for r in rows["rater_best_trajectories"]
             ],
             "evaluations": [
                 {
@@ -305,6 +344,39 @@ def _opt_text(value: object, where: str) -> str | None:
     return value
 
 
+def _rater_key(item: Mapping[str, Any], where: str, per_rater: bool) -> dict[str, Any]:
+    """``{"rater": …}`` of a row of a rater's set (checked), ``{}`` for the shared set's."""
+    if not per_rater:
+        return {}
+    try:
+        return {"rater": check_rater(_field(item, "rater", where))}
+    except ValueError as exc:
+        raise ValueError(f"{where}.rater: {exc}") from None
+
+
+def _fsvf_row(f: Mapping[str, Any], where: str) -> dict[str, Any]:
+    weights = _float_array(_field(f, "weights", where), f"{where}.weights", (None,) * 3)
+    k = weights.shape[0]
+    row: dict[str, Any] = {"unit": _check_index(_field(f, "unit", where), f"{where}.unit", 0)}
+    for name, shape in (("centres", (3, k)), ("widths", (3, k)), ("weights", (k, k, k))):
+        blob, shape_json = _blob(_field(f, name, where), f"{where}.{name}", shape)
+        row[name], row[f"{name}_shape"] = blob, shape_json
+    row["updated"] = _text(_field(f, "updated", where), f"{where}.updated")
+    return row
+
+
+def _best_row(b: Mapping[str, Any], where: str) -> dict[str, Any]:
+    blob, shape_json = _blob(_field(b, "trajectory", where), f"{where}.trajectory", (None,) * 2)
+    return {
+        "unit": _check_index(_field(b, "unit", where), f"{where}.unit", 0),
+        "trajectory": blob,
+        "trajectory_shape": shape_json,
+        "score": check_score(_field(b, "score", where), f"{where}.score"),
+        "trial_id": _check_index(_field(b, "trial_id", where), f"{where}.trial_id", 1),
+        "updated": _text(_field(b, "updated", where), f"{where}.updated"),
+    }
+
+
 def _opt_value(value: object, where: str) -> float | None:
     if value is None:
         return None
@@ -384,28 +456,31 @@ def _import_rows(data: Mapping[str, Any], version: int) -> dict[str, Any]:
                 }
             )
 
-    for i, f in enumerate(_list(data, "fsvfs")):
-        where = f"fsvfs[{i}]"
-        weights = _float_array(_field(f, "weights", where), f"{where}.weights", (None,) * 3)
-        k = weights.shape[0]
-        row: dict[str, Any] = {"unit": _check_index(_field(f, "unit", where), f"{where}.unit", 0)}
-        for name, shape in (("centres", (3, k)), ("widths", (3, k)), ("weights", (k, k, k))):
-            blob, shape_json = _blob(_field(f, name, where), f"{where}.{name}", shape)
-            row[name], row[f"{name}_shape"] = blob, shape_json
-        row["updated"] = _text(_field(f, "updated", where), f"{where}.updated")
-        rows["fsvf"].append(row)
-
-    for i, b in enumerate(_list(data, "best_trajectories")):
-        where = f"best_trajectories[{i}]"
-        blob, shape_json = _blob(_field(b, "trajectory", where), f"{where}.trajectory", (None,) * 2)
-        rows["best_trajectories"].append(
+    for key, table, per_rater in (("fsvfs", "fsvf", False), ("rater_fsvfs", "rater_fsvf", True)):
+        for i, f in enumerate(_list(data, key)):
+            where = f"{key}[{i}]"
+            rows[table].append({**_rater_key(f, where, per_rater), **_fsvf_row(f, where)})
+    for key, table, per_rater in (
+        ("best_trajectories", "best_trajectories", False),
+        ("rater_best_trajectories", "rater_best_trajectories", True),
+    ):
+        for i, b in enumerate(_list(data, key)):
+            where = f"{key}[{i}]"
+            rows[table].append({**_rater_key(b, where, per_rater), **_best_row(b, where)})
+    for i, m in enumerate(_list(data, "rater_soms")):
+        where = f"rater_soms[{i}]"
+        grid = _field(m, "grid_shape", where)
+        if not isinstance(grid, list) or len(grid) != 3:
+            raise ValueError(f"{where}.grid_shape: {grid!r}, expected [nx, ny, nz]")
+        n = math.prod(_check_index(g, f"{where}.grid_shape", 1) for g in grid)
+        reference = _float_array(_field(m, "reference", where), f"{where}.reference", (n, 3))
+        rows["rater_som"].append(
             {
-                "unit": _check_index(_field(b, "unit", where), f"{where}.unit", 0),
-                "trajectory": blob,
-                "trajectory_shape": shape_json,
-                "score": check_score(_field(b, "score", where), f"{where}.score"),
-                "trial_id": _check_index(_field(b, "trial_id", where), f"{where}.trial_id", 1),
-                "updated": _text(_field(b, "updated", where), f"{where}.updated"),
+                **_rater_key(m, where, True),
+                "grid": json.dumps(grid),
+                "updates": _check_index(_field(m, "updates", where), f"{where}.updates", 0),
+                "reference": _encode(reference)[0],
+                "updated": _text(_field(m, "updated", where), f"{where}.updated"),
             }
         )
 
@@ -416,6 +491,12 @@ def _import_rows(data: Mapping[str, Any], version: int) -> dict[str, Any]:
         if status not in TRIAL_STATUSES:
             raise ValueError(f"{where}.status: {status!r}, expected one of {TRIAL_STATUSES}")
         best = _field(t, "best_score", where)
+        rater = t.get("rater")
+        if rater is not None:
+            try:
+                rater = check_rater(rater)
+            except ValueError as exc:
+                raise ValueError(f"{where}.rater: {exc}") from None
         rows["trials"].append(
             {
                 "id": _check_index(_field(t, "id", where), f"{where}.id", 1),
@@ -424,6 +505,7 @@ def _import_rows(data: Mapping[str, Any], version: int) -> dict[str, Any]:
                 "target": _encode(target)[0],
                 "unit": _check_index(_field(t, "unit", where), f"{where}.unit", 0),
                 "label": _opt_text(_field(t, "label", where), f"{where}.label"),
+                "rater": rater,
                 "status": status,
                 "best_score": None if best is None else check_score(best, f"{where}.best_score"),
                 "evaluations": _check_index(
@@ -457,6 +539,9 @@ def _import_rows(data: Mapping[str, Any], version: int) -> dict[str, Any]:
     if version < 3:
         if "ratings" in data:
             raise ValueError("ratings: a schema version 2 export has none")
+        for key in ("rater_soms", "rater_fsvfs", "rater_best_trajectories"):
+            if _list(data, key):
+                raise ValueError(f"{key}: a schema version 2 export has no rater's sets")
         rows["ratings"] = [
             {"trial_id": e["trial_id"], "h": e["h"], "rater": UNKNOWN, "time": e["time"],
              "score": e["score"]}

@@ -7,6 +7,7 @@ best trajectory and the trained SOM); :class:`Models` loads them back and descri
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -56,9 +57,12 @@ def _som_rows(som: SelfOrganizingMap) -> tuple[dict[str, Any], list[dict[str, An
 class Models(StoreBase):
     """Loading the SOM, the FSVFs and the best trajectories; the per-unit view."""
 
-    def load_som(self, params: SOMParams) -> SelfOrganizingMap | None:
-        """The stored map (None before the first finished trial). A map stored on another grid
-        than ``params.grid_shape`` is a ValueError naming both."""
+    def load_som(self, params: SOMParams, rater: str | None = None) -> SelfOrganizingMap | None:
+        """The stored map (None before the first finished trial), the shared one or ``rater``'s
+        (``[evaluation] per_rater``). A map stored on another grid than ``params.grid_shape``
+        is a ValueError naming both."""
+        if rater is not None:
+            return self._load_rater_som(params, rater)
         with self._locked(), self._read() as db:
             header = list(db.query("SELECT * FROM som WHERE id = 1"))
             if not header:
@@ -82,11 +86,36 @@ class Models(StoreBase):
             params, {"reference": reference, "updates": np.array(int(h["updates"]))}
         )
 
-    def load_fsvf(self, unit: int, params: FSVFParams) -> StateValueFunction | None:
-        """The stored FSVF of ``unit`` (None if no score was recorded for it yet)."""
+    def _load_rater_som(self, params: SOMParams, rater: str) -> SelfOrganizingMap | None:
+        with self._locked(), self._read() as db:
+            rows = list(db.query("SELECT * FROM rater_som WHERE rater = ?", [rater]))
+        if not rows:
+            return None
+        r = rows[0]
+        stored = tuple(json.loads(r["grid"]))
+        if stored != tuple(params.grid_shape):
+            raise ValueError(
+                f"{self.path}: rater {rater!r}'s SOM has grid {stored}, the parameters ask for "
+                f"{tuple(params.grid_shape)}"
+            )
+        reference = _decode(r["reference"], json.dumps([params.units, 3]), f"{rater}'s SOM")
+        return SelfOrganizingMap.from_arrays(
+            params, {"reference": reference, "updates": np.array(int(r["updates"]))}
+        )
+
+    def load_fsvf(
+        self, unit: int, params: FSVFParams, rater: str | None = None
+    ) -> StateValueFunction | None:
+        """The stored FSVF of ``unit`` (None if no score was recorded for it yet), in the
+        shared set or ``rater``'s."""
         k = _check_index(unit, "unit", 0)
         with self._locked(), self._read() as db:
-            rows = list(db.query("SELECT * FROM fsvf WHERE unit = ?", [k]))
+            if rater is None:
+                rows = list(db.query("SELECT * FROM fsvf WHERE unit = ?", [k]))
+            else:
+                rows = list(
+                    db.query("SELECT * FROM rater_fsvf WHERE rater = ? AND unit = ?", [rater, k])
+                )
         if not rows:
             return None
         row = rows[0]
@@ -101,11 +130,20 @@ class Models(StoreBase):
                 f"{self.path}: FSVF of unit {k} does not fit the parameters: {exc}"
             ) from exc
 
-    def best_trajectory(self, unit: int) -> StoredTrajectory | None:
-        """The best trajectory stored for ``unit``, with its score and trial (None if none)."""
+    def best_trajectory(self, unit: int, rater: str | None = None) -> StoredTrajectory | None:
+        """The best trajectory stored for ``unit``, with its score and trial (None if none), in
+        the shared set or ``rater``'s."""
         k = _check_index(unit, "unit", 0)
         with self._locked(), self._read() as db:
-            rows = list(db.query("SELECT * FROM best_trajectories WHERE unit = ?", [k]))
+            if rater is None:
+                rows = list(db.query("SELECT * FROM best_trajectories WHERE unit = ?", [k]))
+            else:
+                rows = list(
+                    db.query(
+                        "SELECT * FROM rater_best_trajectories WHERE rater = ? AND unit = ?",
+                        [rater, k],
+                    )
+                )
         if not rows:
             return None
         r = rows[0]
@@ -116,6 +154,14 @@ class Models(StoreBase):
             trial_id=int(r["trial_id"]),
             updated=r["updated"],
         )
+
+    def knowledge_raters(self) -> list[str]:
+        """The raters who have a set of their own (``[evaluation] per_rater``), sorted."""
+        with self._locked(), self._read() as db:
+            rows = db.execute(
+                "SELECT rater FROM rater_som UNION SELECT rater FROM rater_fsvf ORDER BY 1"
+            ).fetchall()
+        return [str(r[0]) for r in rows]
 
     def trajectory_units(self) -> list[int]:
         """The units that have a stored best trajectory, ascending."""

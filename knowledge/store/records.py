@@ -32,6 +32,8 @@ class TrialRecord:
     status: str
     best_score: int | None
     evaluations: int
+    #: Whose learned set the trial used and trained ([evaluation] per_rater); None: shared.
+    rater: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

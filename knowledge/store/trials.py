@@ -7,11 +7,12 @@ And reading trials, evaluations and a unit's recent scores back.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from typing import Any
 
 from hubotd.knowledge.fsvf import StateValueFunction
-from hubotd.knowledge.raters import UNKNOWN, Rating
+from hubotd.knowledge.raters import UNKNOWN, Rating, check_rater
 from hubotd.knowledge.som import SelfOrganizingMap
 from hubotd.knowledge.store.base import StoreBase
 from hubotd.knowledge.store.models import _fsvf_columns, _som_rows
@@ -32,12 +33,20 @@ class Trials(StoreBase):
 
     # ------------------------------------------------------------------ trials
 
-    def start_trial(self, target: object, unit: int, label: str | None = None) -> int:
-        """Record a trial towards ``target`` (3,) m handled by SOM ``unit``; returns its id."""
+    def start_trial(
+        self, target: object, unit: int, label: str | None = None, rater: str | None = None
+    ) -> int:
+        """Record a trial towards ``target`` (3,) m handled by SOM ``unit``; returns its id.
+
+        ``rater``: whose learned set the trial uses and trains (``[evaluation] per_rater``):
+        its FSVF updates, best trajectory and SOM go to that rater's set; None, the shared one.
+        """
         t = _float_array(target, "trial target", (3,))
         k = _check_index(unit, "trial unit", 0)
         if label is not None and not isinstance(label, str):
             raise ValueError(f"trial label {label!r}: expected a string or None")
+        if rater is not None:
+            rater = check_rater(rater)
         with self._locked():
             self._check_writable()
             with self._write() as db:
@@ -49,6 +58,8 @@ class Trials(StoreBase):
                         "label": label,
                         "status": "running",
                         "evaluations": 0,
+                        # Only when given: a file opened with older migrations has no column.
+                        **({} if rater is None else {"rater": rater}),
                     }
                 )
                 return int(table.last_pk)
@@ -142,7 +153,13 @@ class Trials(StoreBase):
                     },
                 )
                 if arrays is not None:
-                    db["fsvf"].upsert({"unit": fsvf_unit, **arrays, "updated": now}, pk="unit")
+                    row = {"unit": fsvf_unit, **arrays, "updated": now}
+                    if trial.get("rater") is None:
+                        db["fsvf"].upsert(row, pk="unit")
+                    else:  # the trial learns into its rater's own set
+                        db["rater_fsvf"].upsert(
+                            {"rater": trial["rater"], **row}, pk=("rater", "unit")
+                        )
                 return evaluation_id
 
     def record_rating(self, trial_id: int, h: int, rating: Rating) -> int:
@@ -239,24 +256,44 @@ class Trials(StoreBase):
                 db["trials"].update(
                     trial_id, {"status": "finished", "finished": now, "best_score": s}
                 )
-                unit = int(trial["unit"])
-                stored = db.execute(
-                    "SELECT score FROM best_trajectories WHERE unit = ?", [unit]
-                ).fetchone()
+                unit, rater = int(trial["unit"]), trial.get("rater")
+                if rater is None:
+                    stored = db.execute(
+                        "SELECT score FROM best_trajectories WHERE unit = ?", [unit]
+                    ).fetchone()
+                else:
+                    stored = db.execute(
+                        "SELECT score FROM rater_best_trajectories WHERE rater = ? AND unit = ?",
+                        [rater, unit],
+                    ).fetchone()
                 replaced = stored is None or replace == "latest" or s < int(stored[0])
-                if replaced:
-                    db["best_trajectories"].upsert(
+                best = {
+                    "unit": unit,
+                    "trajectory": traj[0],
+                    "trajectory_shape": traj[1],
+                    "score": s,
+                    "trial_id": trial_id,
+                    "updated": now,
+                }
+                if replaced and rater is None:
+                    db["best_trajectories"].upsert(best, pk="unit")
+                elif replaced:
+                    db["rater_best_trajectories"].upsert(
+                        {"rater": rater, **best}, pk=("rater", "unit")
+                    )
+                if som is not None and rater is not None:
+                    reference = _float_array(som.reference, "SOM reference vectors", (None, 3))
+                    db["rater_som"].upsert(
                         {
-                            "unit": unit,
-                            "trajectory": traj[0],
-                            "trajectory_shape": traj[1],
-                            "score": s,
-                            "trial_id": trial_id,
+                            "rater": rater,
+                            "grid": json.dumps(list(som.params.grid_shape)),
+                            "updates": int(som.updates),
+                            "reference": _encode(reference)[0],
                             "updated": now,
                         },
-                        pk="unit",
+                        pk="rater",
                     )
-                if som_rows is not None:
+                elif som_rows is not None:
                     header, units = som_rows
                     db["som"].upsert({**header, "updated": now}, pk="id")
                     # The whole map is rewritten: a changed grid must not leave stale units.
@@ -273,15 +310,16 @@ class Trials(StoreBase):
                 self._running_trial(trial_id)
                 db["trials"].update(trial_id, {"status": "aborted", "finished": _utc_now()})
 
-    def recent_scores(self, unit: int, n: int) -> list[float]:
-        """The last ``n`` values the learner was given whose FSVF update went to ``unit``
-        (a score, or a panel's mean), oldest first."""
+    def recent_scores(self, unit: int, n: int, rater: str | None = None) -> list[float]:
+        """The last ``n`` values the learner was given whose FSVF update went to ``unit`` of the
+        shared set, or of ``rater``'s (a score, or a panel's mean), oldest first."""
         k = _check_index(unit, "unit", 0)
         with self._locked(), self._read() as db:
             rows = db.execute(
-                "SELECT coalesce(value, score) FROM evaluations WHERE fsvf_unit = ? "
-                "ORDER BY id DESC LIMIT ?",
-                [k, int(n)],
+                "SELECT coalesce(e.value, e.score) FROM evaluations e "
+                "JOIN trials t ON t.id = e.trial_id "
+                "WHERE e.fsvf_unit = ? AND t.rater IS ? ORDER BY e.id DESC LIMIT ?",
+                [k, rater, int(n)],
             ).fetchall()
         return [float(r[0]) for r in reversed(rows)]
 
@@ -311,6 +349,10 @@ class Trials(StoreBase):
         with self._locked(), self._read() as db:
             return int(db.execute("SELECT count(*) FROM trials").fetchone()[0])
 
+    def rating_count(self) -> int:
+        with self._locked(), self._read() as db:
+            return int(db.execute("SELECT count(*) FROM ratings").fetchone()[0])
+
     def evaluation_count(self) -> int:
         with self._locked(), self._read() as db:
             return int(db.execute("SELECT count(*) FROM evaluations").fetchone()[0])
@@ -324,6 +366,7 @@ def _trial_record(r: Mapping[str, Any]) -> TrialRecord:
         target=_vector(r["target"], f"trial {r['id']} target"),
         unit=int(r["unit"]),
         label=r["label"],
+        rater=r.get("rater"),
         status=r["status"],
         best_score=None if r["best_score"] is None else int(r["best_score"]),
         evaluations=int(r["evaluations"]),

@@ -54,6 +54,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     h.add_argument("--single-fsvf", action="store_true", help="the same as --arm single")
     h.add_argument(
+        "--evaluation",
+        choices=("score", "pairwise"),
+        help="what the person is asked (default: the config's [evaluation] mode, score): a "
+        "score 0-9 per candidate, or pairwise, which of the last two candidates was better "
+        "(the person answers from its own scores; the run is measured by those scores, which "
+        "the learner never hears); pairwise goes with the arms multi, single, frozen, oracle",
+    )
+    h.add_argument(
         "--person",
         type=Path,
         metavar="FILE",

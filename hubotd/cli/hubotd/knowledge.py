@@ -1,8 +1,9 @@
-"""``hubotd knowledge show|export|import``: look into, back up and move the knowledge database.
+"""``hubotd knowledge show|export|import|raters|export-scores``: look into, back up and move the
+knowledge database, and see how the people who score the robot agree.
 
-``show`` and ``export`` open the file read-only, so they can run beside the daemon without
-disturbing its trial; ``import`` writes, and should run while the daemon is stopped (a running
-daemon keeps its models in memory and would not see the import).
+``show``, ``export``, ``raters`` and ``export-scores`` open the file read-only, so they can run
+beside the daemon without disturbing its trial; ``import`` writes, and should run while the
+daemon is stopped (a running daemon keeps its models in memory and would not see the import).
 
 Exit codes: 0 done; 1 a file could not be opened, read or written; 2 refused: a schema version
 this hubotd does not read, an import into a database that already holds knowledge (without
@@ -23,6 +24,9 @@ from hubotd.knowledge.tools import (
     export_text,
     import_text,
     is_refusal,
+    rater_report,
+    rater_report_text,
+    scores_csv,
     summary,
     summary_text,
     write_atomically,
@@ -36,7 +40,8 @@ EXIT_REFUSED = 2
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "knowledge",
-        help="show, export or import the knowledge database (SOM, FSVFs, trials, scores)",
+        help="show, export or import the knowledge database (SOM, FSVFs, trials, scores), "
+        "or see how its raters agree",
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
     commands = p.add_subparsers(dest="knowledge_command", metavar="SUBCOMMAND", required=True)
@@ -69,6 +74,37 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="replace what the database holds (refused without it unless the database is empty)",
     )
     import_p.set_defaults(handler=import_)
+
+    raters_p = commands.add_parser(
+        "raters", help="how each rater uses the scale and how they agree (read-only)"
+    )
+    _add_db(raters_p)
+    raters_p.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object: raters, alpha, alpha_units and the learning curve",
+    )
+    raters_p.set_defaults(handler=raters)
+
+    scores_p = commands.add_parser(
+        "export-scores", help="write every score and pairwise choice as a table (read-only)"
+    )
+    _add_db(scores_p)
+    # A flag although it is the only format: a later one (--parquet, say) joins it as another.
+    scores_p.add_argument(
+        "--csv",
+        action="store_true",
+        required=True,
+        help="CSV with a header row: time, trial, candidate, rater, score, choice, versus, "
+        "seconds, value",
+    )
+    scores_p.add_argument(
+        "--out",
+        default="-",
+        metavar="FILE",
+        help="where to write the table (default -, standard output); a file is replaced atomically",
+    )
+    scores_p.set_defaults(handler=export_scores)
 
 
 def _add_db(p: argparse.ArgumentParser, help_text: str = "the knowledge database") -> None:
@@ -107,6 +143,11 @@ def export(args: argparse.Namespace) -> int:
         text = export_text(args.db)
     except KnowledgeStoreError as exc:
         return _fail(args, str(exc), _store_error_code(exc))
+    return _write_out(args, text)
+
+
+def _write_out(args: argparse.Namespace, text: str) -> int:
+    """``text`` to standard output for ``--out -``, else atomically to the file."""
     if args.out == "-":
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -141,3 +182,29 @@ def import_(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------- raters
+
+
+def raters(args: argparse.Namespace) -> int:
+    try:
+        doc = rater_report(args.db)
+    except KnowledgeStoreError as exc:
+        return _fail(args, str(exc), _store_error_code(exc))
+    if args.json:
+        print(json.dumps(doc, allow_nan=False))
+    else:
+        print(rater_report_text(doc))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- export-scores
+
+
+def export_scores(args: argparse.Namespace) -> int:
+    try:
+        text = scores_csv(args.db)
+    except KnowledgeStoreError as exc:
+        return _fail(args, str(exc), _store_error_code(exc))
+    return _write_out(args, text)
