@@ -30,6 +30,9 @@ from hubotd.client.status import Snapshot, render
 
 HUBOT = str(Path(sys.executable).parent / "hubot")
 
+#: What ``hubot eval`` says first when no rater is named (HUBOT_RATER is unset for the tests).
+NO_RATER = "no rater named (--rater NAME or HUBOT_RATER)"
+
 
 def argv_at(robot: Daemon, *argv: str) -> list[str]:
     """The command line of ``hubot ARGV`` at ``robot``."""
@@ -46,9 +49,12 @@ def hubot_at(
 def hubot(
     *argv: str, timeout: float = 20.0, input: str | None = None
 ) -> subprocess.CompletedProcess[str]:
+    # The user's own rater name would change what eval prints and sends: these run without one.
+    env = {k: v for k, v in os.environ.items() if k != "HUBOT_RATER"}
     return subprocess.run(
-        [HUBOT, *argv], capture_output=True, text=True, timeout=timeout, check=False, input=input
-    )
+        [HUBOT, *argv], capture_output=True, text=True, timeout=timeout, check=False, input=input,
+        env=env,
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -412,7 +418,9 @@ def test_handover_then_eval_score_finishes_the_trial(robot: Daemon) -> None:
     handover(robot)
     done = hubot_at(robot, "eval", "--score", "0", timeout=60)
     assert done.returncode == 0, done.stderr
-    assert re.fullmatch(r"eval: accepted: trial \d+ round 1 score 0 \(committed\)\n", done.stdout)
+    first, accepted = done.stdout.splitlines()
+    assert first == f"eval: {NO_RATER}"  # the first line says who scores
+    assert re.fullmatch(r"eval: accepted: trial \d+ round 1 score 0 \(committed\)", accepted)
     after = wait_trial_over(robot, before["evaluations"] + 1)  # a 0 ends the trial
     assert after["trials"] == before["trials"] + 1
     screen = hubot_at(robot, "status").stdout
@@ -422,7 +430,7 @@ def test_handover_then_eval_score_finishes_the_trial(robot: Daemon) -> None:
 
 def test_a_stale_score_is_refused(robot: Daemon) -> None:
     done = hubot_at(robot, "eval", "--trial", "999", "--h", "1", "--score", "3")
-    assert done.returncode == 1 and done.stdout == ""
+    assert done.returncode == 1 and done.stdout == f"eval: {NO_RATER}\n"
     assert done.stderr.startswith("hubot: eval: refused (stale trial): stale: trial 999 h 1 ")
 
 

@@ -3,13 +3,15 @@ the person (a keyboard, a script, a page).
 
 :class:`Trials` follows ``trial/events`` and the liveliness token of one robot, :func:`follow`
 keeps the candidate that awaits a score, and :meth:`Trials.send` sends the person's score through
-``eval``; :func:`score_next` scores the next candidates with one score, without asking, and
-:func:`score_once` a given one. The events and the daemon's refusals come in words
-(:func:`describe_event`, :func:`refusal`).
+``eval``, in the name of the client's rater (:func:`parse_rater`); :func:`score_next` scores the
+next candidates with one score, without asking, and :func:`score_once` a given one. The events
+and the daemon's refusals come in words (:func:`describe_event`, :func:`refusal`).
 """
 
 from __future__ import annotations
 
+import math
+import re
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager, suppress
@@ -18,6 +20,8 @@ from typing import Any
 
 import zenoh
 
+# The rater rule is the daemon's own (pure Python, no numpy): the client refuses, before anything
+# is sent, exactly the names the daemon would, with the same words.
 from hubotd.client.connection import (
     POLL_S,
     TOKEN_GRACE_S,
@@ -28,6 +32,7 @@ from hubotd.client.connection import (
     decode,
     open_session,
 )
+from hubotd.knowledge.raters import UNKNOWN, check_rater
 
 # Sessions come from hubotd.client.connection.open_session (loopback_config): multicast and
 # gossip scouting off, 127.0.0.1 endpoints unless the user configures otherwise (the network rule).
@@ -51,15 +56,25 @@ def parse_score(text: str) -> int:
     return value
 
 
+def parse_rater(text: str) -> str:
+    """A rater's name as a person types it, trimmed; ValueError in the daemon's words for one it
+    would refuse (empty, longer than 64 characters, a control character)."""
+    return check_rater(text)
+
+
 @dataclass(frozen=True)
 class Candidate:
-    """A candidate awaiting a score: the trial, the round ``h`` of ``H`` (``None``: not known
-    when it came from ``knowledge/stats``) and the trial's SOM unit."""
+    """A candidate awaiting a score: the trial, the round ``h`` of ``H``, the trial's SOM unit,
+    how many raters it waits for (``panel``) and when the arm displayed it (``display``: [start,
+    end] on the daemon's monotonic clock, the ``t`` of ``state/joints``). All but the trial and
+    the round are ``None`` when it came from ``knowledge/stats``, which says no more."""
 
     trial: int
     h: int
     H: int | None = None
     unit: int | None = None
+    panel: int | None = None
+    display: tuple[float, float] | None = None
 
     @property
     def key(self) -> tuple[int, int]:
@@ -68,9 +83,10 @@ class Candidate:
     def describe(self) -> str:
         of = f"/{self.H}" if self.H is not None else ""
         unit = f" (SOM unit {self.unit})" if self.unit is not None else ""
+        panel = f" (each of {self.panel} raters scores it)" if (self.panel or 1) > 1 else ""
         return (
             f"trial {self.trial}, round {self.h}{of}{unit}: the right arm holds out "
-            f"candidate {self.h}; how good is this hand-over?"
+            f"candidate {self.h}; how good is this hand-over?{panel}"
         )
 
 
@@ -83,6 +99,16 @@ def _is_number(value: Any) -> bool:
     return not isinstance(value, bool) and isinstance(value, int | float)
 
 
+def _display(value: Any) -> tuple[float, float] | None:
+    """A ``display`` window, [start, end] in s with start <= end, or ``None``."""
+    if not isinstance(value, list) or len(value) != 2 or not all(_is_number(v) for v in value):
+        return None
+    start, end = float(value[0]), float(value[1])
+    if not (math.isfinite(start) and math.isfinite(end) and start <= end):
+        return None
+    return (start, end)
+
+
 def candidate_of(event: Mapping[str, Any]) -> Candidate | None:
     """The candidate of a ``trial/events`` event awaiting a score, or ``None``."""
     if event.get("event") != "candidate" or event.get("awaiting_score") is not True:
@@ -90,7 +116,33 @@ def candidate_of(event: Mapping[str, Any]) -> Candidate | None:
     trial, h = _int(event.get("trial")), _int(event.get("h"))
     if trial is None or h is None:
         return None
-    return Candidate(trial, h, _int(event.get("H")), _int(event.get("unit")))
+    return Candidate(
+        trial, h, _int(event.get("H")), _int(event.get("unit")), _int(event.get("panel")),
+        _display(event.get("display")),
+    )  # fmt: skip
+
+
+def score_text(value: Any) -> str:
+    """A score as the events give it: an integer as such, a panel's mean to two decimals at
+    most (4.5, 3.33), anything else as it came."""
+    if not _is_number(value) or not math.isfinite(value):
+        return str(value)
+    if value == int(value):
+        return str(int(value))
+    return f"{value:.2f}".rstrip("0")
+
+
+def _name(value: Any) -> str:
+    """A rater's name from an event, shown as it is when the daemon's rule would take it (else
+    quoted, so that nothing an event carries can write escape codes on a terminal)."""
+    try:
+        return check_rater(value)
+    except ValueError:
+        return repr(value)
+
+
+def _raters(value: Any) -> list[str] | None:
+    return [_name(v) for v in value] if isinstance(value, list) else None
 
 
 def describe_event(event: Mapping[str, Any]) -> str | None:
@@ -102,11 +154,26 @@ def describe_event(event: Mapping[str, Any]) -> str | None:
         if isinstance(target, list) and all(_is_number(v) for v in target):
             where = " at (" + ", ".join(format(v, ".2f") for v in target) + ") m"
         return f"trial {trial} started: a hand-over{where}, SOM unit {event.get('unit')}"
+    if kind == "rated":
+        # A panel member's score is in; the candidate waits for the others.
+        raters, panel = _raters(event.get("raters")), _int(event.get("panel"))
+        waiting = "waiting for more raters"
+        if raters is not None and panel is not None and panel > len(raters):
+            waiting = f"waiting for {panel - len(raters)} more of {panel}"
+        rater = _name(event.get("rater"))
+        return f"trial {trial}, round {event.get('h')}: {rater} scored; {waiting}"
     if kind == "scored":
-        return f"trial {trial}, round {event.get('h')}: score {event.get('score')} committed"
+        raters = _raters(event.get("raters"))
+        who = ""
+        if raters is not None and len(raters) == 1:
+            who = f" (rater {raters[0]})"
+        elif raters:
+            who = f" (the mean of {len(raters)} raters: {', '.join(raters)})"
+        score = score_text(event.get("score"))
+        return f"trial {trial}, round {event.get('h')}: score {score} committed{who}"
     if kind == "finished":
         best = event.get("best_score")
-        return f"trial {trial} finished: best score {'none' if best is None else best}"
+        return f"trial {trial} finished: best score {'none' if best is None else score_text(best)}"
     if kind == "aborted":
         # The daemon says why when it knows (the arm stopped, the database refused the write);
         # an event without a reason is the score timeout.
@@ -115,45 +182,59 @@ def describe_event(event: Mapping[str, Any]) -> str | None:
     return None
 
 
+#: The daemon's refusal of a repeated score: a rater's name may hold any printable text, so the
+#: kind is read from the message's shape, not from a word that a name could hold too.
+_REPEATED = re.compile(r"rater .+ already scored trial \d+ candidate \d+: .*", re.S)
+
+
 def refusal(error: str) -> str:
     """The daemon's refusal of a score in words: what kind, then its own text."""
     error = error.removeprefix("eval: ")
-    for word, kind in (("stale", "stale trial"), ("out of range", "out of range")):
-        if word in error:
-            return f"refused ({kind}): {error}"
-    if "busy" in error:
+    if _REPEATED.fullmatch(error):
+        return f"refused (already scored): {error}"
+    if error.startswith("stale"):
+        return f"refused (stale trial): {error}"
+    if "out of range" in error:
+        return f"refused (out of range): {error}"
+    if error.startswith("busy"):
         return f"refused (busy, retry): {error}"
     return f"refused: {error}"
 
 
 def send_score(
-    session: zenoh.Session, target: Target, trial: int, h: int, score: int
+    session: zenoh.Session,
+    target: Target,
+    trial: int,
+    h: int,
+    score: int,
+    rater: str | None = None,
 ) -> tuple[bool, str]:
-    """Send a score: (accepted, the answer in words). :class:`NoDaemon` when none comes.
+    """Send ``rater``'s score (``None``: no name, the daemon stores "unknown" or the link's
+    user): (accepted, the answer in words). :class:`NoDaemon` when none comes.
 
     The daemon answers once the score is committed to its database, so the wait is longer than
     for a command (at least :data:`EVAL_REPLY_S`)."""
+    payload: dict[str, Any] = {"trial": trial, "h": h, "score": score}
+    if rater is not None:
+        payload["rater"] = rater
     try:
-        answer = ask(
-            session,
-            target,
-            "eval",
-            {"trial": trial, "h": h, "score": score},
-            max(target.timeout, EVAL_REPLY_S),
-        )
+        answer = ask(session, target, "eval", payload, max(target.timeout, EVAL_REPLY_S))
     except DaemonError as exc:
         return False, refusal(str(exc))
+    # Who the daemon stored it as: the name sent, or on a secured link the link's user.
+    who = answer.get("rater")
+    by = f" by {_name(who)}" if who is not None and who != UNKNOWN else ""
     return True, (
         f"accepted: trial {answer.get('trial')} round {answer.get('h')} "
-        f"score {answer.get('score')} (committed)"
+        f"score {answer.get('score')}{by} (committed)"
     )
 
 
-def score_once(target: Target, trial: int, h: int, score: int) -> str:
+def score_once(target: Target, trial: int, h: int, score: int, rater: str | None = None) -> str:
     """:func:`send_score` for the candidate ``(trial, h)`` on a session of its own: the accepted
     answer in words; :class:`DaemonError` with the refusal, as :func:`score_next`."""
     with open_session(target) as session:
-        ok, words = send_score(session, target, trial, h, score)
+        ok, words = send_score(session, target, trial, h, score, rater)
     if not ok:
         raise DaemonError(f"eval: {words}")
     return words
@@ -187,11 +268,13 @@ class Trials:
 
     The daemon's presence is its liveliness token, not ``knowledge/stats``: the remote profile
     lets an evaluator see the token, read the events and score, but not read the knowledge.
-    ``on_ignored`` is told of each event that cannot be read (it is dropped)."""
+    ``on_ignored`` is told of each event that cannot be read (it is dropped); ``rater`` is who
+    the scores are sent as (``None``: no name, :func:`send_score`)."""
 
     target: Target
     session: zenoh.Session
     on_ignored: Callable[[DaemonError], None] = _ignore
+    rater: str | None = None
     events: Any = field(init=False)
     alive_sub: Any = field(init=False)
     gone: bool = False
@@ -246,7 +329,7 @@ class Trials:
         return NoDaemon(f"the liveliness token {self.target.key('alive')} was withdrawn")
 
     def send(self, trial: int, h: int, score: int) -> tuple[bool, str]:
-        return send_score(self.session, self.target, trial, h, score)
+        return send_score(self.session, self.target, trial, h, score, self.rater)
 
     def wait_candidate(
         self, pending: Candidate | None, done: set[tuple[int, int]], wait: float
@@ -277,24 +360,28 @@ class Trials:
 
 @contextmanager
 def open_trials(
-    target: Target, on_ignored: Callable[[DaemonError], None] = _ignore
+    target: Target,
+    on_ignored: Callable[[DaemonError], None] = _ignore,
+    rater: str | None = None,
 ) -> Iterator[Trials]:
-    """:class:`Trials` of ``target`` on a session of its own, both closed however the block
-    ends."""
+    """:class:`Trials` of ``target`` scoring as ``rater``, on a session of its own, both closed
+    however the block ends."""
     with open_session(target) as session:
-        trials = Trials(target, session, on_ignored)
+        trials = Trials(target, session, on_ignored, rater)
         try:
             yield trials
         finally:
             trials.close()
 
 
-def score_next(trials: Trials, score: int, count: int = 1, wait: float = 30.0) -> Iterator[str]:
-    """Score the next ``count`` candidates with ``score``, each waited for up to ``wait`` s
+def score_next(
+    trials: Trials, pending: Candidate | None, score: int, count: int = 1, wait: float = 30.0
+) -> Iterator[str]:
+    """Score the next ``count`` candidates with ``score``, ``pending`` first (the one already
+    awaiting a score, from :meth:`Trials.start`), each waited for up to ``wait`` s
     (:meth:`Trials.wait_candidate`): each accepted answer in words as it comes;
     :class:`DaemonError` with the refusal when one is refused."""
     done: set[tuple[int, int]] = set()
-    pending = trials.start()
     for _ in range(count):
         pending = trials.wait_candidate(pending, done, wait)
         done.add(pending.key)

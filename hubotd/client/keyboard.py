@@ -4,9 +4,10 @@ loop that scores the candidates with them (``hubot eval``).
 :class:`Keys` reads what the person types: one key 0-9 without Enter on a terminal, or one line
 each from a pipe (a script's answers). :func:`score_by_keys` follows the trials
 (:class:`~hubotd.client.evaluate.Trials`), prompts for each candidate that awaits a score and
-sends the score the person gives (or skips it), until ``q`` or the end of the input. What it
-has to say goes to the front end's ``say`` (the command line writes it to stdout), so the
-prompts and their order are one for every keyboard front end.
+sends the score the person gives (or skips it), until ``q`` or the end of the input; ``r``
+replays the candidate's measured hand path in the terminal (:mod:`hubotd.client.replay_view`),
+without moving the arm. What it has to say goes to the front end's ``say`` (the command line
+writes it to stdout), so the prompts and their order are one for every keyboard front end.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any, Protocol
 
 from hubotd.client.connection import POLL_S
 from hubotd.client.evaluate import SCORE_HELP, Candidate, Trials, describe_event, follow
+from hubotd.client.replay_view import JointHistory, play, replay_of
 
 
 class Say(Protocol):
@@ -35,9 +37,9 @@ class Keys:
     processing too, so lines still end where they should over ssh), else one line at a time.
 
     A context manager: the terminal's settings are restored on leaving, however the block
-    ends (q, Ctrl-C, an error). On a pipe, a line with a score or ``s`` waits until a candidate
-    awaits a score (``scoring``), so that ``printf '3\nq\n' | hubot eval`` scores one candidate
-    and then quits; a ``q`` line is taken at once.
+    ends (q, Ctrl-C, an error). On a pipe, a line with a score, ``s`` or ``r`` waits until a
+    candidate awaits a score (``scoring``), so that ``printf '3\nq\n' | hubot eval`` scores one
+    candidate and then quits; a ``q`` line is taken at once.
     """
 
     def __init__(self, fd: int, tty: bool) -> None:
@@ -51,13 +53,13 @@ class Keys:
     def how(self) -> str:
         """How to answer, for the first line a client prints."""
         if self.tty:
-            return "press 0 (excellent) .. 9 (worst), s to skip, q to quit"
-        return "one line each: 0 (excellent) .. 9 (worst), s skip, q quit"
+            return "press 0 (excellent) .. 9 (worst), s to skip, r to replay, q to quit"
+        return "one line each: 0 (excellent) .. 9 (worst), s skip, r replay, q quit"
 
     @property
     def prompt(self) -> str:
         """The prompt after a candidate: on a terminal the key follows on its line."""
-        return f"  score {SCORE_HELP}, s skip, q quit" + (": " if self.tty else "")
+        return f"  score {SCORE_HELP}, s skip, r replay, q quit" + (": " if self.tty else "")
 
     def __enter__(self) -> Keys:
         if self.tty:
@@ -99,6 +101,13 @@ class Keys:
             self._buffer = b""
         self._lines.extend(line.decode("utf-8", errors="replace").strip() for line in lines)
 
+    def pressed(self, wait: float) -> bool:
+        """Whether a key or line has come, waiting up to ``wait`` s for one; it is not taken
+        (:meth:`next` returns it), so a key that stops a replay is still the person's answer."""
+        if not self._lines:
+            self._read(wait)
+        return bool(self._lines)
+
     def next(self, scoring: bool, wait: float) -> str | None:
         """The next key or line (stripped), ``"\\x04"`` at the end of the input, else ``None``."""
         if not self._lines:
@@ -113,21 +122,51 @@ class Keys:
 
 
 def _is_answer(key: str) -> bool:
-    """A score 0-9 or ``s`` (skip): what is only taken while a candidate awaits a score."""
-    return len(key) == 1 and key in "0123456789sS"
+    """A score 0-9, ``s`` (skip) or ``r`` (replay): what is only taken while a candidate awaits
+    a score."""
+    return len(key) == 1 and key in "0123456789sSrR"
 
 
-def score_by_keys(trials: Trials, keys: Keys, pending: Candidate | None, say: Say) -> None:
+def replay(
+    candidate: Candidate, history: JointHistory | None, keys: Keys, say: Say, animate: bool
+) -> None:
+    """Replay ``candidate``'s measured hand path from ``history``: animated at its real speed
+    when ``animate`` (a terminal; a key stops it), else its summary in one line. Nothing is
+    sent to the daemon: the arm stays where it is."""
+    if history is not None:
+        history.poll()  # the samples of the display's last moments may have just come
+    found = replay_of(candidate, history.samples if history is not None else ())
+    if found is None:
+        say(f"  nothing to replay: this client did not see candidate {candidate.h}'s display")
+        return
+    if animate:
+        play(found, lambda text: say(text, end=""), keys.pressed)
+    say(f"  {found.summary()}")
+
+
+def score_by_keys(
+    trials: Trials,
+    keys: Keys,
+    pending: Candidate | None,
+    say: Say,
+    history: JointHistory | None = None,
+    animate: bool | None = None,
+) -> None:
     """Score the candidates of ``trials`` with the person's ``keys`` (``pending``: the one
     already awaiting a score, from :meth:`Trials.start`) until ``q``, Ctrl-D or the end of a
     script's input; :class:`~hubotd.client.connection.NoDaemon` when the daemon goes away,
-    KeyboardInterrupt for a Ctrl-C that arrives as a byte."""
+    KeyboardInterrupt for a Ctrl-C that arrives as a byte. ``r`` replays the candidate from
+    ``history`` (the arm's samples this client saw), animated when ``animate`` (by default on a
+    terminal), else as one line."""
     tty, prompt = keys.tty, keys.prompt
+    animate = tty if animate is None else animate
     done: set[tuple[int, int]] = set()
     if pending is None:
         say("waiting for a candidate (a trial starts with: hubot handover X Y Z) ...")
     shown: Candidate | None = None  # the candidate whose prompt is on screen
     while True:
+        if history is not None:
+            history.poll()
         for event in trials.poll():
             pending = follow(pending, event, done)
             words = describe_event(event)
@@ -162,7 +201,7 @@ def score_by_keys(trials: Trials, keys: Keys, pending: Candidate | None, say: Sa
         if not key:
             continue  # a blank line, a space
         if not _is_answer(key):
-            say(f"{chr(10) if at_prompt else ''}  ignored {raw!r}: expected 0-9, s or q")
+            say(f"{chr(10) if at_prompt else ''}  ignored {raw!r}: expected 0-9, s, r or q")
             if at_prompt:
                 say(prompt, end="")
             continue
@@ -171,6 +210,11 @@ def score_by_keys(trials: Trials, keys: Keys, pending: Candidate | None, say: Sa
             continue
         if tty:
             say(key)  # the key, since the terminal does not echo it
+        if key == "r":  # the candidate still awaits its score afterwards
+            replay(pending, history, keys, say, animate)
+            if tty:
+                say(prompt, end="")
+            continue
         done.add(pending.key)
         if key == "s":
             say(

@@ -39,7 +39,7 @@ from hubotd.cli.hubot import commands, evaluate, record, status, web
 from hubotd.cli.hubot.connection import EXIT_ERROR, EXIT_NO_DAEMON, EXIT_USAGE, endpoints
 from hubotd.client.commands import parse_goal
 from hubotd.client.connection import DaemonError, NoDaemon, UsageError, parse_robot_id
-from hubotd.client.evaluate import SCORE_HELP, parse_score
+from hubotd.client.evaluate import SCORE_HELP, parse_rater, parse_score
 
 EPILOG = """\
 exit status:
@@ -64,6 +64,7 @@ effect shows in `hubot status` within a control cycle (health is published once 
 # the plain numbers of the options below are this command line's.
 _robot_id = arg_type(parse_robot_id)
 _score = arg_type(parse_score)
+_rater = arg_type(parse_rater)
 _goal = arg_type(parse_goal)
 
 
@@ -156,11 +157,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "eval",
-        help="score the trials' candidates: one key 0-9 (0 excellent), s skip, q quit",
+        help="score the trials' candidates: one key 0-9 (0 excellent), s skip, r replay, q quit",
         description="Wait for each candidate of a hand-to-hand trial on trial/events and score "
         "it with one key, without Enter: 0 (excellent) .. 9 (worst), s skips it (no score is "
-        "sent), q quits. When stdin is not a terminal, one line each. With --score N, score "
-        "without asking: the candidate --trial T --h H, or the next one(s) awaiting a score.",
+        "sent), r replays its measured hand path in the terminal (drawn from this client's "
+        "state/joints samples; nothing is sent, the arm does not move), q quits. When stdin is "
+        "not a terminal, one line each (an r line prints the replay's summary). With --score N, "
+        "score without asking: the candidate --trial T --h H, or the next one(s) awaiting a "
+        "score. Every score is sent with who gave it (--rater).",
+    )
+    p.add_argument(
+        "--rater",
+        type=_rater,
+        metavar="NAME",
+        help="who scores, stored with every score: 1 to 64 printable characters (default "
+        "$HUBOT_RATER when set and not empty; without either no name is sent and the daemon "
+        "stores 'unknown', or on a secured link the link's user)",
     )
     p.add_argument("--score", type=_score, metavar="N", help=f"send N, {SCORE_HELP}, and exit")
     p.add_argument("--trial", type=_trial, metavar="T", help="with --score: the trial (and --h)")

@@ -43,7 +43,8 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         type=int,
         default=DEFAULT_FATIGUE_LIMIT,
         metavar="N",
-        help=f"scores per session before the page stops asking (default {DEFAULT_FATIGUE_LIMIT})",
+        help=f"scores per rater and session before the page stops asking that rater (default "
+        f"{DEFAULT_FATIGUE_LIMIT})",
     )
     # The global options also after ``web`` (hubot web --connect EP --robot-id ID): SUPPRESS
     # leaves the global value alone unless given here.
