@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
-from urllib.parse import urlsplit
+from urllib.parse import quote, urlsplit
 
 import pytest
 import zenoh
@@ -367,9 +367,13 @@ def page_text(driver: Any) -> Callable[[], str]:
     return show
 
 
-def open_page(driver: Any, web: Web, role: str = "operator") -> None:
-    driver.get(web.url)
+def open_page(driver: Any, web: Web, role: str = "operator", rater: str | None = "tester") -> None:
+    """The page, as ``rater`` (``?rater=``; None: as whoever the browser remembers, if anyone),
+    once it shows its ``role``: a score key needs a rater's name."""
+    driver.get(web.url if rater is None else f"{web.url}?rater={quote(rater)}")
     wait_for(lambda: text(driver, "role") == role, 30, f"the page's role {role}", page_text(driver))
+    if rater is not None:
+        wait_for(lambda: text(driver, "rater") == rater, 30, f"rater {rater}", page_text(driver))
 
 
 def press(driver: Any, key: str) -> None:
@@ -698,6 +702,12 @@ def test_an_evaluator_page_has_no_controls_and_its_forged_estop_is_refused(
         for testid in ("controls", "estop", "reset", "start-trial", "mode-select", "mode-apply"):
             assert all_by_id(chromium, testid) == [], f"{testid} is on an evaluator's page"
         assert all(all_by_id(chromium, f"score-{n}") for n in range(10))  # evaluators score
+        wait_for(  # knowledge/stats is for operators: the learning figures are not asked for
+            lambda: "not available to this role" in text(chromium, "learning-status"),
+            30,
+            "the learning panel's refusal",
+            page_text(chromium),
+        )
 
         t = time.monotonic()
         status, answer = fetch_from_page(chromium, "/api/command", {"verb": "estop"})

@@ -23,8 +23,15 @@ carries the scores and the e-stop.
 
 The page (``static/``: plain HTML, JS and SVG, no CDN, no library) is driven by keys on the whole
 document: 0-9 score the candidate on display (0 excellent, 9 worst, as in the paper), ``s`` skips
-it (no score is sent, as ``hubot eval`` does), Space is the e-stop (operators). Elements carry
-stable ``data-testid`` attributes (docs/web.md) for tests and users' scripts.
+it (no score is sent, as ``hubot eval`` does), ``r`` replays it, Space is the e-stop (operators).
+Elements carry stable ``data-testid`` attributes (docs/web.md) for tests and users' scripts.
+
+Every score carries the name of the person who gave it (the page's rater, checked here with the
+daemon's own rule, :func:`hubotd.knowledge.raters.check_rater`), so that a panel of raters
+(``[evaluation] panel``) can score one candidate from several pages. A replay redraws what the
+arm did while a candidate was displayed from the last :data:`REPLAY_S` s of ``state/joints``
+kept here, on the daemon's clock: it never asks the daemon for anything, so it cannot move the
+arm. The learning figures (``GET /api/learning``) are the daemon's ``knowledge/stats``.
 """
 
 from __future__ import annotations
@@ -36,11 +43,12 @@ import json
 import math
 import socket
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Collection, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 import zenoh
 
@@ -55,6 +63,7 @@ from hubotd.api.payloads import (
 )
 from hubotd.api.session import is_loopback
 from hubotd.client.connection import NoDaemon, Target, UsageError, get_as_self, zenoh_config
+from hubotd.knowledge.raters import UNKNOWN, check_rater
 
 if TYPE_CHECKING:
     from starlette.types import ASGIApp, Receive, Scope, Send
@@ -65,7 +74,8 @@ if TYPE_CHECKING:
 
 PUSH_HZ = 20.0
 #: Scores a person gives in one session before the page stops asking (fatigue; preference-
-#: labelling tools cap sessions the same way); ``--fatigue-limit`` changes it.
+#: labelling tools cap sessions the same way); ``--fatigue-limit`` changes it. It is counted
+#: per rater: the raters of a panel each have their own (scores with no rater count as one).
 DEFAULT_FATIGUE_LIMIT = 100
 #: The score history the page plots (the last scores seen on ``trial/events``).
 HISTORY = 200
@@ -94,6 +104,23 @@ MAX_WEBSOCKETS = 32
 WS_TRY_AGAIN_LATER = 1013
 #: The websocket close code of a socket refused by policy (another site's origin).
 WS_POLICY_VIOLATION = 1008
+#: s of ``state/joints`` kept for replays, on the daemon's clock: far longer than a display
+#: (``display_timeout_s``, 15 s by default) and than a person takes to ask for a replay.
+REPLAY_S = 60.0
+#: The most samples kept, whatever rate ``state/joints`` is published at: 60 s at 200 Hz (the
+#: default is 50 Hz), so a faster daemon shortens the replays instead of growing the memory.
+REPLAY_MAX_SAMPLES = 12_000
+#: The candidates whose display windows are remembered: the last ones, enough for any trial.
+REPLAY_CANDIDATES = 64
+#: s a replay waits for the samples up to its window's end: the candidate event is published
+#: when the display ends, and the last samples of it may arrive just after the event.
+REPLAY_WAIT_S = 0.5
+#: s a knowledge/stats answer is reused for the learning panel (every page asks every 10 s and
+#: after every trial; a finished trial is always asked anew).
+LEARNING_CACHE_S = 2.0
+#: Bounds on what the learning panel passes on from knowledge/stats: a page draws them all.
+MAX_LEARNING_RATERS = 200
+MAX_CURVE_POINTS = 2000
 
 
 # --------------------------------------------------------------------------- the bridge
@@ -123,10 +150,18 @@ class Bridge:
         self.mode: dict[str, Any] = {}
         self.base: dict[str, Any] = {}
         self.trial: dict[str, Any] = {"status": "idle"}
-        self.history: deque[int] = deque(maxlen=HISTORY)
+        #: The learner's scores: a panel's mean may be a fraction.
+        self.history: deque[float] = deque(maxlen=HISTORY)
         self.units: Counter[int] = Counter()
-        self.scores_sent = 0
+        self.scores_sent = 0  # by every rater
+        self.scores_by: Counter[str] = Counter()  # per rater: the fatigue limit is a person's
+        self.finished = 0  # trials seen to finish: the page refreshes its learning panel then
         self.role = "evaluator"
+        #: (daemon's t, joint positions) of the last REPLAY_S s of state/joints, oldest first.
+        self.motion: deque[tuple[float, dict[str, float]]] = deque(maxlen=REPLAY_MAX_SAMPLES)
+        #: (trial, h) -> [t0, t1], when the arm displayed the candidate (the daemon's clock).
+        self.displays: dict[tuple[int, int], tuple[float, float]] = {}
+        self._learning: tuple[int, float, dict[str, Any]] | None = None
         #: The head camera's last frame (bytes, media type, its metadata), when one is published.
         self.camera: tuple[bytes, str, dict[str, Any]] | None = None
         self.camera_seq = 0
@@ -199,8 +234,22 @@ class Bridge:
             value = j.get("position") if isinstance(j, dict) else None
             if isinstance(value, int | float) and math.isfinite(value):
                 positions[str(name)] = float(value)
+        t = obj.get("t")
         with self.lock:
             self.joints = positions
+            if _finite(t):
+                self._keep_motion(float(t), positions)
+
+    def _keep_motion(self, t: float, positions: dict[str, float]) -> None:
+        """Add one sample to the replay buffer (under the lock), dropping what is too old."""
+        motion = self.motion
+        if motion and t <= motion[-1][0]:
+            if t > motion[-1][0] - 1.0:
+                return  # a repeated or late sample: the buffer stays in the daemon's order
+            motion.clear()  # the clock went back a long way: another daemon, its own clock
+        motion.append((t, positions))
+        while motion[0][0] < t - REPLAY_S:
+            motion.popleft()
 
     def _keep(self, attr: str) -> Callable[[dict[str, Any]], None]:
         """A callback that keeps the latest sample of a key as ``attr``."""
@@ -222,14 +271,31 @@ class Bridge:
                 if isinstance(obj.get("unit"), int):
                     self.units[obj["unit"]] += 1
             elif kind == "candidate":
+                panel = obj.get("panel")
                 t.update(status="awaiting" if obj.get("awaiting_score") else "displayed",
-                         trial=obj.get("trial"), h=obj.get("h"), H=obj.get("H"))  # fmt: skip
+                         trial=obj.get("trial"), h=obj.get("h"), H=obj.get("H"), raters=[],
+                         panel=panel if _count(panel) else 1, display=None)  # fmt: skip
+                window = _window(obj.get("display"))
+                if window is not None and _count(obj.get("trial")) and _count(obj.get("h")):
+                    t["display"] = list(window)
+                    self.displays[(obj["trial"], obj["h"])] = window
+                    while len(self.displays) > REPLAY_CANDIDATES:  # dicts keep insertion order
+                        del self.displays[next(iter(self.displays))]
+            elif kind == "rated":
+                if (obj.get("trial"), obj.get("h")) == (t.get("trial"), t.get("h")):
+                    t["raters"] = _names(obj.get("raters"))
+                    if _count(obj.get("panel")):
+                        t["panel"] = obj["panel"]
             elif kind == "scored":
-                t.update(status="scored", evaluations=t.get("evaluations", 0) + 1)
-                if isinstance(obj.get("score"), int):
-                    self.history.append(obj["score"])
+                t.update(status="scored", evaluations=t.get("evaluations", 0) + 1,
+                         score=obj.get("score"))  # fmt: skip
+                if "raters" in obj:
+                    t["raters"] = _names(obj.get("raters"))
+                if _finite(obj.get("score")):
+                    self.history.append(float(obj["score"]))
             elif kind == "finished":
                 t.update(status="finished", best_score=obj.get("best_score"))
+                self.finished += 1
             elif kind == "aborted":
                 t.update(status="aborted", reason=obj.get("reason"))
             elif kind == "cooling":
@@ -253,7 +319,9 @@ class Bridge:
                 "history": list(self.history),
                 "units": {str(u): n for u, n in sorted(self.units.items())},
                 "scores_sent": self.scores_sent,
+                "scores_by": dict(self.scores_by),
                 "fatigue_limit": self.fatigue_limit,
+                "finished": self.finished,
                 "modes": list(MODES),
                 "camera": None if self.camera is None else {
                     "seq": self.camera_seq, "width": self.camera[2].get("width"),
@@ -314,16 +382,148 @@ class Bridge:
             obj["error"] = f"{name}: refused"
         return obj
 
-    def score(self, trial: int, h: int, score: int) -> dict[str, Any]:
+    def score(self, trial: int, h: int, score: int, rater: str | None = None) -> dict[str, Any]:
+        """``rater``'s score (checked by the caller; None: the daemon stores "unknown")."""
+        who = UNKNOWN if rater is None else rater
         with self.lock:
-            if self.scores_sent >= self.fatigue_limit:
+            if self.scores_by[who] >= self.fatigue_limit:
                 return {"ok": False, "error": f"the session's fatigue limit of "
-                        f"{self.fatigue_limit} scores is reached: take a break"}  # fmt: skip
-        answer = self.query("eval", {"trial": trial, "h": h, "score": score})
+                        f"{self.fatigue_limit} scores is reached for rater {who!r}: take a "
+                        "break"}  # fmt: skip
+        payload: dict[str, Any] = {"trial": trial, "h": h, "score": score}
+        if rater is not None:
+            payload["rater"] = rater
+        answer = self.query("eval", payload)
         if answer.get("ok"):
             with self.lock:
                 self.scores_sent += 1
+                self.scores_by[who] += 1
         return answer
+
+    # ------------------------------------------------------------------ replay
+
+    def replay_ready(self, trial: int, h: int) -> bool:
+        """Whether the buffer holds samples up to the end of the candidate's display (or the
+        candidate is unknown: waiting will not help)."""
+        with self.lock:
+            window = self.displays.get((trial, h))
+            newest = self.motion[-1][0] if self.motion else None
+        return window is None or (newest is not None and newest >= window[1])
+
+    def replay(self, trial: int, h: int) -> dict[str, Any]:
+        """The arms as they were measured while candidate ``h`` of ``trial`` was displayed:
+        ``frames`` of ``{"t": s since the display began, "arms": …}`` (as the snapshot's
+        ``arms``), from the buffer only: nothing is asked of the daemon."""
+        with self.lock:
+            window = self.displays.get((trial, h))
+            if window is None:
+                return {"ok": False, "error": f"trial {trial} candidate {h}: this server saw "
+                        f"no such candidate displayed; expected one of the last "
+                        f"{REPLAY_CANDIDATES} candidates since it started"}  # fmt: skip
+            t0, t1 = window
+            samples = [(t, p) for t, p in self.motion if t0 <= t <= t1]
+            oldest = self.motion[0][0] if self.motion else None
+            newest = self.motion[-1][0] if self.motion else None
+        if not samples:
+            kept = f"expected a display in the last {REPLAY_S:g} s"
+            return {"ok": False, "error": f"trial {trial} candidate {h}: no state/joints "
+                    f"sample of its display is kept: {kept}"}  # fmt: skip
+        import numpy as np
+
+        arms: dict[str, Any] = {}
+        for side, chain in self._chains.items():
+            q = np.array([[p.get(n, 0.0) for n in chain.names] for _, p in samples])
+            arms[side] = np.round(chain.frames(q)[:, :, :3, 3], 4).tolist()
+        frames = [
+            {"t": round(t - t0, 3), "arms": {side: arms[side][i] for side in arms}}
+            for i, (t, _) in enumerate(samples)
+        ]
+        # Whether the buffer covered the whole display (a sample period of slack at each end).
+        complete = (
+            oldest is not None and newest is not None and oldest <= t0 + 0.1 and newest >= t1 - 0.1
+        )
+        return {"ok": True, "trial": trial, "h": h, "duration": round(t1 - t0, 3),
+                "complete": complete, "frames": frames}  # fmt: skip
+
+    # ------------------------------------------------------------------ learning
+
+    def learning(self) -> dict[str, Any]:
+        """The learning panel's figures, from the daemon's ``knowledge/stats`` (operators)."""
+        if self.role != "operator":
+            # Not asked at all: the daemon's ACL drops an evaluator's query without a reply,
+            # which would cost every page a timeout every 10 s.
+            return {"ok": False, "error": f"not available to this role ({self.role}): the "
+                    "daemon answers knowledge/stats to operators only"}  # fmt: skip
+        with self.lock:
+            cached, finished = self._learning, self.finished
+        if cached and cached[0] == finished and time.monotonic() - cached[1] < LEARNING_CACHE_S:
+            return cached[2]
+        answer = self.query("knowledge/stats", {})
+        if not answer.get("ok"):
+            return answer
+        out = _learning_figures(answer)
+        with self.lock:
+            self._learning = (finished, time.monotonic(), out)
+        return out
+
+
+def _finite(value: object) -> TypeGuard[int | float]:
+    """Whether ``value`` is a finite JSON number (not a bool)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _count(value: object) -> bool:
+    """Whether ``value`` is a whole number >= 1 (a trial, a candidate, a panel's size)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _window(value: object) -> tuple[float, float] | None:
+    """A candidate event's ``display`` as (t0, t1), or None when it is not one."""
+    if not isinstance(value, list) or len(value) != 2 or not all(_finite(v) for v in value):
+        return None
+    t0, t1 = float(value[0]), float(value[1])
+    if t1 < t0:
+        return None
+    return t0, min(t1, t0 + REPLAY_S)
+
+
+def _names(value: object) -> list[str]:
+    """The rater names of an event's ``raters``; anything else in it is left out."""
+    if not isinstance(value, list):
+        return []
+    return [v for v in value if isinstance(v, str)][:64]
+
+
+def _learning_figures(stats: dict[str, Any]) -> dict[str, Any]:
+    """What the learning panel draws, from a knowledge/stats answer. A daemon whose answer has
+    no rater figures (an older one) gives None for them, and the page says so."""
+    out: dict[str, Any] = {"ok": True, "trials": stats.get("trials"),
+                           "evaluations": stats.get("evaluations"), "raters": None,
+                           "alpha": None, "alpha_units": None, "curve": None}  # fmt: skip
+    raters = stats.get("raters")
+    if isinstance(raters, dict):
+        out["raters"] = {}
+        for name, r in list(raters.items())[:MAX_LEARNING_RATERS]:
+            if isinstance(r, dict):
+                figures = ("count", "mean", "min", "max", "range_used")
+                out["raters"][str(name)] = {k: r[k] for k in figures if _finite(r.get(k))}
+    if _finite(stats.get("alpha")):
+        out["alpha"] = float(stats["alpha"])
+    if _count(stats.get("alpha_units")) or stats.get("alpha_units") == 0:
+        out["alpha_units"] = stats["alpha_units"]
+    curve = stats.get("curve")
+    if isinstance(curve, list):
+        out["curve"] = []
+        for point in curve[:MAX_CURVE_POINTS]:
+            if not isinstance(point, dict) or not isinstance(point.get("rater"), str):
+                continue
+            block, mean = point.get("block"), point.get("mean_best")
+            if isinstance(block, int) and not isinstance(block, bool) and _finite(mean):
+                trials = point.get("trials")
+                out["curve"].append({"rater": point["rater"], "block": block,
+                                     "trials": trials if _count(trials) else None,
+                                     "mean_best": float(mean)})  # fmt: skip
+    return out
 
 
 def _json_callback(handler: Any) -> Any:
@@ -581,8 +781,35 @@ def build_app(bridge: Bridge, hosts: Collection[str], scheme: str = "http") -> A
             if key not in obj or not isinstance(value, int) or isinstance(value, bool):
                 what = "missing" if key not in obj else _what(value)
                 return refused(400, f"field {key} is {what}: expected integers trial, h and score")
-        answer = await run_in_threadpool(bridge.score, obj["trial"], obj["h"], obj["score"])
+        rater = None
+        if "rater" in obj:  # optional, as for the daemon (curl, scripts): stored as "unknown"
+            try:
+                rater = check_rater(obj["rater"])  # the daemon's rule, so nothing bad is sent
+            except ValueError as exc:
+                return refused(400, str(exc))
+        answer = await run_in_threadpool(bridge.score, obj["trial"], obj["h"], obj["score"], rater)
         return JSONResponse(answer)
+
+    async def replay(request: Request) -> Response:
+        params = request.query_params
+        ints = {}
+        for key in ("trial", "h"):
+            value = params.get(key)
+            if value is None or not value.isdigit() or len(value) > 18:
+                what = "missing" if value is None else show(value)
+                return refused(400, f"query parameter {key} is {what}: expected integers trial "
+                               "and h, e.g. /api/replay?trial=3&h=1")  # fmt: skip
+            ints[key] = int(value)
+        trial, h = ints["trial"], ints["h"]
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + REPLAY_WAIT_S
+        while not bridge.replay_ready(trial, h) and loop.time() < deadline:
+            await asyncio.sleep(0.02)
+        answer = await run_in_threadpool(bridge.replay, trial, h)
+        return JSONResponse(answer, status_code=200 if answer["ok"] else 404)
+
+    async def learning(_request: Request) -> Response:
+        return JSONResponse(await run_in_threadpool(bridge.learning))
 
     async def command(request: Request) -> Response:
         obj = await _body(request)
@@ -657,6 +884,8 @@ def build_app(bridge: Bridge, hosts: Collection[str], scheme: str = "http") -> A
             Route("/", index),
             Route("/api/state", state),
             Route("/api/camera", camera),
+            Route("/api/replay", replay),
+            Route("/api/learning", learning),
             Route("/api/score", score, methods=["POST"]),
             Route("/api/command", command, methods=["POST"]),
             WebSocketRoute("/ws", ws),

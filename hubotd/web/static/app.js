@@ -1,14 +1,19 @@
 // hubot web: the evaluation page. Plain JS, no library: state comes over the websocket /ws
 // (the server pushes a snapshot at most 20 times a second), scores and commands go as JSON
 // POSTs to /api/score and /api/command, which the server turns into Zenoh queries with its own
-// credentials (the daemon's access control decides). Keys work on the whole document.
+// credentials (the daemon's access control decides). Every score carries the rater's name. A
+// replay (GET /api/replay) redraws what the arm measured during a display, from the server's
+// buffer: nothing is sent to the daemon. The learning panel is GET /api/learning (the daemon's
+// knowledge/stats). Keys work on the whole document.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
 const SVGNS = "http://www.w3.org/2000/svg";
 let snap = null; // the last snapshot
-let sent = new Set(); // "trial/h" scored or skipped from this page
-let skipped = new Set(); // "trial/h" skipped: no score was sent for it
+let sent = new Set(); // "rater\ntrial/h" scored or skipped from this page, per rater
+let skipped = new Set(); // the same keys, skipped: no score was sent for it
+let accepted = new Set(); // the same keys, whose score the daemon took
+let rater = null; // who scores from this page, once a name is set
 
 function post(path, body) {
   return fetch(path, {
@@ -24,37 +29,210 @@ function say(text, bad) {
   m.className = "message" + (bad ? " bad" : "");
 }
 
+// ------------------------------------------------------------------ the rater
+
+// The daemon's rule (hubotd.knowledge.raters.check_rater), in its words, so that the page
+// refuses what the server and the daemon would: trimmed as Python's str.strip() trims (its
+// whitespace, not JS's: \x1c-\x1f and \x85 are, \ufeff is not), 1 to 64 characters (code
+// points, as Python counts), not "*" (every rater, in the learning curve), printable as
+// str.isprintable() (no Other or Separator but " ").
+const RATER_MAX = 64;
+const RATER_KEY = "hubot.rater"; // localStorage: a reload keeps the name
+const ALL_RATERS = "*"; // the learning curve of every rater together: no one's name
+const PY_SPACE = "[\\t\\n\\v\\f\\r\\x1c-\\x1f \\x85\\xa0\\u1680\\u2000-\\u200a\\u2028\\u2029\\u202f\\u205f\\u3000]";
+const PY_TRIM = new RegExp("^" + PY_SPACE + "+|" + PY_SPACE + "+$", "g");
+const UNPRINTABLE = /(?! )[\p{C}\p{Z}]/u;
+
+function hex(n, width) { return n.toString(16).padStart(width, "0"); }
+
+// Python's repr() of a string: the refusal names the text as the daemon's message does.
+function pyRepr(text) {
+  const q = text.includes("'") && !text.includes('"') ? '"' : "'";
+  let out = q;
+  for (const c of text) {
+    const n = c.codePointAt(0);
+    if (c === "\\" || c === q) out += "\\" + c;
+    else if (c === "\t") out += "\\t";
+    else if (c === "\n") out += "\\n";
+    else if (c === "\r") out += "\\r";
+    else if (!UNPRINTABLE.test(c)) out += c;
+    else if (n < 0x100) out += "\\x" + hex(n, 2);
+    else if (n < 0x10000) out += "\\u" + hex(n, 4);
+    else out += "\\U" + hex(n, 8);
+  }
+  return out + q;
+}
+
+function checkRater(name) {
+  if (typeof name !== "string") return { error: "rater " + String(name) + ": expected a name (text)" };
+  const trimmed = name.replace(PY_TRIM, "");
+  const length = [...trimmed].length;
+  if (!length) return { error: "rater name is empty: expected 1 to " + RATER_MAX + " printable characters" };
+  if (length > RATER_MAX) return { error: "rater name of " + length + " characters: expected at most " + RATER_MAX };
+  if (trimmed === ALL_RATERS) return { error: "rater name " + pyRepr(ALL_RATERS) + " is reserved for every rater together" };
+  const bad = trimmed.match(UNPRINTABLE);
+  if (bad) {
+    const code = bad[0].codePointAt(0).toString(16).toUpperCase().padStart(4, "0");
+    return { error: "rater name " + pyRepr(trimmed) + " holds the control character U+" + code + ": expected printable characters only" };
+  }
+  return { name: trimmed };
+}
+
+// source: "url" (?rater=), "stored" (localStorage) or "typed" (the name field).
+function setRater(name, source) {
+  const checked = checkRater(name);
+  if (checked.error) { say("name refused: " + checked.error, true); return false; }
+  rater = checked.name;
+  $("rater").textContent = rater;
+  $("rater").classList.remove("unset");
+  $("rater-name").value = rater;
+  $("rater-set").textContent = "change name";
+  if (source === "typed") {
+    try { localStorage.setItem(RATER_KEY, rater); } catch (e) { /* storage off: this page only */ }
+    const url = new URL(location.href);
+    if (url.searchParams.has("rater")) { // ?rater= wins on a reload: it must say the new name
+      url.searchParams.set("rater", rater);
+      history.replaceState(null, "", url);
+    }
+    say("you score as " + rater, false);
+  }
+  render();
+  return true;
+}
+
+function initialRater() {
+  const given = new URLSearchParams(location.search).get("rater");
+  if (given !== null) { setRater(given, "url"); return; } // ?rater= wins over the stored name
+  let stored = null;
+  try { stored = localStorage.getItem(RATER_KEY); } catch (e) { /* storage off */ }
+  if (stored !== null) setRater(stored, "stored");
+}
+
+$("rater-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  setRater($("rater-name").value, "typed");
+});
+
 // ------------------------------------------------------------------ scoring
+
+function mine(key) { return rater + "\n" + key; }
 
 function awaited() {
   const t = snap && snap.trial;
   if (!t || t.status !== "awaiting") return null;
   const key = t.trial + "/" + t.h;
-  return sent.has(key) ? null : { trial: t.trial, h: t.h, key: key };
+  // The daemon's list counts too: this rater may have scored it before a reload.
+  if (sent.has(mine(key)) || (rater !== null && (t.raters || []).includes(rater))) return null;
+  return { trial: t.trial, h: t.h, key: key };
 }
 
+// This page's rater's scores through this server: the fatigue limit is counted per person.
+function given() { return rater && snap && snap.scores_by ? snap.scores_by[rater] || 0 : 0; }
+
 function fatigued() {
-  return snap && snap.scores_sent >= snap.fatigue_limit;
+  return snap && given() >= snap.fatigue_limit;
 }
 
 function score(value) {
+  if (!rater) { say("enter your name first", true); $("rater-name").focus(); return; }
   const a = awaited();
   if (!a) { say("no candidate awaits a score", true); return; }
   if (fatigued()) { say("the session's limit of scores is reached: take a break", true); return; }
-  sent.add(a.key);
-  post("/api/score", { trial: a.trial, h: a.h, score: value }).then((r) => {
-    if (r.ok) say("trial " + a.trial + ", candidate " + a.h + ": scored " + value, false);
-    else { sent.delete(a.key); say("score refused: " + r.error, true); }
+  const key = mine(a.key);
+  const who = rater;
+  sent.add(key);
+  render();
+  post("/api/score", { trial: a.trial, h: a.h, score: value, rater: who }).then((r) => {
+    if (r.ok) {
+      accepted.add(key);
+      say("trial " + a.trial + ", candidate " + a.h + ": " + who + " scored " + value, false);
+    } else { sent.delete(key); say("score refused: " + r.error, true); }
+    render();
   });
 }
 
 function skip() {
   const a = awaited();
   if (!a) return;
-  sent.add(a.key); // as hubot eval: no score is sent, the candidate waits for its timeout
-  skipped.add(a.key);
+  sent.add(mine(a.key)); // as hubot eval: no score is sent, the candidate waits for its timeout
+  skipped.add(mine(a.key));
   say("candidate " + a.h + " skipped: no score sent", false);
   render();
+}
+
+// ------------------------------------------------------------------ replay (draws only)
+
+const replays = new Map(); // "trial/h" -> the promise of GET /api/replay's answer
+const replayed = new Map(); // "trial/h" -> its answer, once it came (a key starts at once)
+let replaying = null; // { key, h, frames, start, index } while a replay runs
+let trail = null; // { key, r: [...], l: [...] }: the replayed hands' path so far
+
+function onDisplay() { // the candidate on display, when a replay of it can be asked for
+  const t = snap && snap.trial;
+  if (!t || !t.h || !Array.isArray(t.display)) return null;
+  if (t.status !== "awaiting" && t.status !== "displayed") return null;
+  return { trial: t.trial, h: t.h, key: t.trial + "/" + t.h };
+}
+
+// Asked for as soon as a candidate is on display, so that r draws its first frame at once.
+function fetchReplay(c) {
+  if (!replays.has(c.key)) {
+    while (replays.size >= 8) { const old = replays.keys().next().value; replays.delete(old); replayed.delete(old); }
+    const p = fetch("/api/replay?trial=" + c.trial + "&h=" + c.h)
+      .then((r) => r.json()).catch((e) => ({ ok: false, error: String(e) }))
+      .then((r) => { replayed.set(c.key, r); return r; });
+    replays.set(c.key, p);
+  }
+  return replays.get(c.key);
+}
+
+function replay() {
+  const c = onDisplay();
+  if (!c) { say("no candidate on display to replay", true); return; }
+  const ready = replayed.get(c.key);
+  if (ready && ready.ok) { startReplay(c, ready); return; }
+  if (ready) { replays.delete(c.key); replayed.delete(c.key); } // it failed: ask again
+  $("replay-status").textContent = "fetching candidate " + c.h + "'s replay…";
+  fetchReplay(c).then((r) => {
+    if (r.ok) startReplay(c, r);
+    else { $("replay-status").textContent = ""; say("replay refused: " + r.error, true); }
+  });
+}
+
+function startReplay(c, r) {
+  if (!r.frames.length) return;
+  replaying = { key: c.key, h: c.h, frames: r.frames, start: performance.now(), index: -1 };
+  trail = { key: c.key, r: [], l: [] };
+  $("replay-status").textContent = "replaying candidate " + c.h + (r.complete ? "" : " (its start was no longer kept)");
+  stepReplay(); // the first frame now, not at the next animation frame
+}
+
+// Each animation frame, the last measured frame at or before the time since the replay began:
+// the path at its real speed, whatever the browser's frame rate.
+function stepReplay() {
+  const run = replaying;
+  if (!run) return;
+  const frames = run.frames;
+  const at = frames[0].t + (performance.now() - run.start) / 1000;
+  let i = Math.max(run.index, 0);
+  while (i + 1 < frames.length && frames[i + 1].t <= at) i++;
+  if (i !== run.index) {
+    for (let k = run.index + 1; k <= i; k++) {
+      for (const side of ["r", "l"]) {
+        const arm = frames[k].arms[side];
+        if (arm && arm.length) trail[side].push(arm[arm.length - 1]);
+      }
+    }
+    run.index = i;
+    drawRobot();
+  }
+  if (i >= frames.length - 1) {
+    replaying = null;
+    $("replay-status").textContent = "replayed candidate " + run.h + " (" + frames[i].t.toFixed(1) + " s)";
+    drawRobot();
+    return;
+  }
+  requestAnimationFrame(stepReplay);
 }
 
 // ------------------------------------------------------------------ controls (operators)
@@ -101,19 +279,23 @@ function svgPoint(svg, ev) {
 document.addEventListener("keydown", (ev) => {
   if (ev.ctrlKey || ev.altKey || ev.metaKey) return;
   const typing = ev.target && (ev.target.tagName === "INPUT" || ev.target.tagName === "SELECT");
-  if (ev.key === " " || ev.code === "Space") {
+  // A name has spaces in it: in the name field a space is the name's (the E-STOP button stays).
+  const naming = ev.target && ev.target.id === "rater-name";
+  if ((ev.key === " " || ev.code === "Space") && !naming) {
     if ($("controls")) { ev.preventDefault(); estop(); } // the e-stop works from anywhere
     return;
   }
   if (typing) return; // digits typed into the target are the target's
   if (ev.key >= "0" && ev.key <= "9") { ev.preventDefault(); score(Number(ev.key)); }
   else if (ev.key === "s" || ev.key === "S") { ev.preventDefault(); skip(); }
+  else if (ev.key === "r" || ev.key === "R") { ev.preventDefault(); replay(); }
 });
 
 for (const b of document.querySelectorAll("[data-score]")) {
   b.addEventListener("click", () => score(Number(b.dataset.score)));
 }
 $("skip").addEventListener("click", skip);
+$("replay").addEventListener("click", replay);
 
 // ------------------------------------------------------------------ drawing
 
@@ -124,6 +306,7 @@ function line(svg, pts, cls) {
   el.setAttribute("points", pts.map((p) => p[0] + "," + p[1]).join(" "));
   el.setAttribute("class", cls);
   svg.appendChild(el);
+  return el;
 }
 
 function dot(svg, p, r, cls) {
@@ -131,6 +314,7 @@ function dot(svg, p, r, cls) {
   el.setAttribute("cx", p[0]); el.setAttribute("cy", p[1]); el.setAttribute("r", r);
   el.setAttribute("class", cls);
   svg.appendChild(el);
+  return el;
 }
 
 // Two 2-D views of the base frame (m), SVG's y pointing down: side = (x, -z); front = (y, -z),
@@ -138,14 +322,27 @@ function dot(svg, p, r, cls) {
 const VIEWS = { "view-side": (p) => [p[0], -p[2]], "view-front": (p) => [p[1], -p[2]] };
 
 function drawRobot() {
+  if (!snap) return;
+  const c = onDisplay();
+  if (replaying && (!c || c.key !== replaying.key)) { replaying = null; $("replay-status").textContent = ""; }
+  if (trail && (!c || c.key !== trail.key)) { trail = null; $("replay-status").textContent = ""; }
+  // While a replay runs the views show its frame, not the live arm (which stands still then).
+  const arms = replaying ? replaying.frames[Math.max(replaying.index, 0)].arms : snap.arms;
   for (const [id, proj] of Object.entries(VIEWS)) {
     const svg = $(id);
     clear(svg);
     line(svg, [[-1, 0], [1.5, 0]].map((q) => q), "floor");
     line(svg, [proj([0, 0, 0]), proj([0, 0, 1.11])], "torso");
+    if (trail) {
+      for (const side of ["r", "l"]) if (trail[side].length > 1) line(svg, trail[side].map(proj), "trail trail-" + side);
+    }
     for (const side of ["r", "l"]) {
-      const pts = (snap.arms[side] || []).map(proj);
-      if (pts.length) { line(svg, pts, "arm arm-" + side); dot(svg, pts[pts.length - 1], 0.025, "hand"); }
+      const pts = (arms[side] || []).map(proj);
+      if (!pts.length) continue;
+      line(svg, pts, "arm arm-" + side + (replaying ? " replay" : ""));
+      const hand = dot(svg, pts[pts.length - 1], 0.025, "hand" + (replaying ? " replay" : ""));
+      hand.setAttribute("data-testid", "hand-" + side);
+      if (replaying) hand.setAttribute("data-replay", String(replaying.index));
     }
     const h = snap.head;
     line(svg, [proj(h.eye), proj(h.ahead)], "gaze");
@@ -168,24 +365,52 @@ function drawHistory() {
 
 function fmt(v, d) { return typeof v === "number" && Number.isFinite(v) ? v.toFixed(d) : "–"; }
 
+// A score as the learner got it: a panel's mean may be a fraction.
+function fmtScore(v) {
+  if (typeof v !== "number" || !Number.isFinite(v)) return "?";
+  return Number.isInteger(v) ? String(v) : v.toFixed(2);
+}
+
+function raters(n) { return n === 1 ? "1 more rater" : n + " more raters"; }
+
+// The status of a candidate awaiting scores: this page's rater's part and the panel's.
+function awaitingStatus(t) {
+  const key = t.trial + "/" + t.h;
+  const panel = t.panel || 1;
+  const named = t.raters || [];
+  const others = named.filter((n) => n !== rater);
+  const mineIn = rater !== null && (accepted.has(mine(key)) || named.includes(rater));
+  const count = others.length + (mineIn ? 1 : 0);
+  const more = Math.max(panel - count, 0);
+  const by = others.length ? "scored by " + others.join(", ") : "";
+  if (awaited()) {
+    let s = "awaiting your score" + (rater ? "" : " (enter your name first)");
+    if (by) s += ": " + by + "; waiting for " + raters(more);
+    return s;
+  }
+  if (skipped.has(mine(key))) return "skipped (no score sent): the trial waits for another evaluator or its score timeout";
+  if (mineIn && panel > 1 && more > 0) return "your score is in; waiting for " + raters(more) + (by ? " (" + by + ")" : "");
+  return "score sent; waiting for the next candidate";
+}
+
 function render() {
   if (!snap) return;
   $("robot-id").textContent = snap.robot_id;
   $("state").textContent = snap.state || "?";
   $("mode").textContent = snap.mode || "?";
   $("role").textContent = snap.role;
-  $("score-count").textContent = String(snap.scores_sent);
+  $("score-count").textContent = String(given());
   $("fatigue-limit").textContent = String(snap.fatigue_limit);
   const t = snap.trial || { status: "idle" };
   let status = "idle";
   if (fatigued()) status = "fatigue limit reached: " + snap.fatigue_limit + " scores this session; take a break";
-  else if (t.status === "awaiting") {
-    if (awaited()) status = "awaiting your score";
-    else if (skipped.has(t.trial + "/" + t.h)) status = "skipped (no score sent): the trial waits for another evaluator or its score timeout";
-    else status = "score sent; waiting for the next candidate";
+  else if (t.status === "awaiting") status = awaitingStatus(t);
+  else if (t.status === "scored") {
+    const by = (t.raters || []).length ? " by " + t.raters.join(", ") : "";
+    status = "trial " + t.trial + ": the arm is moving (candidate " + t.h + " scored " + fmtScore(t.score) + by + ")";
   }
-  else if (t.status === "started" || t.status === "scored" || t.status === "displayed") status = "trial " + t.trial + ": the arm is moving";
-  else if (t.status === "finished") status = "trial " + t.trial + " finished: best score " + t.best_score + " after " + t.evaluations + " evaluations";
+  else if (t.status === "started" || t.status === "displayed") status = "trial " + t.trial + ": the arm is moving";
+  else if (t.status === "finished") status = "trial " + t.trial + " finished: best score " + fmtScore(t.best_score) + " after " + t.evaluations + " evaluations";
   else if (t.status === "aborted") status = "trial " + t.trial + " aborted" + (t.reason ? ": " + t.reason : "");
   else if (t.status === "cooling") status = "trial " + t.trial + ": pausing while " + t.joint + " cools";
   $("trial-status").textContent = status;
@@ -193,6 +418,10 @@ function render() {
   $("target").textContent = Array.isArray(t.target) ? "target [" + t.target.map((v) => fmt(v, 3)).join(", ") + "] m" : "";
   for (const b of document.querySelectorAll("[data-score]")) b.disabled = fatigued() || !awaited();
   $("skip").disabled = !awaited();
+  const c = onDisplay();
+  $("replay").disabled = !c;
+  if (c) fetchReplay(c);
+  if (snap.finished !== learningSeen) { learningSeen = snap.finished; refreshLearning(); }
   const rows = $("joints");
   for (const [name, value] of Object.entries(snap.joints)) {
     let cell = rows.querySelector('[data-testid="joint-' + name + '"]');
@@ -234,6 +463,102 @@ function drawCamera() {
   img.src = "/api/camera?seq=" + c.seq;
 }
 
+// ------------------------------------------------------------------ learning at a glance
+
+let learningSeen = null; // the snapshot's count of finished trials the panel was drawn after
+let learningBusy = false;
+const PALETTE = ["#1c4fa0", "#d9480f", "#2b8a3e", "#862e9c", "#c92a2a", "#0b7285", "#e67700", "#5c940d"];
+
+function refreshLearning() {
+  if (learningBusy) return; // one request at a time, whatever asks for it
+  learningBusy = true;
+  fetch("/api/learning").then((r) => r.json()).catch((e) => ({ ok: false, error: String(e) }))
+    .then((r) => {
+      learningBusy = false;
+      try { drawLearning(r); } catch (e) { // the figures are the daemon's: say so, keep the page
+        $("learning-status").textContent = "learning figures: could not be drawn (" + e + ")";
+      }
+    });
+}
+
+function textEl(tag, text, cls) {
+  const el = document.createElement(tag);
+  el.textContent = text;
+  if (cls) el.className = cls;
+  return el;
+}
+
+function drawLearning(r) {
+  const notes = [];
+  const svg = $("curve");
+  const legend = $("curve-legend");
+  const table = $("raters");
+  clear(svg); clear(legend); clear(table);
+  if (!r.ok) {
+    $("learning-status").textContent = "learning figures: " + r.error;
+    $("alpha").textContent = "";
+    return;
+  }
+  // The curve: mean best score per block of 10 trials, one line per rater ("*": all trials).
+  const curve = r.curve;
+  if (curve === null) notes.push("the learning curve is not given by this daemon");
+  else if (!curve.length) notes.push("no finished trial yet");
+  else {
+    const lines = new Map();
+    for (const p of curve) { if (!lines.has(p.rater)) lines.set(p.rater, []); lines.get(p.rater).push(p); }
+    // At least 5 blocks wide: the first points are where a curve starts, not a whole axis.
+    const last = Math.max(...curve.map((p) => p.block), 4);
+    const x = (b) => 6 + (188 * b) / last;
+    const y = (s) => 4 + (52 * s) / 9;
+    for (const s of [0, 9]) line(svg, [[0, y(s)], [200, y(s)]], "grid");
+    let n = 0;
+    for (const [who, pts] of lines) {
+      const colour = who === "*" ? "#1b1b1b" : PALETTE[n++ % PALETTE.length];
+      const xy = pts.map((p) => [x(p.block), y(p.mean_best)]);
+      if (xy.length > 1) line(svg, xy, "curve" + (who === "*" ? " all" : "")).style.stroke = colour;
+      // A dot as a stroke of no length with round caps: round in pixels, however the figure
+      // is stretched (preserveAspectRatio="none"), as a circle would not be.
+      for (const q of xy) line(svg, [q, q], "curve-dot").style.stroke = colour;
+      const li = textEl("li", "", "");
+      li.setAttribute("data-testid", "curve-rater");
+      const sw = textEl("span", "", "swatch");
+      sw.style.background = colour;
+      li.appendChild(sw);
+      li.appendChild(document.createTextNode(who === "*" ? "all trials" : who));
+      legend.appendChild(li);
+    }
+  }
+  // The raters: names, how many scores, their mean.
+  if (r.raters === null) notes.push("the raters are not given by this daemon");
+  else {
+    const names = Object.keys(r.raters);
+    if (!names.length) notes.push("no rater has scored yet");
+    else {
+      const head = document.createElement("tr");
+      for (const h of ["rater", "scores", "mean"]) { const th = textEl("th", h); th.scope = "col"; head.appendChild(th); }
+      table.appendChild(head);
+      for (const name of names) {
+        const row = document.createElement("tr");
+        row.setAttribute("data-testid", "rater-row");
+        const th = textEl("th", name); th.scope = "row";
+        row.appendChild(th);
+        row.appendChild(textEl("td", String(r.raters[name].count ?? "–")));
+        row.appendChild(textEl("td", fmt(r.raters[name].mean, 2)));
+        table.appendChild(row);
+      }
+    }
+  }
+  // α, and how many candidates it rests on.
+  const units = r.alpha_units;
+  let alpha;
+  if (typeof r.alpha === "number") alpha = "α = " + r.alpha.toFixed(2) + " over " + units + (units === 1 ? " candidate" : " candidates");
+  else if (units) alpha = "α: undefined over " + units + (units === 1 ? " candidate" : " candidates") + " (every score the same)";
+  else if (units === 0) alpha = "α: needs candidates scored by two raters";
+  else alpha = "α: not given by this daemon";
+  $("alpha").textContent = alpha;
+  $("learning-status").textContent = notes.join("; ");
+}
+
 // ------------------------------------------------------------------ the live link
 
 function connect() {
@@ -247,6 +572,8 @@ function connect() {
 }
 
 for (const el of document.querySelectorAll(".op-only")) el.hidden = !$("controls");
+initialRater();
 fetch("/api/state").then((r) => r.json()).then((s) => { snap = s; render(); }).catch(() => {});
 wireControls();
 connect();
+setInterval(refreshLearning, 10000); // and after every finished trial (render)
