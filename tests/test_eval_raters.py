@@ -465,3 +465,38 @@ def test_r_replays_the_measured_path_and_never_moves_the_arm(tmp_path: Path) -> 
     hands = arm("r").positions(np.array([rest_q, last_q]))
     assert np.allclose([float(v) for v in start.split(",")], hands[0], atol=0.01)
     assert np.allclose([float(v) for v in end.split(",")], hands[1], atol=0.01)
+
+
+def test_pairwise_keys_send_choices_and_a_digit_is_refused_with_the_mode(tmp_path: Path) -> None:
+    db = tmp_path / "pairwise.db"
+    config = tmp_path / "pairwise.toml"
+    config.write_text(
+        (REPO / "config" / "sim.toml").read_text() + '\n[evaluation]\nmode = "pairwise"\n'
+    )
+    robot = start_daemon(tmp_path, robot_id="pair1", db=db, config=config)
+    env = {k: v for k, v in os.environ.items() if k != "HUBOT_RATER"}
+    client = subprocess.Popen(
+        [HUBOT, *at(robot, "eval", "--rater", "anna")], stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    try:
+        assert client.stdout is not None and client.stdin is not None
+        assert client.stdout.readline().startswith("hubot eval: anna scores; robot pair1 at ")
+        handover(robot)
+        # A digit for a pairwise candidate is refused with what it takes; then four choices
+        # (candidates 2-5), each line waiting for its candidate.
+        out, err = client.communicate("3\nb\na\n=\nb\nq\n", timeout=180)
+        assert client.returncode == 0, err + robot.tail()
+        assert "shown; the next candidate is compared with it" in out
+        assert "was it better than candidate 1 (A)?" in out
+        assert "ignored '3': this candidate takes a (candidate 1 better), = (the same)" in out
+        accepted = re.findall(r"accepted: trial \d+ round (\d) choice (\w+) by anna", out)
+        assert accepted == [("2", "b"), ("3", "a"), ("4", "same"), ("5", "b")], out
+        assert stop(robot.proc, timeout=30) == 0, robot.tail()
+    finally:
+        client.kill()
+        stop(robot.proc, timeout=15)
+    with KnowledgeStore(db, readonly=True) as store:
+        assert [(r.h, r.rater, r.choice, r.versus) for r in store.ratings()] == [
+            (2, "anna", "b", 1), (3, "anna", "a", 2), (4, "anna", "same", 3), (5, "anna", "b", 4),
+        ]  # fmt: skip

@@ -206,8 +206,9 @@ class ZenohApi:
         # order, then request" one step against another callback thread.
         self._safety_lock = threading.Lock()
         self._safety_sn: dict[str, int] = {}
-        #: knowledge/stats' raters report and the (trials, evaluations, ratings) it was made at.
-        self._rater_report: tuple[tuple[int, int, int], dict[str, Any]] | None = None
+        #: knowledge/stats' raters report, and the (trials, evaluations, ratings, finished
+        #: trials) it was made at.
+        self._rater_report: tuple[tuple[int, int, int, int], dict[str, Any]] | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -597,12 +598,13 @@ class ZenohApi:
         loop = self._loop()
         store = loop.store
         counts = (store.trial_count(), store.evaluation_count(), store.rating_count())
-        # The raters' report reads every trial and rating: computed again only when a trial or a
-        # rating was added since, so that a page polling it costs three counts. (One reference
-        # assigned whole: two callback threads at once compute it twice at worst.)
+        # The raters' report reads every trial and rating: computed again only when a trial was
+        # added or finished, or a rating added, since; so a page polling it costs four counts.
+        # (One reference assigned whole: two callback threads at once compute it twice at worst.)
+        key = (*counts, store.trial_count("finished"))
         cached = self._rater_report
-        if cached is None or cached[0] != counts:
-            cached = (counts, agreement.report(store.trials(), store.ratings()))
+        if cached is None or cached[0] != key:
+            cached = (key, agreement.report(store.trials(), store.ratings()))
             self._rater_report = cached
         return {
             "trials": counts[0],

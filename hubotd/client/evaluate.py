@@ -75,6 +75,8 @@ class Candidate:
     unit: int | None = None
     panel: int | None = None
     display: tuple[float, float] | None = None
+    #: Pairwise mode: the candidate this one (B) is compared with (A); None: a score 0-9.
+    versus: int | None = None
 
     @property
     def key(self) -> tuple[int, int]:
@@ -84,6 +86,11 @@ class Candidate:
         of = f"/{self.H}" if self.H is not None else ""
         unit = f" (SOM unit {self.unit})" if self.unit is not None else ""
         panel = f" (each of {self.panel} raters scores it)" if (self.panel or 1) > 1 else ""
+        if self.versus is not None:
+            return (
+                f"trial {self.trial}, round {self.h}{of}{unit}: the right arm holds out "
+                f"candidate {self.h} (B); was it better than candidate {self.versus} (A)?{panel}"
+            )
         return (
             f"trial {self.trial}, round {self.h}{of}{unit}: the right arm holds out "
             f"candidate {self.h}; how good is this hand-over?{panel}"
@@ -110,15 +117,20 @@ def _display(value: Any) -> tuple[float, float] | None:
 
 
 def candidate_of(event: Mapping[str, Any]) -> Candidate | None:
-    """The candidate of a ``trial/events`` event awaiting a score, or ``None``."""
-    if event.get("event") != "candidate" or event.get("awaiting_score") is not True:
+    """The candidate of a ``trial/events`` event awaiting a score (or in pairwise mode a
+    choice against ``versus``), or ``None``."""
+    if event.get("event") != "candidate":
+        return None
+    choice = event.get("awaiting_choice") is True
+    if event.get("awaiting_score") is not True and not choice:
         return None
     trial, h = _int(event.get("trial")), _int(event.get("h"))
-    if trial is None or h is None:
+    versus = _int(event.get("versus")) if choice else None
+    if trial is None or h is None or (choice and versus is None):
         return None
     return Candidate(
         trial, h, _int(event.get("H")), _int(event.get("unit")), _int(event.get("panel")),
-        _display(event.get("display")),
+        _display(event.get("display")), versus,
     )  # fmt: skip
 
 
@@ -171,6 +183,11 @@ def describe_event(event: Mapping[str, Any]) -> str | None:
             who = f" (the mean of {len(raters)} raters: {', '.join(raters)})"
         score = score_text(event.get("score"))
         return f"trial {trial}, round {event.get('h')}: score {score} committed{who}"
+    if kind == "candidate" and event.get("awaiting_choice") is False:
+        # Pairwise mode: a trial's first candidate is only shown; the next is compared with it.
+        return (
+            f"trial {trial}, round {event.get('h')}: shown; the next candidate is compared with it"
+        )
     if kind == "finished":
         best = event.get("best_score")
         return f"trial {trial} finished: best score {'none' if best is None else score_text(best)}"
@@ -201,20 +218,26 @@ def refusal(error: str) -> str:
     return f"refused: {error}"
 
 
+#: A pairwise answer as a person types it: the key, and the choice the daemon takes.
+CHOICE_KEYS = {"a": "a", "=": "same", "b": "b"}
+
+
 def send_score(
     session: zenoh.Session,
     target: Target,
     trial: int,
     h: int,
-    score: int,
+    score: int | str,
     rater: str | None = None,
 ) -> tuple[bool, str]:
-    """Send ``rater``'s score (``None``: no name, the daemon stores "unknown" or the link's
-    user): (accepted, the answer in words). :class:`NoDaemon` when none comes.
+    """Send ``rater``'s score, or in pairwise mode a choice "a", "same" or "b" (``rater``
+    ``None``: no name, the daemon stores "unknown" or the link's user): (accepted, the answer in
+    words). :class:`NoDaemon` when none comes.
 
     The daemon answers once the score is committed to its database, so the wait is longer than
     for a command (at least :data:`EVAL_REPLY_S`)."""
-    payload: dict[str, Any] = {"trial": trial, "h": h, "score": score}
+    answer_key = "choice" if isinstance(score, str) else "score"
+    payload: dict[str, Any] = {"trial": trial, "h": h, answer_key: score}
     if rater is not None:
         payload["rater"] = rater
     try:
@@ -226,7 +249,7 @@ def send_score(
     by = f" by {_name(who)}" if who is not None and who != UNKNOWN else ""
     return True, (
         f"accepted: trial {answer.get('trial')} round {answer.get('h')} "
-        f"score {answer.get('score')}{by} (committed)"
+        f"{answer_key} {answer.get(answer_key)}{by} (committed)"
     )
 
 
@@ -328,7 +351,7 @@ class Trials:
     def gone_error(self) -> NoDaemon:
         return NoDaemon(f"the liveliness token {self.target.key('alive')} was withdrawn")
 
-    def send(self, trial: int, h: int, score: int) -> tuple[bool, str]:
+    def send(self, trial: int, h: int, score: int | str) -> tuple[bool, str]:
         return send_score(self.session, self.target, trial, h, score, self.rater)
 
     def wait_candidate(

@@ -21,7 +21,14 @@ from contextlib import suppress
 from typing import Any, Protocol
 
 from hubotd.client.connection import POLL_S
-from hubotd.client.evaluate import SCORE_HELP, Candidate, Trials, describe_event, follow
+from hubotd.client.evaluate import (
+    CHOICE_KEYS,
+    SCORE_HELP,
+    Candidate,
+    Trials,
+    describe_event,
+    follow,
+)
 from hubotd.client.replay_view import JointHistory, play, replay_of
 
 
@@ -122,9 +129,19 @@ class Keys:
 
 
 def _is_answer(key: str) -> bool:
-    """A score 0-9, ``s`` (skip) or ``r`` (replay): what is only taken while a candidate awaits
-    a score."""
-    return len(key) == 1 and key in "0123456789sSrR"
+    """A score 0-9, a pairwise choice (``a``, ``=``, ``b``), ``s`` (skip) or ``r`` (replay):
+    what is only taken while a candidate awaits an answer."""
+    return len(key) == 1 and key in "0123456789sSrRaA=bB"
+
+
+def prompt_for(candidate: Candidate, keys: Keys) -> str:
+    """The prompt after ``candidate``: a score's, or a pairwise choice's."""
+    if candidate.versus is None:
+        return keys.prompt
+    return (
+        f"  a: candidate {candidate.versus} (A) better, =: the same, b: this one (B) better, "
+        "s skip, r replay, q quit" + (": " if keys.tty else "")
+    )
 
 
 def replay(
@@ -158,7 +175,7 @@ def score_by_keys(
     KeyboardInterrupt for a Ctrl-C that arrives as a byte. ``r`` replays the candidate from
     ``history`` (the arm's samples this client saw), animated when ``animate`` (by default on a
     terminal), else as one line."""
-    tty, prompt = keys.tty, keys.prompt
+    tty = keys.tty
     animate = tty if animate is None else animate
     done: set[tuple[int, int]] = set()
     if pending is None:
@@ -185,7 +202,7 @@ def score_by_keys(
             # machine, was lost that way).
             keys.discard_typeahead()
             say(pending.describe())
-            say(prompt, end="" if tty else "\n")
+            say(prompt_for(pending, keys), end="" if tty else "\n")
             shown = pending
         raw = keys.next(pending is not None, POLL_S)
         if raw is None:
@@ -201,19 +218,32 @@ def score_by_keys(
         if not key:
             continue  # a blank line, a space
         if not _is_answer(key):
-            say(f"{chr(10) if at_prompt else ''}  ignored {raw!r}: expected 0-9, s, r or q")
-            if at_prompt:
-                say(prompt, end="")
+            expected = "a, =, b, s, r or q" if pending and pending.versus else "0-9, s, r or q"
+            say(f"{chr(10) if at_prompt else ''}  ignored {raw!r}: expected {expected}")
+            if at_prompt and pending is not None:
+                say(prompt_for(pending, keys), end="")
             continue
         if pending is None:  # only a terminal's key: a script's waits (Keys.next)
             say(f"  ignored {raw!r}: no candidate is awaiting a score")
+            continue
+        pairwise = pending.versus is not None
+        if key not in "rs" and (key in CHOICE_KEYS) != pairwise:
+            # A digit for a pairwise candidate, or a choice for a scored one: the mode decides.
+            wanted = (
+                f"a (candidate {pending.versus} better), = (the same) or b (this one better)"
+                if pairwise
+                else f"a score {SCORE_HELP}"
+            )
+            say(f"{chr(10) if at_prompt else ''}  ignored {raw!r}: this candidate takes {wanted}")
+            if at_prompt:
+                say(prompt_for(pending, keys), end="")
             continue
         if tty:
             say(key)  # the key, since the terminal does not echo it
         if key == "r":  # the candidate still awaits its score afterwards
             replay(pending, history, keys, say, animate)
             if tty:
-                say(prompt, end="")
+                say(prompt_for(pending, keys), end="")
             continue
         done.add(pending.key)
         if key == "s":
@@ -222,7 +252,8 @@ def score_by_keys(
                 "(the daemon aborts the trial when its score timeout runs out)"
             )
         else:
-            _, words = trials.send(pending.trial, pending.h, int(key))
+            answer: int | str = CHOICE_KEYS[key] if pairwise else int(key)
+            _, words = trials.send(pending.trial, pending.h, answer)
             say(f"  {words}")
         pending = shown = None
         say("waiting for a candidate ...")

@@ -345,9 +345,13 @@ class Trials(StoreBase):
             rows = list(db.query(sql + " ORDER BY id", params))
         return [_evaluation_record(r) for r in rows]
 
-    def trial_count(self) -> int:
+    def trial_count(self, status: str | None = None) -> int:
+        """How many trials there are (with ``status`` if given: running, finished, aborted)."""
         with self._locked(), self._read() as db:
-            return int(db.execute("SELECT count(*) FROM trials").fetchone()[0])
+            if status is None:
+                return int(db.execute("SELECT count(*) FROM trials").fetchone()[0])
+            sql = "SELECT count(*) FROM trials WHERE status = ?"
+            return int(db.execute(sql, [status]).fetchone()[0])
 
     def rating_count(self) -> int:
         with self._locked(), self._read() as db:
