@@ -25,6 +25,7 @@ import zenoh
 from support import free_endpoint, free_port, start_daemon, stop
 
 from hubotd.api.session import loopback_config
+from hubotd.client.connection import get_as_self
 from hubotd.config import CONFIG_DIR, ConfigFileError, load_config
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
@@ -371,3 +372,27 @@ def test_an_operator_estops_the_robot(robot: Robot, how: str) -> None:
             assert health is not None and health["state"] == "running"
         finally:
             watch.close()
+
+
+def test_a_certified_rater_cannot_score_as_someone_else(robot: Robot) -> None:
+    """On a mutual-TLS link the rater is the certificate's name: another is refused before the
+    score goes anywhere; over a password link the session knows no user, and the name is free."""
+
+    def eval_error(s: zenoh.Session, rater: str, as_self: bool = True) -> str:
+        payload = json.dumps({"schema": 1, "trial": 1, "h": 1, "score": 3, "rater": rater})
+        if as_self:  # as hubot sends it: with the session's id, by which the daemon finds the link
+            replies = get_as_self(s, f"{PREFIX}/eval", payload.encode(), 5.0)
+        else:
+            replies = list(s.get(f"{PREFIX}/eval", payload=payload.encode(), timeout=5.0))
+        assert len(replies) == 1 and replies[0].err is not None
+        return str(json.loads(replies[0].err.payload.to_bytes())["error"])
+
+    with client(robot, tls=True, user="evaluator", cert="evaluator") as s:
+        error = eval_error(s, "mallory")
+        assert "this link is authenticated as 'evaluator'" in error, error
+        # Its own name passes this check and meets the next one: no candidate awaits.
+        assert "stale" in eval_error(s, "evaluator")
+        # Without its source info the daemon cannot tell the link: refused, whatever the name.
+        assert "source info" in eval_error(s, "evaluator", as_self=False)
+    with client(robot, user="evaluator") as s:
+        assert "stale" in eval_error(s, "mallory")

@@ -20,6 +20,7 @@ wildcards, so an access-control policy applies as written.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import queue
@@ -175,6 +176,14 @@ class ZenohApi:
         self.robot_id = robot_id
         self.prefix = f"hubot/{robot_id}"
         self.config = config
+        # With mutual TLS a score is given as its link's certificate name, which the daemon
+        # finds through the Zenoh id the query's source info names: a score without it is
+        # refused then (a client could leave it out to escape its name).
+        try:
+            self.certified_raters = json.loads(config.get_json("transport/link/tls/enable_mtls"))
+        except (zenoh.ZError, ValueError):
+            self.certified_raters = False
+        self.certified_raters = self.certified_raters is True
         # Decimated by cycles, not by time: a sample every ``n``-th period stays evenly spaced
         # whatever the jitter of the loop.
         self.joints_every = max(1, round(daemon.rate_hz / joints_rate_hz))
@@ -348,7 +357,7 @@ class ZenohApi:
                     if sequenced:
                         reply = handler(request, self._sequence(query))
                     elif as_user:
-                        reply = handler(request, self._sender(query)[1])
+                        reply = handler(request, self._sender(query))
                     else:
                         reply = handler(request)
                 except ValueError as exc:  # PayloadError, and the loop's own refusals
@@ -565,7 +574,9 @@ class ZenohApi:
     def _on_clear_errors(self, obj: dict[str, Any]) -> dict[str, Any]:
         return self._recover(obj, "clear_errors", "axis")
 
-    def _on_eval(self, obj: dict[str, Any], user: str | None = None) -> dict[str, Any]:
+    def _on_eval(
+        self, obj: dict[str, Any], sender: tuple[str | None, str | None] = (None, None)
+    ) -> dict[str, Any]:
         # A score 0-9, or in pairwise mode a choice against the candidate before: one of them.
         if ("score" in obj) == ("choice" in obj):
             raise PayloadError(
@@ -579,6 +590,13 @@ class ZenohApi:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise PayloadError(f"field {key!r} = {show(value)}: expected an integer")
             ints[key] = value
+        zid, user = sender
+        if self.certified_raters and zid is None:
+            raise PayloadError(
+                "this robot knows its raters by their certificates (mutual TLS): send the "
+                "query with its source info (hubot and hubot web do), so that the daemon can "
+                "tell who scores"
+            )
         rater = rater_of(obj.get("rater"), user)
         loop = self._loop()
         if "score" in obj:
