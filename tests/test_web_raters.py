@@ -10,6 +10,13 @@ is refused by the page and by the server alike, in the daemon's words, and nothi
 replay (``r``) draws the candidate's measured path at its real speed and asks nothing of the
 daemon: its arm goals stand still and no score or command leaves the page.
 
+A daemon in pairwise mode (``[evaluation] mode = "pairwise"``, five candidates a trial) is
+answered from the page with choices: its first candidate is only shown, with no answer button
+enabled; a digit is refused with the mode named and nothing sent, as are malformed choices
+forged to ``POST /api/choice``; ``a``, ``=`` and ``b`` (keys and buttons) are stored as the
+rater's choices against the candidate before; both candidates of a comparison replay. On the
+score-mode daemon a choice key is refused the same way.
+
 The tests poll with generous deadlines and assert what happened, never how fast; the replay's
 latency, from the key to the first frame drawn, is measured in the browser and printed.
 """
@@ -61,6 +68,14 @@ ARM = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")  # th
 
 # Every test waits on real-time trials, two browsers beside a busy CPU.
 pytestmark = pytest.mark.timeout(400)
+
+
+def _pairwise_config(d: Path) -> Path:
+    """config/sim.toml (five candidates a trial) in pairwise mode: candidates 2-5 each await a
+    choice against the one before."""
+    path = d / "pairwise.toml"
+    path.write_text((CONFIG_DIR / "sim.toml").read_text() + '\n[evaluation]\nmode = "pairwise"\n')
+    return path
 
 
 def _panel_config(d: Path) -> Path:
@@ -480,3 +495,203 @@ def test_a_replay_draws_the_measured_path_and_sends_nothing(
     assert unknown.status == 404 and "no such candidate" in unknown.json()["error"]
     bad = request(web, "GET", "/api/replay?trial=x&h=1")
     assert bad.status == 400 and "expected integers trial and h" in bad.json()["error"]
+
+
+# ---------------------------------------------------------------------------- pairwise mode
+
+# The browser's record of the trial's status line, each time it changed, with the answer buttons
+# a person could press then (shown and enabled): what the page offered for each candidate.
+WATCH_ANSWERS = """
+const seen = window.answersSeen = [];
+const status = document.querySelector('[data-testid="trial-status"]');
+const note = () => {
+  const enabled = [...document.querySelectorAll('[data-score], [data-choice]')]
+    .filter((b) => !b.hidden && !b.disabled).map((b) => b.dataset.testid);
+  const last = seen[seen.length - 1];
+  const now = {status: status.textContent, enabled: enabled};
+  if (!last || JSON.stringify(last) !== JSON.stringify(now)) seen.push(now);
+};
+note();
+new MutationObserver(note).observe(status, {childList: true, characterData: true, subtree: true});
+"""
+
+#: The page's refusal of a digit on a pairwise candidate compared with candidate 1.
+DIGIT_REFUSED = (
+    'score 5 refused: this robot asks for pairwise choices ([evaluation] mode = "pairwise"): '
+    "press a (candidate 1 better), = (the same) or b (this one better)"
+)
+#: What the server answers a forged choice (400), before anything is sent.
+BAD_CHOICES = [
+    ({"choice": "c"}, 'field choice is "c": expected "a" (the candidate before, A, better), '
+     '"same" or "b" (this one, B, better)'),
+    ({"choice": None}, 'field choice is null: expected "a" (the candidate before, A, better), '
+     '"same" or "b" (this one, B, better)'),
+    ({"choice": ["b"]}, 'field choice is a JSON array: expected "a" (the candidate before, A, '
+     'better), "same" or "b" (this one, B, better)'),
+    ({}, 'field choice is missing: expected "a" (the candidate before, A, better), "same" or '
+     '"b" (this one, B, better)'),
+    ({"choice": "b", "score": 3}, "field score in a choice: expected trial, h and choice here; "
+     "a score 0-9 goes to POST /api/score"),
+    ({"choice": "b", "h": "2"}, "field h is a JSON string: expected integers trial and h"),
+    ({"choice": "b", "rater": "a" * 65}, "rater name of 65 characters: expected at most 64"),
+]  # fmt: skip
+
+
+def shift_r(driver: Any) -> None:
+    """Shift+R on the page, as a person presses it (the replay of candidate A)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    driver.execute_script("if (document.activeElement) document.activeElement.blur();")
+    ActionChains(driver).key_down(Keys.SHIFT).send_keys("r").key_up(Keys.SHIFT).perform()
+
+
+def shown(driver: Any, testid: str) -> bool:
+    return bool(by_id(driver, testid).is_displayed())
+
+
+@pytest.mark.browser
+def test_pairwise_candidates_are_answered_with_choices_from_the_page(
+    chromium: Any, tmp_path: Path
+) -> None:
+    """anna answers a pairwise trial: candidate 1 is only shown; on candidate 2 a digit is
+    refused naming the mode and bad choices forged to the server get 400, with nothing sent;
+    both candidates replay; b, a, = and b answer candidates 2-5 (keys and a button); the
+    learner's estimates come as scored events; the database holds her four choices against the
+    candidate before."""
+    daemon = start_daemon(tmp_path, robot_id="webpair1", config=_pairwise_config(tmp_path))
+    obs = Observer(daemon)
+    web = start_web(tmp_path, web_args(daemon))
+    trial = 0
+    try:
+        open_page(chromium, web, rater="anna")
+        chromium.execute_script(WATCH_ANSWERS)
+        t = time.monotonic()
+        trial = start_trial(chromium, obs)
+        first = obs.wait_event(
+            lambda e: e["event"] == "candidate" and e["h"] == 1, t, 120, "candidate 1"
+        )
+        assert (first["awaiting_score"], first["awaiting_choice"]) == (False, False)
+        wait_for(lambda: awaiting(chromium, 2), 120, "awaiting candidate 2", page_text(chromium))
+        seen = chromium.execute_script("return window.answersSeen;")
+        shown_only = "candidate 1 is shown; the next one will be compared with it"
+        at_first = [s for s in seen if s["status"] == shown_only]
+        assert at_first, seen
+        assert all(s["enabled"] == [] for s in at_first), at_first  # nothing to answer
+
+        # Candidate 2 (B) against candidate 1 (A): the choice buttons, not the digits.
+        status = "awaiting your choice: was candidate 2 (B) better than candidate 1 (A)?"
+        assert text(chromium, "trial-status") == status
+        choices = ("choice-a", "choice-same", "choice-b")
+        assert all(shown(chromium, c) and by_id(chromium, c).is_enabled() for c in choices)
+        assert text(chromium, "choice-a") == "A: candidate 1 better"
+        assert not any(shown(chromium, f"score-{n}") for n in range(10))
+        assert shown(chromium, "keys-pairwise") and not shown(chromium, "keys-score")
+        press(chromium, "5")
+        assert text(chromium, "message") == DIGIT_REFUSED
+        assert (posted(chromium, "/api/score"), posted(chromium, "/api/choice")) == (0, 0)
+        for extra, error in BAD_CHOICES:
+            body = {"trial": trial, "h": 2, "rater": "anna", **extra}
+            assert fetch_from_page(chromium, "/api/choice", body) == (
+                400, {"ok": False, "error": error}
+            ), body  # fmt: skip
+        body = {"trial": trial, "h": 2, "choice": "b", "score": 3, "rater": "anna"}
+        status_, answer = fetch_from_page(chromium, "/api/score", body)
+        assert (status_, "POST /api/choice" in answer["error"]) == (400, True), answer
+        assert obs.stats()["awaiting"] == [trial, 2]  # nothing reached the daemon
+        assert not [e for e in obs.events_since(t) if e["event"] in ("rated", "scored")]
+        assert text(chromium, "score-count") == "0"
+
+        # Both candidates of the comparison replay, B (r) and A (shift+R); nothing is sent.
+        for ask, label in (
+            (lambda: press(chromium, "r"), "B, candidate 2"),
+            (lambda: shift_r(chromium), "A, candidate 1"),
+        ):
+            ask()
+            done = f"replayed {label} ("
+            wait_for(
+                lambda done=done: text(chromium, "replay-status").startswith(done),
+                60, f"the replay of {label}", page_text(chromium),
+            )  # fmt: skip
+        assert obs.stats()["awaiting"] == [trial, 2]
+
+        # b (key), a (key), = (key), b (the button): candidates 2 to 5.
+        answers = [(2, "b", "b"), (3, "a", "a"), (4, "=", "same"), (5, None, "b")]
+        for h, key, choice in answers:
+            wait_for(lambda h=h: awaiting(chromium, h), 120, f"candidate {h}", page_text(chromium))
+            assert text(chromium, "choice-a") == f"A: candidate {h - 1} better"
+            if key is None:
+                by_id(chromium, f"choice-{choice}").click()
+            else:
+                press(chromium, key)
+            # One rater, no panel: the choice is learned at once (no "rated" event before).
+            scored = obs.wait_event(
+                lambda e, h=h: e["event"] == "scored" and (e["trial"], e["h"]) == (trial, h),
+                t, 30, f"anna's choice for candidate {h}",
+            )  # fmt: skip
+            assert scored["raters"] == ["anna"]
+            words = {"a": f"A: candidate {h - 1} better", "same": "the same",
+                     "b": f"B: candidate {h} better"}[choice]  # fmt: skip
+            wait_for(
+                lambda h=h, words=words: text(chromium, "message")
+                == f"trial {trial}, candidate {h}: anna chose {words}",
+                30, f"the page's word on candidate {h}", page_text(chromium),
+            )  # fmt: skip
+        finished = obs.wait_event(
+            lambda e: e["event"] == "finished" and e["trial"] == trial, t, 60, "the end"
+        )
+        scored = [e for e in obs.events_since(t) if e["event"] == "scored"]
+        # Candidates 1 and 2 after the first choice, then one per choice: the learner's
+        # Bradley-Terry estimates, not scores anyone gave.
+        assert [e["h"] for e in scored] == [1, 2, 3, 4, 5], scored
+        assert all(isinstance(e["score"], float) for e in scored), scored
+        assert isinstance(finished["best_score"], float)
+        wait_for(lambda: "finished" in text(chromium, "trial-status"), 30, "finished",
+                 page_text(chromium))  # fmt: skip
+        assert text(chromium, "score-count") == "4"  # a choice counts against the fatigue limit
+        assert posted(chromium, "/api/score") == 1  # the forged one only
+    finally:
+        stop(web.proc)
+        obs.close()
+        stop(daemon.proc)
+    with KnowledgeStore(daemon.db, readonly=True) as store:
+        ratings = [(r.h, r.rater, r.choice, r.versus, r.score) for r in store.ratings(trial)]
+    assert ratings == [
+        (2, "anna", "b", 1, None),
+        (3, "anna", "a", 2, None),
+        (4, "anna", "same", 3, None),
+        (5, "anna", "b", 4, None),
+    ]
+
+
+@pytest.mark.browser
+def test_a_choice_key_on_a_scored_candidate_is_refused_with_the_mode(
+    chromium: Any, web: Web, idle: PanelObserver
+) -> None:
+    """On a daemon that asks for scores the choice buttons are hidden, ``b``, ``a`` and ``=``
+    are refused on the page with the mode named, and nothing is sent; a choice forged past the
+    page reaches the daemon, which refuses it naming its mode."""
+    open_page(chromium, web, rater="anna")
+    t = time.monotonic()
+    trial = start_trial(chromium, idle)
+    wait_for(lambda: awaiting(chromium, 1), 120, "awaiting round 1", page_text(chromium))
+    assert text(chromium, "trial-status") == "awaiting your score"
+    assert not any(shown(chromium, c) for c in ("choice-a", "choice-same", "choice-b"))
+    assert all(shown(chromium, f"score-{n}") for n in range(10))
+    assert not shown(chromium, "replay-a")
+    given = text(chromium, "score-count")  # the module's server: anna may have scored before
+    mode = '([evaluation] mode = "score"): press 0 (excellent) … 9 (worst)'
+    for key, choice in (("b", "b"), ("a", "a"), ("=", "same")):
+        press(chromium, key)
+        assert text(chromium, "message") == (
+            f"choice {choice} refused: this robot asks for scores 0-9 {mode}"
+        )
+    assert posted(chromium, "/api/choice") == 0
+    status, answer = fetch_from_page(
+        chromium, "/api/choice", {"trial": trial, "h": 1, "choice": "b", "rater": "anna"}
+    )
+    assert status == 200 and answer["ok"] is False, answer  # the daemon's answer
+    assert '([evaluation] mode = "score")' in answer["error"], answer
+    assert not [e for e in idle.events_since(t) if e["event"] in ("rated", "scored")]
+    assert idle.stats()["awaiting"] == [trial, 1]
+    assert text(chromium, "score-count") == given

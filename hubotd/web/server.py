@@ -24,6 +24,9 @@ carries the scores and the e-stop.
 The page (``static/``: plain HTML, JS and SVG, no CDN, no library) is driven by keys on the whole
 document: 0-9 score the candidate on display (0 excellent, 9 worst, as in the paper), ``s`` skips
 it (no score is sent, as ``hubot eval`` does), ``r`` replays it, Space is the e-stop (operators).
+A daemon in pairwise mode (``[evaluation] mode = "pairwise"``) asks instead which of the last two
+candidates was better: ``a`` (the one before, A), ``=`` (the same) or ``b`` (this one, B), sent as
+``POST /api/choice``; the page knows the mode from the candidate events (``awaiting_choice``).
 Elements carry stable ``data-testid`` attributes (docs/web.md) for tests and users' scripts.
 
 Every score carries the name of the person who gave it (the page's rater, checked here with the
@@ -63,7 +66,7 @@ from hubotd.api.payloads import (
 )
 from hubotd.api.session import is_loopback
 from hubotd.client.connection import NoDaemon, Target, UsageError, get_as_self, zenoh_config
-from hubotd.knowledge.raters import UNKNOWN, check_rater
+from hubotd.knowledge.raters import CHOICES, UNKNOWN, check_rater
 
 if TYPE_CHECKING:
     from starlette.types import ASGIApp, Receive, Scope, Send
@@ -150,6 +153,10 @@ class Bridge:
         self.mode: dict[str, Any] = {}
         self.base: dict[str, Any] = {}
         self.trial: dict[str, Any] = {"status": "idle"}
+        #: "score" or "pairwise", as the last candidate event showed it (None before one): the
+        #: daemon's [evaluation] mode, which the page needs even between candidates to say
+        #: what a key does, and which no query tells an evaluator.
+        self.evaluation: str | None = None
         #: The learner's scores: a panel's mean may be a fraction.
         self.history: deque[float] = deque(maxlen=HISTORY)
         self.units: Counter[int] = Counter()
@@ -272,9 +279,17 @@ class Bridge:
                     self.units[obj["unit"]] += 1
             elif kind == "candidate":
                 panel = obj.get("panel")
-                t.update(status="awaiting" if obj.get("awaiting_score") else "displayed",
+                # Only a pairwise daemon's events carry awaiting_choice (false for a trial's
+                # first candidate, which is shown with nothing to answer).
+                pairwise = "awaiting_choice" in obj
+                self.evaluation = "pairwise" if pairwise else "score"
+                asks = obj.get("awaiting_choice" if pairwise else "awaiting_score") is True
+                answer = None if not asks else "choice" if pairwise else "score"
+                versus = obj.get("versus")
+                t.update(status="awaiting" if asks else "displayed", answer=answer,
                          trial=obj.get("trial"), h=obj.get("h"), H=obj.get("H"), raters=[],
-                         panel=panel if _count(panel) else 1, display=None)  # fmt: skip
+                         panel=panel if _count(panel) else 1, display=None,
+                         versus=versus if pairwise and _count(versus) else None)  # fmt: skip
                 window = _window(obj.get("display"))
                 if window is not None and _count(obj.get("trial")) and _count(obj.get("h")):
                     t["display"] = list(window)
@@ -316,6 +331,7 @@ class Bridge:
                 "stopped_parts": self.health.get("stopped_parts", []),
                 "base": {k: self.base.get(k) for k in ("x", "y", "yaw", "v", "w")},
                 "trial": dict(self.trial),
+                "evaluation": self.evaluation,
                 "history": list(self.history),
                 "units": {str(u): n for u, n in sorted(self.units.items())},
                 "scores_sent": self.scores_sent,
@@ -384,13 +400,22 @@ class Bridge:
 
     def score(self, trial: int, h: int, score: int, rater: str | None = None) -> dict[str, Any]:
         """``rater``'s score (checked by the caller; None: the daemon stores "unknown")."""
+        return self._answer({"trial": trial, "h": h, "score": score}, rater)
+
+    def choose(self, trial: int, h: int, choice: str, rater: str | None = None) -> dict[str, Any]:
+        """``rater``'s pairwise choice between candidate ``h - 1`` (A) and ``h`` (B): "a",
+        "same" or "b" (checked by the caller, as the rater)."""
+        return self._answer({"trial": trial, "h": h, "choice": choice}, rater)
+
+    def _answer(self, payload: dict[str, Any], rater: str | None) -> dict[str, Any]:
+        """One ``eval`` query, within the rater's fatigue limit: a choice is as tiring as a
+        score, so both count against it."""
         who = UNKNOWN if rater is None else rater
         with self.lock:
             if self.scores_by[who] >= self.fatigue_limit:
                 return {"ok": False, "error": f"the session's fatigue limit of "
                         f"{self.fatigue_limit} scores is reached for rater {who!r}: take a "
                         "break"}  # fmt: skip
-        payload: dict[str, Any] = {"trial": trial, "h": h, "score": score}
         if rater is not None:
             payload["rater"] = rater
         answer = self.query("eval", payload)
@@ -772,22 +797,57 @@ def build_app(bridge: Bridge, hosts: Collection[str], scheme: str = "http") -> A
         except BodyError as exc:
             return refused(400, str(exc))
 
+    def rater_of(obj: dict[str, Any]) -> str | Response | None:
+        """The body's rater, checked with the daemon's rule so that nothing bad is sent; None
+        when it has none (curl, scripts), which the daemon stores as "unknown"."""
+        if "rater" not in obj:
+            return None
+        try:
+            return check_rater(obj["rater"])
+        except ValueError as exc:
+            return refused(400, str(exc))
+
     async def score(request: Request) -> Response:
         obj = await _body(request)
         if isinstance(obj, Response):
             return obj
+        if "choice" in obj:  # the daemon takes one or the other: say where a choice goes
+            return refused(400, "field choice in a score: expected integers trial, h and score "
+                           "here; a pairwise choice goes to POST /api/choice")  # fmt: skip
         for key in ("trial", "h", "score"):
             value = obj.get(key)
             if key not in obj or not isinstance(value, int) or isinstance(value, bool):
                 what = "missing" if key not in obj else _what(value)
                 return refused(400, f"field {key} is {what}: expected integers trial, h and score")
-        rater = None
-        if "rater" in obj:  # optional, as for the daemon (curl, scripts): stored as "unknown"
-            try:
-                rater = check_rater(obj["rater"])  # the daemon's rule, so nothing bad is sent
-            except ValueError as exc:
-                return refused(400, str(exc))
+        rater = rater_of(obj)
+        if isinstance(rater, Response):
+            return rater
         answer = await run_in_threadpool(bridge.score, obj["trial"], obj["h"], obj["score"], rater)
+        return JSONResponse(answer)
+
+    async def choice(request: Request) -> Response:
+        obj = await _body(request)
+        if isinstance(obj, Response):
+            return obj
+        if "score" in obj:
+            return refused(400, "field score in a choice: expected trial, h and choice here; a "
+                           "score 0-9 goes to POST /api/score")  # fmt: skip
+        for key in ("trial", "h"):
+            value = obj.get(key)
+            if key not in obj or not isinstance(value, int) or isinstance(value, bool):
+                what = "missing" if key not in obj else _what(value)
+                return refused(400, f"field {key} is {what}: expected integers trial and h")
+        given = obj.get("choice")
+        if not isinstance(given, str) or given not in CHOICES:
+            # A wrong word is quoted (cut to a few characters); anything else named by its type.
+            what = ("missing" if "choice" not in obj
+                    else show(given) if isinstance(given, str) else _what(given))  # fmt: skip
+            return refused(400, f'field choice is {what}: expected "a" (the candidate before, '
+                           'A, better), "same" or "b" (this one, B, better)')  # fmt: skip
+        rater = rater_of(obj)
+        if isinstance(rater, Response):
+            return rater
+        answer = await run_in_threadpool(bridge.choose, obj["trial"], obj["h"], given, rater)
         return JSONResponse(answer)
 
     async def replay(request: Request) -> Response:
@@ -887,6 +947,7 @@ def build_app(bridge: Bridge, hosts: Collection[str], scheme: str = "http") -> A
             Route("/api/replay", replay),
             Route("/api/learning", learning),
             Route("/api/score", score, methods=["POST"]),
+            Route("/api/choice", choice, methods=["POST"]),
             Route("/api/command", command, methods=["POST"]),
             WebSocketRoute("/ws", ws),
             Mount("/static", StaticFiles(directory=str(static)), name="static"),

@@ -1,7 +1,9 @@
 // hubot web: the evaluation page. Plain JS, no library: state comes over the websocket /ws
 // (the server pushes a snapshot at most 20 times a second), scores and commands go as JSON
 // POSTs to /api/score and /api/command, which the server turns into Zenoh queries with its own
-// credentials (the daemon's access control decides). Every score carries the rater's name. A
+// credentials (the daemon's access control decides). A daemon in pairwise mode asks which of
+// the last two candidates was better instead of a score: those choices go to /api/choice. Every
+// score and choice carries the rater's name. A
 // replay (GET /api/replay) redraws what the arm measured during a display, from the server's
 // buffer: nothing is sent to the daemon. The learning panel is GET /api/learning (the daemon's
 // knowledge/stats). Keys work on the whole document.
@@ -117,13 +119,55 @@ $("rater-form").addEventListener("submit", (ev) => {
 
 function mine(key) { return rater + "\n" + key; }
 
+// The daemon's [evaluation] mode as its candidate events show it: "score", "pairwise", or null
+// before the server has seen a candidate.
+function mode() { return snap ? snap.evaluation : null; }
+
+// What a candidate awaiting an answer takes: "score" (0-9) or "choice" (a, same, b).
+function takes(t) { return t.answer === "choice" ? "choice" : "score"; }
+
 function awaited() {
   const t = snap && snap.trial;
   if (!t || t.status !== "awaiting") return null;
   const key = t.trial + "/" + t.h;
-  // The daemon's list counts too: this rater may have scored it before a reload.
+  // The daemon's list counts too: this rater may have answered it before a reload.
   if (sent.has(mine(key)) || (rater !== null && (t.raters || []).includes(rater))) return null;
-  return { trial: t.trial, h: t.h, key: key };
+  return { trial: t.trial, h: t.h, key: key, takes: takes(t), versus: t.versus || null };
+}
+
+// A pairwise candidate's A: the one it is compared with, "candidate 1", as far as it is known.
+function candidateA(t) {
+  const v = t && (t.versus || (t.h > 1 ? t.h - 1 : null));
+  return v ? "candidate " + v : "the candidate before";
+}
+
+// A pairwise trial's first candidate: shown, with nothing to answer (the daemon's events).
+function firstShown(t) {
+  return mode() === "pairwise" && t && t.status === "displayed" && t.h === 1;
+}
+
+const CHOICE_KEYS = { a: "a", "=": "same", b: "b" }; // as hubot eval's keys
+
+function choiceWords(choice, t) {
+  if (choice === "a") return "A: " + candidateA(t) + " better";
+  if (choice === "b") return "B: candidate " + t.h + " better";
+  return "the same";
+}
+
+// Why an answer of this kind does not fit the daemon's mode, or null when it does: the page
+// refuses it, as the daemon would, and sends nothing.
+function wrongMode(kind, label) {
+  const a = awaited();
+  const m = a ? (a.takes === "choice" ? "pairwise" : "score") : mode();
+  if (kind === "score" && m === "pairwise") {
+    return label + " refused: this robot asks for pairwise choices ([evaluation] mode = \"pairwise\"): " +
+      "press a (" + candidateA(snap.trial) + " better), = (the same) or b (this one better)";
+  }
+  if (kind === "choice" && m === "score") {
+    return label + " refused: this robot asks for scores 0-9 ([evaluation] mode = \"score\"): " +
+      "press 0 (excellent) … 9 (worst)";
+  }
+  return null;
 }
 
 // This page's rater's scores through this server: the fatigue limit is counted per person.
@@ -133,20 +177,36 @@ function fatigued() {
   return snap && given() >= snap.fatigue_limit;
 }
 
-function score(value) {
+function score(value) { answer("score", value); }
+
+function choose(choice) { answer("choice", choice); }
+
+// A score 0-9 or a pairwise choice for the candidate awaiting one, once, from this page's rater.
+function answer(kind, value) {
+  const wrong = wrongMode(kind, kind + " " + value);
+  if (wrong) { say(wrong, true); return; }
   if (!rater) { say("enter your name first", true); $("rater-name").focus(); return; }
   const a = awaited();
-  if (!a) { say("no candidate awaits a score", true); return; }
+  if (!a) {
+    const t = snap && snap.trial;
+    if (firstShown(t)) say("candidate " + t.h + " is shown; the next one will be compared with it: nothing to answer yet", true);
+    else say("no candidate awaits a " + kind, true);
+    return;
+  }
   if (fatigued()) { say("the session's limit of scores is reached: take a break", true); return; }
   const key = mine(a.key);
   const who = rater;
+  const t = Object.assign({}, snap.trial); // the words say what was asked, whatever comes next
   sent.add(key);
   render();
-  post("/api/score", { trial: a.trial, h: a.h, score: value, rater: who }).then((r) => {
+  const body = { trial: a.trial, h: a.h, rater: who };
+  body[kind] = value;
+  post(kind === "score" ? "/api/score" : "/api/choice", body).then((r) => {
     if (r.ok) {
       accepted.add(key);
-      say("trial " + a.trial + ", candidate " + a.h + ": " + who + " scored " + value, false);
-    } else { sent.delete(key); say("score refused: " + r.error, true); }
+      const what = kind === "score" ? " scored " + value : " chose " + choiceWords(value, t);
+      say("trial " + a.trial + ", candidate " + a.h + ": " + who + what, false);
+    } else { sent.delete(key); say(kind + " refused: " + r.error, true); }
     render();
   });
 }
@@ -156,7 +216,7 @@ function skip() {
   if (!a) return;
   sent.add(mine(a.key)); // as hubot eval: no score is sent, the candidate waits for its timeout
   skipped.add(mine(a.key));
-  say("candidate " + a.h + " skipped: no score sent", false);
+  say("candidate " + a.h + " skipped: no " + a.takes + " sent", false);
   render();
 }
 
@@ -164,14 +224,17 @@ function skip() {
 
 const replays = new Map(); // "trial/h" -> the promise of GET /api/replay's answer
 const replayed = new Map(); // "trial/h" -> its answer, once it came (a key starts at once)
-let replaying = null; // { key, h, frames, start, index } while a replay runs
+let replaying = null; // { key (on display), label (replayed), frames, start, index } while one runs
 let trail = null; // { key, r: [...], l: [...] }: the replayed hands' path so far
 
-function onDisplay() { // the candidate on display, when a replay of it can be asked for
+// The candidate on display, when a replay of it can be asked for; in pairwise mode also the
+// candidate it is compared with (A), whose display this server saw before.
+function onDisplay() {
   const t = snap && snap.trial;
   if (!t || !t.h || !Array.isArray(t.display)) return null;
   if (t.status !== "awaiting" && t.status !== "displayed") return null;
-  return { trial: t.trial, h: t.h, key: t.trial + "/" + t.h };
+  const versus = t.status === "awaiting" && takes(t) === "choice" ? t.versus || null : null;
+  return { trial: t.trial, h: t.h, key: t.trial + "/" + t.h, versus: versus };
 }
 
 // Asked for as soon as a candidate is on display, so that r draws its first frame at once.
@@ -186,24 +249,38 @@ function fetchReplay(c) {
   return replays.get(c.key);
 }
 
-function replay() {
+// which: "b", the candidate on display (r), or "a", the one a pairwise candidate is compared
+// with (shift+R). Either is drawn while the candidate on display stays on display.
+function replay(which) {
   const c = onDisplay();
   if (!c) { say("no candidate on display to replay", true); return; }
-  const ready = replayed.get(c.key);
-  if (ready && ready.ok) { startReplay(c, ready); return; }
-  if (ready) { replays.delete(c.key); replayed.delete(c.key); } // it failed: ask again
-  $("replay-status").textContent = "fetching candidate " + c.h + "'s replay…";
-  fetchReplay(c).then((r) => {
-    if (r.ok) startReplay(c, r);
+  let of = c;
+  let label = "candidate " + c.h;
+  if (which === "a") {
+    if (!c.versus) {
+      if (mode() === "pairwise") say("candidate " + c.h + " is compared with no candidate A yet: r replays it", true);
+      else say("no candidate A to replay: this robot asks for scores 0-9 ([evaluation] mode = \"score\"); r replays the candidate", true);
+      return;
+    }
+    of = { trial: c.trial, h: c.versus, key: c.trial + "/" + c.versus };
+    label = "A, candidate " + c.versus;
+  } else if (c.versus) label = "B, candidate " + c.h;
+  const ready = replayed.get(of.key);
+  if (ready && ready.ok) { startReplay(c, label, ready); return; }
+  if (ready) { replays.delete(of.key); replayed.delete(of.key); } // it failed: ask again
+  $("replay-status").textContent = "fetching " + label + "'s replay…";
+  fetchReplay(of).then((r) => {
+    if (r.ok) startReplay(c, label, r);
     else { $("replay-status").textContent = ""; say("replay refused: " + r.error, true); }
   });
 }
 
-function startReplay(c, r) {
+// c: the candidate on display (the replay ends when it does); label: what is replayed.
+function startReplay(c, label, r) {
   if (!r.frames.length) return;
-  replaying = { key: c.key, h: c.h, frames: r.frames, start: performance.now(), index: -1 };
+  replaying = { key: c.key, label: label, frames: r.frames, start: performance.now(), index: -1 };
   trail = { key: c.key, r: [], l: [] };
-  $("replay-status").textContent = "replaying candidate " + c.h + (r.complete ? "" : " (its start was no longer kept)");
+  $("replay-status").textContent = "replaying " + label + (r.complete ? "" : " (its start was no longer kept)");
   stepReplay(); // the first frame now, not at the next animation frame
 }
 
@@ -228,7 +305,7 @@ function stepReplay() {
   }
   if (i >= frames.length - 1) {
     replaying = null;
-    $("replay-status").textContent = "replayed candidate " + run.h + " (" + frames[i].t.toFixed(1) + " s)";
+    $("replay-status").textContent = "replayed " + run.label + " (" + frames[i].t.toFixed(1) + " s)";
     drawRobot();
     return;
   }
@@ -286,16 +363,23 @@ document.addEventListener("keydown", (ev) => {
     return;
   }
   if (typing) return; // digits typed into the target are the target's
-  if (ev.key >= "0" && ev.key <= "9") { ev.preventDefault(); score(Number(ev.key)); }
-  else if (ev.key === "s" || ev.key === "S") { ev.preventDefault(); skip(); }
-  else if (ev.key === "r" || ev.key === "R") { ev.preventDefault(); replay(); }
+  const k = ev.key.length === 1 ? ev.key.toLowerCase() : ev.key;
+  if (k >= "0" && k <= "9") { ev.preventDefault(); score(Number(k)); }
+  else if (Object.hasOwn(CHOICE_KEYS, k)) { ev.preventDefault(); choose(CHOICE_KEYS[k]); }
+  else if (k === "s") { ev.preventDefault(); skip(); }
+  // Shift, not the key's case: Caps Lock gives "R" too, and r must still replay B then.
+  else if (k === "r") { ev.preventDefault(); replay(ev.shiftKey ? "a" : "b"); }
 });
 
 for (const b of document.querySelectorAll("[data-score]")) {
   b.addEventListener("click", () => score(Number(b.dataset.score)));
 }
+for (const b of document.querySelectorAll("[data-choice]")) {
+  b.addEventListener("click", () => choose(b.dataset.choice));
+}
 $("skip").addEventListener("click", skip);
-$("replay").addEventListener("click", replay);
+$("replay").addEventListener("click", () => replay("b"));
+$("replay-a").addEventListener("click", () => replay("a"));
 
 // ------------------------------------------------------------------ drawing
 
@@ -373,24 +457,27 @@ function fmtScore(v) {
 
 function raters(n) { return n === 1 ? "1 more rater" : n + " more raters"; }
 
-// The status of a candidate awaiting scores: this page's rater's part and the panel's.
+// The status of a candidate awaiting scores (or choices): this page's rater's part and the
+// panel's.
 function awaitingStatus(t) {
   const key = t.trial + "/" + t.h;
+  const noun = takes(t);
   const panel = t.panel || 1;
   const named = t.raters || [];
   const others = named.filter((n) => n !== rater);
   const mineIn = rater !== null && (accepted.has(mine(key)) || named.includes(rater));
   const count = others.length + (mineIn ? 1 : 0);
   const more = Math.max(panel - count, 0);
-  const by = others.length ? "scored by " + others.join(", ") : "";
+  const by = others.length ? (noun === "score" ? "scored by " : "chosen by ") + others.join(", ") : "";
   if (awaited()) {
-    let s = "awaiting your score" + (rater ? "" : " (enter your name first)");
-    if (by) s += ": " + by + "; waiting for " + raters(more);
+    let s = "awaiting your " + noun + (rater ? "" : " (enter your name first)");
+    if (noun === "choice") s += ": was candidate " + t.h + " (B) better than " + candidateA(t) + " (A)?";
+    if (by) s += (noun === "choice" ? " " : ": ") + by + "; waiting for " + raters(more);
     return s;
   }
-  if (skipped.has(mine(key))) return "skipped (no score sent): the trial waits for another evaluator or its score timeout";
-  if (mineIn && panel > 1 && more > 0) return "your score is in; waiting for " + raters(more) + (by ? " (" + by + ")" : "");
-  return "score sent; waiting for the next candidate";
+  if (skipped.has(mine(key))) return "skipped (no " + noun + " sent): the trial waits for another evaluator or its score timeout";
+  if (mineIn && panel > 1 && more > 0) return "your " + noun + " is in; waiting for " + raters(more) + (by ? " (" + by + ")" : "");
+  return noun + " sent; waiting for the next candidate";
 }
 
 function render() {
@@ -407,8 +494,11 @@ function render() {
   else if (t.status === "awaiting") status = awaitingStatus(t);
   else if (t.status === "scored") {
     const by = (t.raters || []).length ? " by " + t.raters.join(", ") : "";
-    status = "trial " + t.trial + ": the arm is moving (candidate " + t.h + " scored " + fmtScore(t.score) + by + ")";
+    // In pairwise mode the score is the learner's estimate from the trial's choices.
+    const how = mode() === "pairwise" ? " estimated " + fmtScore(t.score) + " from the choices" : " scored " + fmtScore(t.score);
+    status = "trial " + t.trial + ": the arm is moving (candidate " + t.h + how + by + ")";
   }
+  else if (firstShown(t)) status = "candidate " + t.h + " is shown; the next one will be compared with it";
   else if (t.status === "started" || t.status === "displayed") status = "trial " + t.trial + ": the arm is moving";
   else if (t.status === "finished") status = "trial " + t.trial + " finished: best score " + fmtScore(t.best_score) + " after " + t.evaluations + " evaluations";
   else if (t.status === "aborted") status = "trial " + t.trial + " aborted" + (t.reason ? ": " + t.reason : "");
@@ -416,11 +506,33 @@ function render() {
   $("trial-status").textContent = status;
   $("candidate").textContent = t.h ? "candidate " + t.h + " of " + t.H : "";
   $("target").textContent = Array.isArray(t.target) ? "target [" + t.target.map((v) => fmt(v, 3)).join(", ") + "] m" : "";
-  for (const b of document.querySelectorAll("[data-score]")) b.disabled = fatigued() || !awaited();
-  $("skip").disabled = !awaited();
+  // One kind of answer buttons at a time, the daemon's mode's (scores until a candidate shows
+  // the mode); the other kind hidden and disabled, so neither a click nor a script sends one.
+  const a = awaited();
+  const pairwise = mode() === "pairwise";
+  for (const b of document.querySelectorAll("[data-score]")) {
+    b.hidden = pairwise;
+    b.disabled = pairwise || fatigued() || !a || a.takes !== "score";
+  }
+  for (const b of document.querySelectorAll("[data-choice]")) {
+    b.hidden = !pairwise;
+    b.disabled = !pairwise || fatigued() || !a || a.takes !== "choice";
+  }
+  $("choice-a").textContent = "A: " + candidateA(t) + " better";
+  $("answers").setAttribute("aria-label", pairwise
+    ? "Which was better: A, " + candidateA(t) + ", or B, this one?"
+    : "Score the candidate on display: 0 excellent, 9 worst");
+  $("keys-score").hidden = pairwise;
+  $("keys-pairwise").hidden = !pairwise;
+  $("skip").disabled = !a;
   const c = onDisplay();
   $("replay").disabled = !c;
+  $("replay").textContent = c && c.versus ? "replay B (r)" : "replay (r)";
+  $("replay-a").hidden = !pairwise;
+  $("replay-a").disabled = !(c && c.versus);
   if (c) fetchReplay(c);
+  // A's frames were asked for while it was on display; asked again if they were dropped since.
+  if (c && c.versus) fetchReplay({ trial: c.trial, h: c.versus, key: c.trial + "/" + c.versus });
   if (snap.finished !== learningSeen) { learningSeen = snap.finished; refreshLearning(); }
   const rows = $("joints");
   for (const [name, value] of Object.entries(snap.joints)) {
