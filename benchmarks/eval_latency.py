@@ -24,20 +24,25 @@ from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent / "tests"))
 
 import argparse
 import json
 import os
 import queue
+import signal
+import socket
 import statistics
+import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from support import REPO, start_daemon, stop
+import zenoh
 
+from hubotd.api.session import loopback_config
 from hubotd.knowledge.fsvf import StateValueFunction
 from hubotd.knowledge.params import FSVFParams
 from hubotd.knowledge.raters import Rating
@@ -67,6 +72,49 @@ def _store_figures(commits: int) -> dict[str, float]:
     return out
 
 
+REPO = _HERE.parent
+
+
+@contextmanager
+def _daemon(tmp: Path, robot_id: str, config: Path) -> Iterator[Any]:
+    """A ``hubotd run --sim`` on a free loopback port, and a client session once its loop is
+    up (``knowledge/stats`` answers); the daemon is stopped (SIGTERM) on leaving."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    log = (tmp / f"{robot_id}.log").open("w")
+    env = {**os.environ, "XDG_STATE_HOME": str(tmp / "state")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hubotd.cli.hubotd", "run", "--sim", "--robot-id", robot_id,
+         "--db", str(tmp / f"{robot_id}.db"), "--config", str(config), "--zenoh-listen",
+         endpoint], stdout=log, stderr=subprocess.STDOUT, env=env,
+    )  # fmt: skip
+    session: Any = None
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise SystemExit((tmp / f"{robot_id}.log").read_text())
+            try:
+                session = session or zenoh.open(loopback_config("client", connect=[endpoint]))
+                _elapsed, stats = _ask(session, f"hubot/{robot_id}/knowledge/stats", {})
+                if stats.get("ok"):
+                    break
+            except (zenoh.ZError, RuntimeError):
+                pass
+            time.sleep(0.5)
+        yield session
+    finally:
+        if session is not None:
+            session.close()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
 def _ask(session: Any, key: str, payload: dict[str, Any]) -> tuple[float, dict[str, Any]]:
     start = time.perf_counter()
     for reply in session.get(key, payload=json.dumps({"schema": 1, **payload}).encode(),
@@ -82,35 +130,31 @@ def _round_trips(tmp: Path, panel: int, candidates: int) -> dict[str, list[float
     config.write_text(
         (REPO / "config" / "sim.toml").read_text() + f"\n[evaluation]\npanel = {panel}\n"
     )
-    robot = start_daemon(tmp, robot_id=f"lat{panel}", config=config)
     prefix = f"hubot/lat{panel}"
     times: dict[str, list[float]] = {"first": [], "last": []}
-    try:
-        with robot.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{prefix}/trial/events", lambda x: events.put(json.loads(x.payload.to_bytes()))
-            )
-            time.sleep(0.5)
-            done = 0
+    with _daemon(tmp, f"lat{panel}", config) as s:
+        events: queue.Queue[dict[str, Any]] = queue.Queue()
+        sub = s.declare_subscriber(
+            f"{prefix}/trial/events", lambda x: events.put(json.loads(x.payload.to_bytes()))
+        )
+        time.sleep(0.5)
+        done = 0
+        while done < candidates:
+            _ask(s, f"{prefix}/cmd/handover", {"target": [0.35, -0.25, 1.0]})
             while done < candidates:
-                _ask(s, f"{prefix}/cmd/handover", {"target": [0.35, -0.25, 1.0]})
-                while done < candidates:
-                    event = events.get(timeout=60)
-                    if event["event"] == "finished":
-                        break
-                    if event["event"] != "candidate":
-                        continue
-                    for i in range(panel):  # 5: never 0, so a trial shows all H candidates
-                        payload = {"trial": event["trial"], "h": event["h"], "score": 5,
-                                   "rater": f"r{i}"}  # fmt: skip
-                        elapsed, reply = _ask(s, f"{prefix}/eval", payload)
-                        assert reply.get("ok"), reply
-                        times["last" if i == panel - 1 else "first"].append(elapsed)
-                    done += 1
-            sub.undeclare()
-    finally:
-        stop(robot.proc, timeout=20)
+                event = events.get(timeout=60)
+                if event["event"] == "finished":
+                    break
+                if event["event"] != "candidate":
+                    continue
+                for i in range(panel):  # 5: never 0, so a trial shows all H candidates
+                    payload = {"trial": event["trial"], "h": event["h"], "score": 5,
+                               "rater": f"r{i}"}  # fmt: skip
+                    elapsed, reply = _ask(s, f"{prefix}/eval", payload)
+                    assert reply.get("ok"), reply
+                    times["last" if i == panel - 1 else "first"].append(elapsed)
+                done += 1
+        sub.undeclare()
     return times
 
 

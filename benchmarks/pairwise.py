@@ -38,6 +38,7 @@ import statistics
 import subprocess
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 from hubotd.experiments.handover_study import t_interval
 
@@ -84,12 +85,15 @@ def main() -> None:
     kinds = (("multi", "score"), ("multi", "pairwise"), ("frozen", "score"))
     runs = [(arm, ev, seed) for seed in seeds for arm, ev in kinds]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
-        paths = dict(zip(runs, pool.map(
-            lambda r: _run(Path(tmp) / f"{r[0]}-{r[1]}-{r[2]}", *r, args.trials, args.person),
-            runs,
-        ), strict=True))  # fmt: skip
+
+        def run(r: tuple[str, str, int]) -> Path:
+            arm, evaluation, seed = r
+            out = Path(tmp) / f"{arm}-{evaluation}-{seed}"
+            return _run(out, arm, evaluation, seed, args.trials, args.person)
+
+        paths = dict(zip(runs, pool.map(run, runs), strict=True))
         curves = {r: _trials(path, r[1] == "pairwise") for r, path in paths.items()}
-    per_seed = {}
+    per_seed: dict[int, dict[str, Any]] = {}
     for seed in seeds:
         score = curves[("multi", "score", seed)]
         pair = curves[("multi", "pairwise", seed)]
@@ -109,7 +113,7 @@ def main() -> None:
             "answers_in_run": {"score": score[-1][0], "pairwise": pair[-1][0]},
         }
 
-    def summary(key: str) -> dict[str, object] | None:
+    def summary(key: str) -> dict[str, Any] | None:
         values = [float(v[key]) for v in per_seed.values() if v[key] is not None]
         return t_interval(values) if values else None
 

@@ -200,15 +200,19 @@ class Trials(StoreBase):
         )
         return int(table.last_pk)
 
-    def ratings(self, trial_id: int | None = None) -> list[RatingRecord]:
-        """Every rater's answer (of one trial if given), in the order they were recorded."""
-        sql = "SELECT * FROM ratings"
+    def _rows_of(self, table: str, trial_id: int | None) -> list[dict[str, Any]]:
+        """The rows of ``table`` (of one trial if given), in the order they were recorded."""
+        sql = f"SELECT * FROM {table}"  # one of this module's table names, never input
         params: list[Any] = []
         if trial_id is not None:
             sql += " WHERE trial_id = ?"
             params.append(trial_id)
         with self._locked(), self._read() as db:
-            rows = list(db.query(sql + " ORDER BY id", params))
+            return list(db.query(sql + " ORDER BY id", params))
+
+    def ratings(self, trial_id: int | None = None) -> list[RatingRecord]:
+        """Every rater's answer (of one trial if given), in the order they were recorded."""
+        rows = self._rows_of("ratings", trial_id)
         return [
             RatingRecord(
                 id=int(r["id"]),
@@ -336,14 +340,7 @@ class Trials(StoreBase):
 
     def evaluations(self, trial_id: int | None = None) -> list[EvaluationRecord]:
         """Every human evaluation (of one trial if given), in the order they were recorded."""
-        sql = "SELECT * FROM evaluations"
-        params: list[Any] = []
-        if trial_id is not None:
-            sql += " WHERE trial_id = ?"
-            params.append(trial_id)
-        with self._locked(), self._read() as db:
-            rows = list(db.query(sql + " ORDER BY id", params))
-        return [_evaluation_record(r) for r in rows]
+        return [_evaluation_record(r) for r in self._rows_of("evaluations", trial_id)]
 
     def trial_count(self, status: str | None = None) -> int:
         """How many trials there are (with ``status`` if given: running, finished, aborted)."""

@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from hubotd.knowledge.store import KnowledgeStoreError
 from hubotd.knowledge.tools import (
@@ -124,14 +126,20 @@ def _store_error_code(exc: KnowledgeStoreError) -> int:
 
 
 def show(args: argparse.Namespace) -> int:
+    return _print_report(args, summary, summary_text)
+
+
+def _print_report(
+    args: argparse.Namespace,
+    report: Callable[[Path], dict[str, Any]],
+    words: Callable[[dict[str, Any]], str],
+) -> int:
+    """``report`` of the database as one JSON object with ``--json``, else in ``words``."""
     try:
-        doc = summary(args.db)
+        doc = report(args.db)
     except KnowledgeStoreError as exc:
         return _fail(args, str(exc), _store_error_code(exc))
-    if args.json:
-        print(json.dumps(doc, allow_nan=False))
-    else:
-        print(summary_text(doc))
+    print(json.dumps(doc, allow_nan=False) if args.json else words(doc))
     return EXIT_OK
 
 
@@ -188,15 +196,7 @@ def import_(args: argparse.Namespace) -> int:
 
 
 def raters(args: argparse.Namespace) -> int:
-    try:
-        doc = rater_report(args.db)
-    except KnowledgeStoreError as exc:
-        return _fail(args, str(exc), _store_error_code(exc))
-    if args.json:
-        print(json.dumps(doc, allow_nan=False))
-    else:
-        print(rater_report_text(doc))
-    return EXIT_OK
+    return _print_report(args, rater_report, rater_report_text)
 
 
 # ---------------------------------------------------------------------- export-scores
