@@ -182,7 +182,10 @@ def test_daemon_drives_a_twin_process_through_faults(tmp_path: Path, notify: Not
             # The servo goes silent 15 s after the twin started: late enough that the daemon has
             # configured the bus with it even on a loaded machine (a servo missing at the first
             # configure keeps the whole bus down, by design); the wait ends once both are seen.
-            deadline = time.monotonic() + 40
+            # 90 s: under the whole suite beside a CPU hog, the twin process with its byte faults
+            # and a silent servo's timeouts on every cycle once took over 40 s to bring the left
+            # elbow there (it was on its way: 0.63 rad); a pass ends at once.
+            deadline = time.monotonic() + 90
             while time.monotonic() < deadline:
                 health = _latest(s, "hubot/t1/state/health")
                 joints = _latest(s, "hubot/t1/state/joints")["joints"]
