@@ -153,8 +153,15 @@ def test_reg_write_then_broadcast_action(sdk_bus: SdkBus) -> None:
 def test_id_change_as_lerobot_sets_a_servo_up(sdk_bus: SdkBus) -> None:
     port, ph, bus = sdk_bus
     assert tried(port, lambda: ph.write1ByteTxRx(port, 2, LOCK, 0)) == (scs.COMM_SUCCESS, 0)
-    # Confirmed from the old id (the SDK would drop a reply from another id and time out).
-    assert tried(port, lambda: ph.write1ByteTxRx(port, 2, ID, 7)) == (scs.COMM_SUCCESS, 0)
+    # Confirmed from the old id (the SDK would drop a reply from another id and time out). Not
+    # retried as the other exchanges are: the write may have taken with its reply lost (the
+    # emulator's thread late beside the suite), and a retry to id 2 would then find nobody.
+    result = ph.write1ByteTxRx(port, 2, ID, 7)
+    if result[0] in _LOST:
+        port.ser.reset_input_buffer()
+        assert bus.servo(7).id == 7  # it took: the reply alone was lost
+    else:
+        assert result == (scs.COMM_SUCCESS, 0)
     assert tried(port, lambda: ph.write1ByteTxRx(port, 7, LOCK, 1)) == (scs.COMM_SUCCESS, 0)
     assert tried(port, lambda: ph.ping(port, 7)) == (777, scs.COMM_SUCCESS, 0)
     bus.servo(7).power_cycle()  # written while unlocked: kept

@@ -3,6 +3,7 @@ every exchange the bus driver and the setup tools build on, and what a damaged l
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -28,6 +29,13 @@ class Rig:
         return self.emulator.servo(servo_id)
 
 
+#: The emulator answers from a thread: beside the rest of the suite on two cores it can be
+#: scheduled several ms late, past the 10 ms a servo needs, and a sync read then lost every reply
+#: after the first. These tests are about what the transport does with the replies, not about
+#: how fast they come, so they wait 0.2 s.
+CONFIG = FeetechBusConfig(port="memory", timeout=0.2)
+
+
 @pytest.fixture(params=["memory", "pty"])
 def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     clock = MonotonicClock()
@@ -35,12 +43,12 @@ def rig(request: pytest.FixtureRequest) -> Iterator[Rig]:
     if request.param == "memory":
         master, device = memory_serial_pair("sts")
         emulator = FeetechBusEmulator(device, servos).start()
-        transport = FeetechTransport("sts", FeetechBusConfig(port="memory"), port=master)  # type: ignore[arg-type]
+        transport = FeetechTransport("sts", CONFIG, port=master)  # type: ignore[arg-type]
         closers = [master.close, device.close]
     else:
         pty = PtyLink()
         emulator = FeetechBusEmulator(pty.device, servos).start()
-        transport = FeetechTransport("sts", FeetechBusConfig(port=pty.path))
+        transport = FeetechTransport("sts", dataclasses.replace(CONFIG, port=pty.path))
         closers = [pty.close]
     transport.open()
     try:
