@@ -301,6 +301,11 @@ class MotorBus(ABC):
         """Error counters of the bus, by kind (the bus drivers add their own)."""
         return {}
 
+    def link(self) -> dict[str, Any]:
+        """How the bus's link performs, for state/health and its diagnosis: a serial bus gives
+        its ``port`` and the smoothed ``round_trip_ms`` and ``wire_ms`` of its exchanges."""
+        return {}
+
     # ------------------------------------------------------------------ lifecycle
 
     def configure(self) -> bool:

@@ -439,6 +439,8 @@ class DynamixelTransport(SerialTransport[dx.StatusPacket]):
             raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
         if raw and self.wire_tap is not None:
             self.wire_tap("rx", raw)
+        if len(raw) == size:
+            self.exchanged(size)
         if (
             len(raw) == size
             and raw[:4] == dx.HEADER
@@ -596,6 +598,9 @@ class DynamixelBus(MotorBus):
     @wire_tap.setter
     def wire_tap(self, tap: Callable[[str, bytes], None] | None) -> None:
         self.transport.wire_tap = tap
+
+    def link(self) -> dict[str, Any]:
+        return {"port": self.config.port, **self.transport.timing()}
 
     def counters(self) -> dict[str, int]:
         exchanges = self.transport.counters()

@@ -419,6 +419,9 @@ class FeetechBus(MotorBus):
     def wire_tap(self, tap: Callable[[str, bytes], None] | None) -> None:
         self.transport.wire_tap = tap
 
+    def link(self) -> dict[str, Any]:
+        return {"port": self.config.port, **self.transport.timing()}
+
     def counters(self) -> dict[str, int]:
         return {**self.transport.counters(), "rebuilds": self.supervisor.rebuilds}
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import logging
+import math
 import os
 import select
 import struct
@@ -197,6 +198,13 @@ class SerialTransport(Generic[Reply]):
         #: Called before each try of a one-off call: a silent device makes each try wait out its
         #: timeout, and the bus feeds the other buses' watchdogs meanwhile (MotorBus.keepalive).
         self.keepalive: Callable[[], None] | None = None
+        #: The exchanges' round trip (the request's write to the reply's last byte) and their
+        #: bytes' time on the wire, smoothed over the last ~10 (NaN before one): a round trip far
+        #: above the wire time is a slow adapter (state/health, hubotd.service.diagnosis).
+        self.round_trip_s = math.nan
+        self.wire_s = math.nan
+        self._sent_at = 0.0
+        self._sent_bytes = 0
 
     # ------------------------------------------------------------------ the port
 
@@ -309,8 +317,29 @@ class SerialTransport(Generic[Reply]):
                 port.write(data)
         except (serial.SerialException, OSError) as exc:
             raise BusUnavailableError(f"bus {self.name!r}: write failed: {exc}") from exc
+        if reply:
+            self._sent_at, self._sent_bytes = time.perf_counter(), len(data)
         if self.wire_tap is not None:  # after the write: nothing it does is the port's failure
             self.wire_tap("tx", data)
+
+    def exchanged(self, rx_bytes: int) -> None:
+        """Note a complete exchange: its reply's ``rx_bytes`` have just come in full."""
+        trip = time.perf_counter() - self._sent_at
+        wire = (self._sent_bytes + rx_bytes) * self._byte_time
+        if math.isnan(self.round_trip_s):
+            self.round_trip_s, self.wire_s = trip, wire
+        else:  # ~10 exchanges: a passing hiccup does not read as a slow link
+            self.round_trip_s += 0.1 * (trip - self.round_trip_s)
+            self.wire_s += 0.1 * (wire - self.wire_s)
+
+    def timing(self) -> dict[str, float]:
+        """``round_trip_ms`` and ``wire_ms`` (see :attr:`round_trip_s`); {} before an exchange."""
+        if math.isnan(self.round_trip_s):
+            return {}
+        return {
+            "round_trip_ms": round(self.round_trip_s * 1e3, 3),
+            "wire_ms": round(self.wire_s * 1e3, 3),
+        }
 
     def receive(self, count: int, expect_bytes: int, timeout: float | None = None) -> list[Reply]:
         """Collect ``count`` replies within the timeout (fewer if it runs out).
@@ -324,6 +353,7 @@ class SerialTransport(Generic[Reply]):
         deadline = time.monotonic() + wait + expect_bytes * self._byte_time
         got: list[Reply] = []
         want = expect_bytes
+        received = 0
         try:
             while len(got) < count:
                 if time.monotonic() >= deadline:
@@ -337,6 +367,7 @@ class SerialTransport(Generic[Reply]):
                     continue
                 if self.wire_tap is not None:
                     self.wire_tap("rx", chunk)
+                received += len(chunk)
                 want = max(1, want - len(chunk))
                 for packet in self._parser.feed(chunk):
                     if isinstance(packet, self._reply):
@@ -345,4 +376,6 @@ class SerialTransport(Generic[Reply]):
             raise BusUnavailableError(f"bus {self.name!r}: read failed: {exc}") from exc
         if len(got) < count:
             self.counts["timeouts"] += 1
+        else:
+            self.exchanged(received)
         return got

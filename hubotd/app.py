@@ -217,6 +217,7 @@ class App:
             max_payload_bytes=z.max_payload_bytes,
             query_rate=z.query_rate,
             reset_rate=z.reset_rate,
+            diagnosis=self.config.diagnosis,
         )
         api.recorder = self.recorder
         self.api = api

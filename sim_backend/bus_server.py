@@ -78,6 +78,10 @@ class SerialBusServer(ABC, Generic[ServoT]):
         self._inline = False
         #: The exception that ended the serving (the port closed under it), if any.
         self.error: BaseException | None = None
+        #: s every request's replies wait before the first is written, as a USB-serial
+        #: adapter's latency timer holds them (the twin's ``latency:MS`` fault; the thread
+        #: serving only: lockstep serves inline, with no time to wait in).
+        self.latency_s = 0.0
 
     @abstractmethod
     def _process(self, data: bytes, baud: int | None = None) -> list[tuple[float, bytes]]:
@@ -192,7 +196,10 @@ class SerialBusServer(ABC, Generic[ServoT]):
                 # Sampled now: the client sets its rate before it writes and keeps it until the
                 # replies are in (or it gave up on them), so this is the rate the bytes came at.
                 baud = None if line_baudrate is None else line_baudrate()
-                for delay, chunk in self._process(data, baud):
+                replies = self._process(data, baud)
+                if replies and self.latency_s > 0:
+                    self._sleep(self.latency_s)
+                for delay, chunk in replies:
                     if delay > 0 and self.honour_return_delay:
                         self._sleep(delay)
                     if not self._send(chunk):

@@ -85,6 +85,7 @@ class BusEmulator(Protocol):
     corrupt_rate: float
     drop_rate: float
     garbage_rate: float
+    latency_s: float
     on_request: Callable[[Any], None] | None
 
     def start(self) -> Any: ...

@@ -182,6 +182,9 @@ fault grammar: KIND[:ARG...][@SECONDS]  (applied SECONDS after start, default at
   corrupt:RATE | drop:RATE | garbage:RATE
                               on every serial bus: this fraction of replies gets a flipped
                               byte / is lost / is preceded by garbage bytes
+  latency:MS                  on every serial bus: each request's replies wait MS ms (0-100),
+                              as a USB-serial adapter's latency timer holds them (16 ms by
+                              default on FTDI chips; not in lockstep, which has no time)
   heartbeat-stop:NODE         ODrive NODE stops sending heartbeats
   axis-error:NODE:NAME        ODrive NODE reports an axis error (e.g. motor_over_temp)
   slcan-garbage               one malformed line on each slcan link (pty link only)
@@ -230,6 +233,7 @@ class Fault:
             "corrupt": 1,
             "drop": 1,
             "garbage": 1,
+            "latency": 1,
             "heartbeat-stop": 1,
             "axis-error": 2,
             "slcan-garbage": 0,
@@ -262,6 +266,10 @@ class Fault:
             rate = _number(self.args[0], self.kind)
             if not 0.0 <= rate <= 1.0:
                 raise ValueError(f"fault {self.kind}: rate {rate} outside 0..1")
+        if self.kind == "latency":
+            ms = _number(self.args[0], "latency")
+            if not 0.0 <= ms <= 100.0:
+                raise ValueError(f"fault latency: {ms} ms outside 0..100")
         if self.kind in ("heartbeat-stop", "axis-error"):
             _node_id(self.args[0])
         if self.kind == "axis-error":
@@ -748,6 +756,11 @@ class EmulatedRobot:
                 raise RuntimeError("the robot is not started")
             for emulator in self.serial_buses.values():
                 setattr(emulator, f"{kind}_rate", float(args[0]))
+        elif kind == "latency":
+            if not self.serial_buses:
+                raise RuntimeError("the robot is not started")
+            for emulator in self.serial_buses.values():
+                emulator.latency_s = float(args[0]) / 1000.0
         elif kind == "heartbeat-stop":
             axis_by_node[int(args[0])].heartbeat_enabled = False
         elif kind == "axis-error":

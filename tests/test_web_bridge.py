@@ -178,3 +178,23 @@ def test_bad_score_requests_are_refused_before_the_daemon(served: tuple[FakeDaem
         answer = _post(url + "api/score", body)
         assert not answer["ok"] and "expected integers" in answer["error"]
     assert daemon.scores == []
+
+
+def test_the_daemon_s_diagnostics_reach_the_page_bounded_and_as_text(
+    served: tuple[FakeDaemon, str],
+) -> None:
+    daemon, url = served
+    found = [
+        {"code": "slow_link", "level": "warning", "message": "bus dxl: a round trip takes 16 ms"},
+        {"code": "x", "level": "error"},  # no message: not shown
+        "not a diagnostic",
+    ]
+
+    def shown() -> Any:
+        daemon.put("state/health", encode({"state": "running", "diagnostics": found}))
+        return _get(url + "api/state")["diagnostics"]
+
+    got = _until(shown, "the diagnostics in the state")
+    assert got == [found[0]]
+    daemon.put("state/health", encode({"state": "running", "diagnostics": "nonsense"}))
+    _until(lambda: _get(url + "api/state")["diagnostics"] == [], "no diagnostics")

@@ -47,6 +47,7 @@ from hubotd.api.payloads import (
 from hubotd.drivers.base import ControlMode, MotorBus
 from hubotd.knowledge import agreement
 from hubotd.service.daemon import Brake, Daemon, MoveJoints, Recover, SetTwist
+from hubotd.service.diagnosis import DiagnosisParams, diagnose
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -171,8 +172,11 @@ class ZenohApi:
         max_payload_bytes: int = MAX_PAYLOAD_BYTES,
         query_rate: float = DEFAULT_QUERY_RATE,
         reset_rate: float = DEFAULT_RESET_RATE,
+        diagnosis: DiagnosisParams | None = None,
     ) -> None:
         self.daemon = daemon
+        #: When a figure of state/health is a problem worth its words ([diagnosis]).
+        self.diagnosis = diagnosis or DiagnosisParams()
         self.robot_id = robot_id
         self.prefix = f"hubot/{robot_id}"
         self.config = config
@@ -215,6 +219,8 @@ class ZenohApi:
         # order, then request" one step against another callback thread.
         self._safety_lock = threading.Lock()
         self._safety_sn: dict[str, int] = {}
+        #: The last state/health payload: its counters are what the next one's rates are of.
+        self._last_report: dict[str, Any] | None = None
         #: knowledge/stats' raters report, and the (trials, evaluations, ratings, finished
         #: trials) it was made at.
         self._rater_report: tuple[tuple[int, int, int, int], dict[str, Any]] | None = None
@@ -706,6 +712,14 @@ class ZenohApi:
         return joints_payload(daemon, now)
 
     def _health(self, daemon: Daemon) -> dict[str, Any]:
+        """The ``state/health`` payload, with the ``diagnostics`` its figures show against the
+        report before it (hubotd.service.diagnosis: the rates of the counters)."""
+        payload = self._health_figures(daemon)
+        payload["diagnostics"] = diagnose(payload, self._last_report, self.diagnosis)
+        self._last_report = payload
+        return payload
+
+    def _health_figures(self, daemon: Daemon) -> dict[str, Any]:
         h = daemon.health
         return {
             "state": h.state,

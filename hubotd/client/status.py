@@ -70,6 +70,7 @@ class Snapshot:
             "loop": h.get("loop", {}),
             "faults": h.get("faults", {}),
             "stopped_parts": h.get("stopped_parts", []),
+            "diagnostics": h.get("diagnostics", []),
             "buses": h.get("buses", {}),
             "joints": self.joints.get("joints", {}),
             "joints_t": self.joints.get("t"),
@@ -326,6 +327,15 @@ def render(snap: Snapshot, width: int = 100) -> str:
         lines.append("faults: none")
     stopped = h.get("stopped_parts") or []
     lines.append(f"stopped parts: {', '.join(stopped) if stopped else 'none'}")
+    # What the daemon makes of its figures, in words (hubotd.service.diagnosis).
+    found = [d for d in h.get("diagnostics") or [] if isinstance(d, dict)]
+    if found:
+        lines.append("diagnostics:")
+        for d in found:
+            text = f"{d.get('level', '?')} {d.get('code', '?')}: {d.get('message', '')}"
+            lines += textwrap.wrap(text, width, initial_indent="  ", subsequent_indent="      ")
+    else:
+        lines.append("diagnostics: none")
     lines.append("buses:")
     for bus, counters in (h.get("buses") or {}).items():
         if not isinstance(counters, dict):

@@ -92,6 +92,7 @@ from hubotd.protocol import feetech as fe
 from hubotd.protocol.control_table import MODELS, XM430_W350, model_by_name
 from hubotd.protocol.feetech_table import OFFSET_MAX as FEETECH_OFFSET_MAX
 from hubotd.recording.recorder import RecordSettings
+from hubotd.service.diagnosis import DiagnosisParams
 from hubotd.sim_backend.layout import EMULATED_KINDS
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
@@ -1127,6 +1128,13 @@ def _imitation(top: Table) -> ImitationSettings:
     return ImitationSettings(**_param_tables(top, "imitation", _IMITATION))
 
 
+def _diagnosis(top: Table) -> DiagnosisParams:
+    """``[diagnosis]``: its fields override :class:`DiagnosisParams`'s by name."""
+    made = _param_tables(top, "", {"diagnosis": DiagnosisParams})
+    params: DiagnosisParams = made.get("diagnosis", DiagnosisParams())
+    return params
+
+
 def _evaluation(top: Table) -> EvaluationParams:
     """``[evaluation]``: its fields override :class:`EvaluationParams`'s by name."""
     made = _param_tables(top, "", {"evaluation": EvaluationParams})
@@ -1301,6 +1309,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     learning = _learning(top)
     imitation = _imitation(top)
     evaluation = _evaluation(top)
+    diagnosis = _diagnosis(top)
     record = _record(top, base_dir)
     parts = _parts(top, joints)
     base = _base(top, joints)
@@ -1327,6 +1336,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         learning=learning,
         imitation=imitation,
         evaluation=evaluation,
+        diagnosis=diagnosis,
         record=record,
         parts=types.MappingProxyType(parts),
         base=base,

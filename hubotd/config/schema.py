@@ -55,6 +55,7 @@ from hubotd.perception.ssga1 import SSGA1Params
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
 from hubotd.recording.recorder import RecordSettings
+from hubotd.service.diagnosis import DiagnosisParams
 
 __all__ = [
     "BUS_NAME_PATTERN",
@@ -426,6 +427,8 @@ class HubotConfig:
     imitation: ImitationSettings = field(default_factory=ImitationSettings)
     #: ``[evaluation]``: who scores the hand-to-hand candidates (a panel of raters).
     evaluation: EvaluationParams = field(default_factory=EvaluationParams)
+    #: ``[diagnosis]``: when state/health's figures are a problem worth its words.
+    diagnosis: DiagnosisParams = field(default_factory=DiagnosisParams)
     #: ``[record]``: the session recording (``docs/recording.md``), None when not recorded.
     record: RecordSettings | None = None
     #: ``[parts]``: which joints move and stop together (a fault stops its whole part), by
@@ -617,6 +620,7 @@ class HubotConfig:
                 f.name: _plain(getattr(self.imitation, f.name)) for f in fields(self.imitation)
             },
             "evaluation": _plain(self.evaluation),
+            "diagnosis": _plain(self.diagnosis),
         }
 
 

@@ -204,6 +204,10 @@ class Daemon:
         self._clock = clock
         self.state = DaemonState.STARTING
         self.health = Health()
+        #: Per bus, the seconds its read and write took this cycle, and their smoothed mean in
+        #: ms (state/health's ``cycle_ms``: which bus takes the loop's time).
+        self._bus_s: dict[str, float] = {}
+        self._bus_ms: dict[str, float] = {}
         self.odometry = Odometry()
         self._commands: queue.Queue[Command] = queue.Queue(maxsize=64)
         # The e-stop and reset path: not a queue, so it can never be full. A request bumps a
@@ -492,10 +496,12 @@ class Daemon:
             if bus.state not in (LifecycleState.INACTIVE, LifecycleState.ACTIVE):
                 states.update(bus.states())  # a bus in error waits for a reset
                 continue
+            started = time.perf_counter()
             try:
                 states.update(bus.read())
             except Exception as exc:  # a driver bug must not stop the other buses
                 log.exception("bus %s: read failed: %s", bus.name, exc)
+            self._bus_s[bus.name] = time.perf_counter() - started
         for name, s in states.items():
             if not s.stale:
                 self.positions[name] = s.position
@@ -763,10 +769,12 @@ class Daemon:
         for bus, bus_goals in by_bus.items():
             if bus.state is not LifecycleState.ACTIVE:
                 continue
+            started = time.perf_counter()
             try:
                 bus.write(bus_goals)
             except Exception as exc:
                 log.exception("bus %s: write failed: %s", bus.name, exc)
+            self._bus_s[bus.name] = self._bus_s.get(bus.name, 0.0) + time.perf_counter() - started
 
     def _integrate_odometry(self, states: Mapping[str, Any]) -> None:
         b, o = self.base, self.odometry
@@ -793,7 +801,19 @@ class Daemon:
             h.max_cycle_ms = s.max_cycle_s * 1e3
         h.faults = {n: st.fault for n, st in states.items() if st.fault}
         h.stopped_parts = sorted(stopped)
-        h.buses = {b.name: {"state": b.state.value, **b.counters()} for b in self.buses}
+        for name, spent in self._bus_s.items():  # smoothed over ~20 cycles
+            ms = self._bus_ms.get(name)
+            self._bus_ms[name] = spent * 1e3 if ms is None else ms + 0.05 * (spent * 1e3 - ms)
+        self._bus_s.clear()
+        h.buses = {
+            b.name: {
+                "state": b.state.value,
+                **b.counters(),
+                **b.link(),
+                **({"cycle_ms": round(self._bus_ms[b.name], 3)} if b.name in self._bus_ms else {}),
+            }
+            for b in self.buses
+        }
 
     def begin_park(self) -> dict[str, float]:
         """Enter ``stopping`` and start the motion to the safe pose; the joints it moves.

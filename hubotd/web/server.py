@@ -329,6 +329,7 @@ class Bridge:
                 "mode": self.mode.get("mode") or self.health.get("mode"),
                 "faults": self.health.get("faults", {}),
                 "stopped_parts": self.health.get("stopped_parts", []),
+                "diagnostics": _diagnostics(self.health.get("diagnostics")),
                 "base": {k: self.base.get(k) for k in ("x", "y", "yaw", "v", "w")},
                 "trial": dict(self.trial),
                 "evaluation": self.evaluation,
@@ -510,6 +511,27 @@ def _window(value: object) -> tuple[float, float] | None:
     if t1 < t0:
         return None
     return t0, min(t1, t0 + REPLAY_S)
+
+
+#: The most diagnostics the page shows, and the longest message: the daemon's are a handful of
+#: lines, and a page must not be made to draw whatever a health sample carries.
+MAX_DIAGNOSTICS = 20
+MAX_DIAGNOSTIC_CHARS = 400
+
+
+def _diagnostics(value: object) -> list[dict[str, str]]:
+    """The health sample's ``diagnostics`` the page can show: code, level and message strings,
+    bounded; anything else in it is left out."""
+    if not isinstance(value, list):
+        return []
+    out = []
+    for d in value[:MAX_DIAGNOSTICS]:
+        if isinstance(d, dict) and all(
+            isinstance(d.get(k), str) for k in ("code", "level", "message")
+        ):
+            out.append({"code": d["code"][:40], "level": d["level"][:10],
+                        "message": d["message"][:MAX_DIAGNOSTIC_CHARS]})  # fmt: skip
+    return out
 
 
 def _names(value: object) -> list[str]:

@@ -301,7 +301,8 @@ function stepReplay() {
       }
     }
     run.index = i;
-    drawRobot();
+    drawDiagnostics();
+  drawRobot();
   }
   if (i >= frames.length - 1) {
     replaying = null;
@@ -560,6 +561,30 @@ function render() {
   drawRobot();
   drawHistory();
   drawCamera();
+}
+
+// What the daemon makes of its health figures (state/health "diagnostics"), in its words.
+function drawDiagnostics() {
+  const list = $("diagnostics");
+  if (!list) return;
+  const found = snap.diagnostics || [];
+  const key = JSON.stringify(found);
+  if (list.dataset.shown === key) return; // redrawn only when they change
+  list.dataset.shown = key;
+  while (list.firstChild) list.removeChild(list.firstChild);
+  if (!found.length) {
+    const li = document.createElement("li");
+    li.textContent = "nothing to report";
+    list.appendChild(li);
+    return;
+  }
+  for (const d of found) {
+    const li = document.createElement("li");
+    li.className = "diag-" + (d.level === "error" ? "error" : "warning");
+    li.setAttribute("data-code", d.code);
+    li.textContent = d.level + " " + d.code + ": " + d.message; // text, never HTML
+    list.appendChild(li);
+  }
 }
 
 let cameraSeq = -1;
