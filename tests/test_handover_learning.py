@@ -156,3 +156,29 @@ def test_the_experiment_refuses_a_database_of_the_other_target(
     assert "learned with [learning.fsvf] target = 'score'" in done.stderr
     with KnowledgeStore(db, robot_id="hubot") as store:
         assert store.trial_count() == 0  # refused before anything was written
+
+
+def test_a_raters_set_starts_from_the_shared_knowledge_and_keeps_it_across_a_restart(
+    rig: tuple[Daemon, KnowledgeStore],
+) -> None:
+    from hubotd.knowledge.params import EvaluationParams
+
+    daemon, store = rig
+    per_rater = EvaluationParams(per_rater=True)
+    loop = _loop(daemon, store, evaluation=per_rater)
+    shared = loop.run_trial(STANDING, scorer=_scores(6, 5))  # trains the shared set
+    unit = shared.unit
+    anna = loop.run_trial(STANDING, scorer=_scores(2, 3), rater="anna")
+    assert store.trials()[-1].rater == "anna" and anna.unit == unit  # her map is a copy
+    # Her unit began from the shared FSVF and scores, then learned her two.
+    window = list(loop._recent_scores(unit, loop._set_of("anna")))  # noqa: SLF001
+    assert window == [6.0, 5.0, 2.0, 3.0]
+    assert not np.array_equal(loop.fsvf_for(unit, "anna").weights, loop.fsvf_for(unit).weights)
+    # A new loop on the same database (a restart) has the same window and the same sets.
+    again = _loop(daemon, store, evaluation=per_rater)
+    assert list(again._recent_scores(unit, again._set_of("anna"))) == window  # noqa: SLF001
+    np.testing.assert_array_equal(
+        again.fsvf_for(unit, "anna").weights, loop.fsvf_for(unit, "anna").weights
+    )
+    np.testing.assert_array_equal(again.som_of("anna").reference, loop.som_of("anna").reference)
+    np.testing.assert_array_equal(again.som.reference, loop.som.reference)

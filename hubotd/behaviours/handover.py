@@ -567,8 +567,11 @@ class HandoverLoop:
         if unit not in ks.recent:
             n = self.fsvf_params.baseline_window
             scores = self.store.recent_scores(unit, n, ks.rater)
-            if not scores and ks.rater is not None:
-                scores = list(self._recent_scores(unit, self._shared))
+            if len(scores) < n and ks.rater is not None:
+                # A rater's window starts as the shared unit's and fills with their own: the
+                # same after a restart as in memory (the shared scores before theirs).
+                shared = list(self._recent_scores(unit, self._shared))
+                scores = shared[len(shared) - (n - len(scores)) :] + scores if shared else scores
             ks.recent[unit] = collections.deque(scores, maxlen=n)
         return ks.recent[unit]
 
