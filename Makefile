@@ -97,6 +97,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/api_flood.py
 	$(BIN)/python benchmarks/recording.py
 	$(BIN)/python benchmarks/export.py
+	$(BIN)/python benchmarks/eval_latency.py
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache

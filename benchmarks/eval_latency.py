@@ -36,7 +36,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Any
 
 import numpy as np
@@ -95,13 +95,13 @@ def _daemon(tmp: Path, robot_id: str, config: Path) -> Iterator[Any]:
         while True:
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise SystemExit((tmp / f"{robot_id}.log").read_text())
-            try:
+            # Not up yet (no listener, or no queryable, or the loop not started): try again.
+            with suppress(zenoh.ZError, RuntimeError):
+                # loopback_config: multicast and gossip scouting off, 127.0.0.1 only.
                 session = session or zenoh.open(loopback_config("client", connect=[endpoint]))
                 _elapsed, stats = _ask(session, f"hubot/{robot_id}/knowledge/stats", {})
                 if stats.get("ok"):
                     break
-            except (zenoh.ZError, RuntimeError):
-                pass
             time.sleep(0.5)
         yield session
     finally:

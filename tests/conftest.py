@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import socket
 from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from typing import Any
 
@@ -54,6 +55,14 @@ def browser_unavailable_reason() -> str | None:
 @pytest.fixture
 def chromium() -> Iterator[Any]:
     """A headless Chromium (Selenium 4 webdriver) at 1280x720, closed after the test."""
+    with headless_chromium() as driver:
+        yield driver
+
+
+@contextmanager
+def headless_chromium() -> Iterator[Any]:
+    """A headless Chromium with its own profile (a test skips without one): the ``chromium``
+    fixture's, and a second person's browser where a test needs two."""
     reason = browser_unavailable_reason()
     if reason:
         pytest.skip(f"browser: {reason}")

@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import queue
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,20 @@ def ask(session: Any, key: str, payload: dict[str, Any]) -> tuple[bool, dict[str
     raise AssertionError(f"no reply on {key}")
 
 
+@contextmanager
+def trial_events(session: Any) -> Iterator[queue.Queue[dict[str, Any]]]:
+    """The robot's trial/events as they come, once the subscription has reached the daemon."""
+    events: queue.Queue[dict[str, Any]] = queue.Queue()
+    sub = session.declare_subscriber(
+        f"{PREFIX}/trial/events", lambda sample: events.put(json.loads(sample.payload.to_bytes()))
+    )
+    try:
+        time.sleep(0.5)  # the subscription reaches the daemon
+        yield events
+    finally:
+        sub.undeclare()
+
+
 def next_event(events: queue.Queue[dict[str, Any]], *kinds: str) -> dict[str, Any]:
     while True:
         event = events.get(timeout=60)
@@ -59,70 +75,61 @@ def test_two_raters_score_each_candidate_and_the_learner_gets_their_mean(
         tmp_path, robot_id="p1", db=db, config=panel_config(tmp_path, 2), timeout=60
     )
     try:
-        with daemon.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{PREFIX}/trial/events",
-                lambda sample: events.put(json.loads(sample.payload.to_bytes())),
-            )
-            try:
-                time.sleep(0.5)  # the subscription reaches the daemon
-                ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
+        with daemon.session() as s, trial_events(s) as events:
+            ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
+            assert ok, reply
+            first = next_event(events, "candidate")
+            assert first["panel"] == 2 and first["h"] == 1
+            t0, t1 = first["display"]
+            assert t0 < t1  # the window a client replays the measured path from
+            trial = first["trial"]
+            candidate = {"trial": trial, "h": 1}
+
+            # Names that are no rater's: refused with the reason, nothing stored.
+            for bad, why in (
+                ("  ", "empty"),
+                ("x" * 65, "at most 64"),
+                ("an\x01na", "control character"),
+                (7, "expected a name"),
+            ):
+                ok, reply = ask(s, "eval", {**candidate, "score": 3, "rater": bad})
+                assert not ok and why in reply["error"], (bad, reply)
+
+            ok, reply = ask(s, "eval", {**candidate, "score": 3, "rater": " anna "})
+            assert ok and reply["rater"] == "anna", reply
+            rated = next_event(events, "rated", "scored")
+            assert rated["event"] == "rated" and rated["raters"] == ["anna"]
+            # The same rater again on the same candidate: refused, with why.
+            ok, reply = ask(s, "eval", {**candidate, "score": 0, "rater": "anna"})
+            assert not ok and "already scored" in reply["error"], reply
+
+            ok, reply = ask(s, "eval", {**candidate, "score": 6, "rater": "ben"})
+            assert ok and reply["rater"] == "ben", reply
+            scored = next_event(events, "scored")
+            assert (scored["h"], scored["score"]) == (1, 4.5)
+            assert scored["raters"] == ["anna", "ben"]
+
+            # The next candidates: both raters say 0, the mean is 0, the trial ends.
+            second = next_event(events, "candidate")
+            assert second["h"] == 2
+            for rater in ("ben", "anna"):
+                ok, reply = ask(s, "eval", {"trial": trial, "h": 2, "score": 0, "rater": rater})
                 assert ok, reply
-                first = next_event(events, "candidate")
-                assert first["panel"] == 2 and first["h"] == 1
-                t0, t1 = first["display"]
-                assert t0 < t1  # the window a client replays the measured path from
-                trial = first["trial"]
-                candidate = {"trial": trial, "h": 1}
-
-                # Names that are no rater's: refused with the reason, nothing stored.
-                for bad, why in (
-                    ("  ", "empty"),
-                    ("x" * 65, "at most 64"),
-                    ("an\x01na", "control character"),
-                    (7, "expected a name"),
-                ):
-                    ok, reply = ask(s, "eval", {**candidate, "score": 3, "rater": bad})
-                    assert not ok and why in reply["error"], (bad, reply)
-
-                ok, reply = ask(s, "eval", {**candidate, "score": 3, "rater": " anna "})
-                assert ok and reply["rater"] == "anna", reply
-                rated = next_event(events, "rated", "scored")
-                assert rated["event"] == "rated" and rated["raters"] == ["anna"]
-                # The same rater again on the same candidate: refused, with why.
-                ok, reply = ask(s, "eval", {**candidate, "score": 0, "rater": "anna"})
-                assert not ok and "already scored" in reply["error"], reply
-
-                ok, reply = ask(s, "eval", {**candidate, "score": 6, "rater": "ben"})
-                assert ok and reply["rater"] == "ben", reply
-                scored = next_event(events, "scored")
-                assert (scored["h"], scored["score"]) == (1, 4.5)
-                assert scored["raters"] == ["anna", "ben"]
-
-                # The next candidates: both raters say 0, the mean is 0, the trial ends.
-                second = next_event(events, "candidate")
-                assert second["h"] == 2
-                for rater in ("ben", "anna"):
-                    ok, reply = ask(s, "eval", {"trial": trial, "h": 2, "score": 0, "rater": rater})
-                    assert ok, reply
-                finished = next_event(events, "finished")
-                assert finished["best_score"] == 0
-                # The page's learning panel: who rated, and their agreement.
-                ok, stats = ask(s, "knowledge/stats", {})
-                assert ok, stats
-                assert set(stats["raters"]) == {"anna", "ben"} and stats["ratings"] == 4
-                assert stats["alpha_units"] == 2
-                expected = krippendorff.alpha(
-                    reliability_data=[[3, 0], [6, 0]], level_of_measurement="ordinal",
-                    value_domain=range(10),
-                )  # fmt: skip
-                assert stats["alpha"] == pytest.approx(expected)
-                assert {(p["rater"], p["block"]) for p in stats["curve"]} == {
-                    ("*", 0), ("anna", 0), ("ben", 0),
-                }  # fmt: skip
-            finally:
-                sub.undeclare()
+            finished = next_event(events, "finished")
+            assert finished["best_score"] == 0
+            # The page's learning panel: who rated, and their agreement.
+            ok, stats = ask(s, "knowledge/stats", {})
+            assert ok, stats
+            assert set(stats["raters"]) == {"anna", "ben"} and stats["ratings"] == 4
+            assert stats["alpha_units"] == 2
+            expected = krippendorff.alpha(
+                reliability_data=[[3, 0], [6, 0]], level_of_measurement="ordinal",
+                value_domain=range(10),
+            )  # fmt: skip
+            assert stats["alpha"] == pytest.approx(expected)
+            assert {(p["rater"], p["block"]) for p in stats["curve"]} == {
+                ("*", 0), ("anna", 0), ("ben", 0),
+            }  # fmt: skip
         assert stop(daemon.proc, timeout=20) == 0
     finally:
         stop(daemon.proc, timeout=20)
@@ -140,26 +147,17 @@ def test_a_panel_short_of_raters_goes_on_with_the_scores_that_came(tmp_path: Pat
     config = panel_config(tmp_path, 3, score_timeout=3.0)
     daemon = start_daemon(tmp_path, robot_id="p1", db=db, config=config, timeout=60)
     try:
-        with daemon.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{PREFIX}/trial/events",
-                lambda sample: events.put(json.loads(sample.payload.to_bytes())),
-            )
-            try:
-                time.sleep(0.5)
-                ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
-                assert ok, reply
-                first = next_event(events, "candidate")
-                ok, reply = ask(s, "eval", {"trial": first["trial"], "h": 1, "score": 7})
-                assert ok and reply["rater"] == "unknown", reply
-                # Nobody else comes: at the score timeout the one score is the answer.
-                scored = next_event(events, "scored", "aborted")
-                assert scored["event"] == "scored", scored
-                assert (scored["score"], scored["raters"]) == (7, ["unknown"])
-                assert next_event(events, "candidate")["h"] == 2
-            finally:
-                sub.undeclare()
+        with daemon.session() as s, trial_events(s) as events:
+            ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
+            assert ok, reply
+            first = next_event(events, "candidate")
+            ok, reply = ask(s, "eval", {"trial": first["trial"], "h": 1, "score": 7})
+            assert ok and reply["rater"] == "unknown", reply
+            # Nobody else comes: at the score timeout the one score is the answer.
+            scored = next_event(events, "scored", "aborted")
+            assert scored["event"] == "scored", scored
+            assert (scored["score"], scored["raters"]) == (7, ["unknown"])
+            assert next_event(events, "candidate")["h"] == 2
     finally:
         stop(daemon.proc, timeout=20)
     with KnowledgeStore(db, readonly=True) as store:
@@ -178,42 +176,33 @@ def test_pairwise_choices_become_the_scores_the_learner_gets(tmp_path: Path) -> 
     db = tmp_path / "pairwise.db"
     daemon = start_daemon(tmp_path, robot_id="p1", db=db, config=pairwise_config(tmp_path))
     try:
-        with daemon.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{PREFIX}/trial/events",
-                lambda sample: events.put(json.loads(sample.payload.to_bytes())),
-            )
-            try:
-                time.sleep(0.5)
-                ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
-                assert ok, reply
-                first = next_event(events, "candidate")
-                # The first candidate is shown with nothing to be compared with.
-                assert (first["h"], first["awaiting_choice"], first["awaiting_score"]) == (
-                    1, False, False,
-                )  # fmt: skip
-                trial = first["trial"]
-                answers = {2: "b", 3: "a", 4: "same", 5: "b"}
-                for h, choice in answers.items():
-                    shown = next_event(events, "candidate")
-                    assert (shown["h"], shown["versus"], shown["awaiting_choice"]) == (
-                        h,
-                        h - 1,
-                        True,
-                    )
-                    if h == 2:  # a score, or a choice that is none, is refused with the mode named
-                        ok, reply = ask(s, "eval", {"trial": trial, "h": h, "score": 3})
-                        assert not ok and "pairwise" in reply["error"], reply
-                        ok, reply = ask(s, "eval", {"trial": trial, "h": h, "choice": "c"})
-                        assert not ok and "'same'" in reply["error"], reply
-                    ok, reply = ask(
-                        s, "eval", {"trial": trial, "h": h, "choice": choice, "rater": "anna"}
-                    )
-                    assert ok and reply["choice"] == choice, reply
-                finished = next_event(events, "finished")
-            finally:
-                sub.undeclare()
+        with daemon.session() as s, trial_events(s) as events:
+            ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
+            assert ok, reply
+            first = next_event(events, "candidate")
+            # The first candidate is shown with nothing to be compared with.
+            assert (first["h"], first["awaiting_choice"], first["awaiting_score"]) == (
+                1, False, False,
+            )  # fmt: skip
+            trial = first["trial"]
+            answers = {2: "b", 3: "a", 4: "same", 5: "b"}
+            for h, choice in answers.items():
+                shown = next_event(events, "candidate")
+                assert (shown["h"], shown["versus"], shown["awaiting_choice"]) == (
+                    h,
+                    h - 1,
+                    True,
+                )
+                if h == 2:  # a score, or a choice that is none, is refused with the mode named
+                    ok, reply = ask(s, "eval", {"trial": trial, "h": h, "score": 3})
+                    assert not ok and "pairwise" in reply["error"], reply
+                    ok, reply = ask(s, "eval", {"trial": trial, "h": h, "choice": "c"})
+                    assert not ok and "'same'" in reply["error"], reply
+                ok, reply = ask(
+                    s, "eval", {"trial": trial, "h": h, "choice": choice, "rater": "anna"}
+                )
+                assert ok and reply["choice"] == choice, reply
+            finished = next_event(events, "finished")
     finally:
         stop(daemon.proc, timeout=20)
     with KnowledgeStore(db, readonly=True) as store:
@@ -240,29 +229,20 @@ def test_pairwise_choices_become_the_scores_the_learner_gets(tmp_path: Path) -> 
 def test_a_choice_is_refused_in_score_mode(tmp_path: Path) -> None:
     daemon = start_daemon(tmp_path, robot_id="p1", config=panel_config(tmp_path, 1))
     try:
-        with daemon.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{PREFIX}/trial/events",
-                lambda sample: events.put(json.loads(sample.payload.to_bytes())),
-            )
-            try:
-                time.sleep(0.5)
-                ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
-                assert ok, reply
-                first = next_event(events, "candidate")
-                candidate = {"trial": first["trial"], "h": 1}
-                ok, reply = ask(s, "eval", {**candidate, "choice": "a"})
-                assert not ok and 'mode = "score"' in reply["error"], reply
-                ok, reply = ask(s, "eval", {**candidate, "choice": "a", "score": 2})
-                assert not ok and "exactly one" in reply["error"], reply
-                ok, reply = ask(s, "eval", {**candidate, "score": 2})
-                assert ok, reply
-                # One set for everyone: a trial is for no rater in particular.
-                ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0], "rater": "x"})
-                assert not ok and "per_rater = false" in reply["error"], reply
-            finally:
-                sub.undeclare()
+        with daemon.session() as s, trial_events(s) as events:
+            ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0]})
+            assert ok, reply
+            first = next_event(events, "candidate")
+            candidate = {"trial": first["trial"], "h": 1}
+            ok, reply = ask(s, "eval", {**candidate, "choice": "a"})
+            assert not ok and 'mode = "score"' in reply["error"], reply
+            ok, reply = ask(s, "eval", {**candidate, "choice": "a", "score": 2})
+            assert not ok and "exactly one" in reply["error"], reply
+            ok, reply = ask(s, "eval", {**candidate, "score": 2})
+            assert ok, reply
+            # One set for everyone: a trial is for no rater in particular.
+            ok, reply = ask(s, "cmd/handover", {"target": [0.35, -0.25, 1.0], "rater": "x"})
+            assert not ok and "per_rater = false" in reply["error"], reply
     finally:
         stop(daemon.proc, timeout=20)
 
@@ -277,41 +257,32 @@ def test_per_rater_a_rater_s_trials_train_their_own_set_from_the_shared_one(
     params = SOMParams()
     daemon = start_daemon(tmp_path, robot_id="p1", db=db, config=config)
     try:
-        with daemon.session() as s:
-            events: queue.Queue[dict[str, Any]] = queue.Queue()
-            sub = s.declare_subscriber(
-                f"{PREFIX}/trial/events",
-                lambda sample: events.put(json.loads(sample.payload.to_bytes())),
-            )
-            try:
-                time.sleep(0.5)
-                target = [0.35, -0.25, 1.0]
-                # A trial for nobody in particular trains the shared set.
-                ok, reply = ask(s, "cmd/handover", {"target": target})
-                assert ok, reply
-                shared_trial = next_event(events, "started")
-                assert "rater" not in shared_trial
-                candidate = next_event(events, "candidate")
-                ok, reply = ask(s, "eval", {"trial": candidate["trial"], "h": 1, "score": 0})
-                assert ok, reply
-                next_event(events, "finished")
-                with KnowledgeStore(db, readonly=True) as store:  # beside the daemon
-                    shared_before = store.load_som(params)
-                assert shared_before is not None
+        with daemon.session() as s, trial_events(s) as events:
+            target = [0.35, -0.25, 1.0]
+            # A trial for nobody in particular trains the shared set.
+            ok, reply = ask(s, "cmd/handover", {"target": target})
+            assert ok, reply
+            shared_trial = next_event(events, "started")
+            assert "rater" not in shared_trial
+            candidate = next_event(events, "candidate")
+            ok, reply = ask(s, "eval", {"trial": candidate["trial"], "h": 1, "score": 0})
+            assert ok, reply
+            next_event(events, "finished")
+            with KnowledgeStore(db, readonly=True) as store:  # beside the daemon
+                shared_before = store.load_som(params)
+            assert shared_before is not None
 
-                ok, reply = ask(s, "cmd/handover", {"target": target, "rater": " anna "})
-                assert ok and reply["rater"] == "anna", reply
-                started = next_event(events, "started")
-                assert started["rater"] == "anna"
-                candidate = next_event(events, "candidate")
-                trial = candidate["trial"]
-                ok, reply = ask(s, "eval", {"trial": trial, "h": 1, "score": 2, "rater": "ben"})
-                assert not ok and "only 'anna' scores it" in reply["error"], reply
-                ok, reply = ask(s, "eval", {"trial": trial, "h": 1, "score": 0, "rater": "anna"})
-                assert ok, reply
-                next_event(events, "finished")
-            finally:
-                sub.undeclare()
+            ok, reply = ask(s, "cmd/handover", {"target": target, "rater": " anna "})
+            assert ok and reply["rater"] == "anna", reply
+            started = next_event(events, "started")
+            assert started["rater"] == "anna"
+            candidate = next_event(events, "candidate")
+            trial = candidate["trial"]
+            ok, reply = ask(s, "eval", {"trial": trial, "h": 1, "score": 2, "rater": "ben"})
+            assert not ok and "only 'anna' scores it" in reply["error"], reply
+            ok, reply = ask(s, "eval", {"trial": trial, "h": 1, "score": 0, "rater": "anna"})
+            assert ok, reply
+            next_event(events, "finished")
     finally:
         stop(daemon.proc, timeout=20)
     with KnowledgeStore(db, readonly=True) as store:

@@ -28,13 +28,12 @@ import re
 import threading
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
-from conftest import CHROMEDRIVER, CHROMIUM, browser_unavailable_reason
+from conftest import headless_chromium
 from support import Daemon, start_daemon, stop
 from test_web import (
     TARGET,
@@ -145,29 +144,6 @@ class ArmGoals:
         self.session.close()
 
 
-@contextmanager
-def browser() -> Iterator[Any]:
-    """Another headless Chromium, as conftest's ``chromium`` fixture makes it: a second person's
-    browser (its own profile, so its own localStorage)."""
-    reason = browser_unavailable_reason()
-    if reason:
-        pytest.skip(f"browser: {reason}")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--window-size=1280,720",
-                "--disable-dev-shm-usage", "--disable-gpu", "--no-first-run",
-                "--disable-extensions", "--disable-background-networking"):  # fmt: skip
-        options.add_argument(arg)
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    try:
-        yield driver
-    finally:
-        driver.quit()
-
-
 def start_trial(driver: Any, observer: Observer) -> int:
     """A trial at TARGET started from the (operator's) page: its id."""
     t = time.monotonic()
@@ -254,7 +230,7 @@ def test_two_raters_score_each_candidate_and_the_trial_waits_for_both(
     web = start_web(tmp_path, web_args(daemon))
     trial = 0
     try:
-        with browser() as second:
+        with headless_chromium() as second:  # a second person: its own localStorage
             anna, ben = chromium, second
             open_page(anna, web, rater="anna")
             open_page(ben, web, rater="ben")

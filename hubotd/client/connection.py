@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import re
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import zenoh
 
@@ -131,6 +132,12 @@ def open_session(target: Target) -> Iterator[zenoh.Session]:
     finally:
         closing: Any = session  # untyped in zenoh's stubs
         closing.close()
+
+
+def finite_number(value: object) -> TypeGuard[int | float]:
+    """Whether ``value`` is a finite JSON number (not a bool): what a client takes from a
+    daemon's payload as a figure."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def decode(raw: bytes, what: str) -> dict[str, Any]:

@@ -28,11 +28,11 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Any, TypeGuard
+from typing import Any
 
 import zenoh
 
-from hubotd.client.connection import DaemonError, Target, decode
+from hubotd.client.connection import DaemonError, Target, decode, finite_number
 from hubotd.client.evaluate import Candidate
 
 #: The right arm's joints, in the order of its kinematic chain (what a candidate moves).
@@ -68,23 +68,18 @@ HIDE_CURSOR, SHOW_CURSOR = "\x1b[?25l", "\x1b[?25h"
 # --------------------------------------------------------------------------- the samples
 
 
-def _finite(value: object) -> TypeGuard[int | float]:
-    """A JSON number, not a bool, and finite."""
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def arm_sample(obj: Mapping[str, Any]) -> tuple[float, tuple[float, ...]] | None:
     """``(t, right-arm joint angles)`` of a ``state/joints`` payload, or ``None`` when it lacks
     the time or a finite position of one of :data:`RIGHT_ARM` (such a sample cannot place the
     hand)."""
     t, joints = obj.get("t"), obj.get("joints")
-    if not _finite(t) or not isinstance(joints, dict):
+    if not finite_number(t) or not isinstance(joints, dict):
         return None
     q = []
     for name in RIGHT_ARM:
         joint = joints.get(name)
         value = joint.get("position") if isinstance(joint, dict) else None
-        if not _finite(value):
+        if not finite_number(value):
             return None
         q.append(float(value))
     return float(t), tuple(q)

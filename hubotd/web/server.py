@@ -51,7 +51,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Collection, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeGuard
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -65,7 +65,14 @@ from hubotd.api.payloads import (
     show,
 )
 from hubotd.api.session import is_loopback
-from hubotd.client.connection import NoDaemon, Target, UsageError, get_as_self, zenoh_config
+from hubotd.client.connection import (
+    NoDaemon,
+    Target,
+    UsageError,
+    finite_number,
+    get_as_self,
+    zenoh_config,
+)
 from hubotd.knowledge.raters import CHOICES, UNKNOWN, check_rater
 
 if TYPE_CHECKING:
@@ -244,7 +251,7 @@ class Bridge:
         t = obj.get("t")
         with self.lock:
             self.joints = positions
-            if _finite(t):
+            if finite_number(t):
                 self._keep_motion(float(t), positions)
 
     def _keep_motion(self, t: float, positions: dict[str, float]) -> None:
@@ -306,7 +313,7 @@ class Bridge:
                          score=obj.get("score"))  # fmt: skip
                 if "raters" in obj:
                     t["raters"] = _names(obj.get("raters"))
-                if _finite(obj.get("score")):
+                if finite_number(obj.get("score")):
                     self.history.append(float(obj["score"]))
             elif kind == "finished":
                 t.update(status="finished", best_score=obj.get("best_score"))
@@ -493,11 +500,6 @@ class Bridge:
         return out
 
 
-def _finite(value: object) -> TypeGuard[int | float]:
-    """Whether ``value`` is a finite JSON number (not a bool)."""
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def _count(value: object) -> bool:
     """Whether ``value`` is a whole number >= 1 (a trial, a candidate, a panel's size)."""
     return isinstance(value, int) and not isinstance(value, bool) and value >= 1
@@ -505,7 +507,7 @@ def _count(value: object) -> bool:
 
 def _window(value: object) -> tuple[float, float] | None:
     """A candidate event's ``display`` as (t0, t1), or None when it is not one."""
-    if not isinstance(value, list) or len(value) != 2 or not all(_finite(v) for v in value):
+    if not isinstance(value, list) or len(value) != 2 or not all(finite_number(v) for v in value):
         return None
     t0, t1 = float(value[0]), float(value[1])
     if t1 < t0:
@@ -553,8 +555,8 @@ def _learning_figures(stats: dict[str, Any]) -> dict[str, Any]:
         for name, r in list(raters.items())[:MAX_LEARNING_RATERS]:
             if isinstance(r, dict):
                 figures = ("count", "mean", "min", "max", "range_used")
-                out["raters"][str(name)] = {k: r[k] for k in figures if _finite(r.get(k))}
-    if _finite(stats.get("alpha")):
+                out["raters"][str(name)] = {k: r[k] for k in figures if finite_number(r.get(k))}
+    if finite_number(stats.get("alpha")):
         out["alpha"] = float(stats["alpha"])
     if _count(stats.get("alpha_units")) or stats.get("alpha_units") == 0:
         out["alpha_units"] = stats["alpha_units"]
@@ -565,7 +567,7 @@ def _learning_figures(stats: dict[str, Any]) -> dict[str, Any]:
             if not isinstance(point, dict) or not isinstance(point.get("rater"), str):
                 continue
             block, mean = point.get("block"), point.get("mean_best")
-            if isinstance(block, int) and not isinstance(block, bool) and _finite(mean):
+            if isinstance(block, int) and not isinstance(block, bool) and finite_number(mean):
                 trials = point.get("trials")
                 out["curve"].append({"rater": point["rater"], "block": block,
                                      "trials": trials if _count(trials) else None,
