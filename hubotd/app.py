@@ -28,6 +28,7 @@ buses or only once one is up, and what systemd hears. Its command line
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 import re
@@ -209,15 +210,19 @@ class App:
         """The Zenoh API on the configuration's endpoints (loopback by default), not started:
         attach the trial loop and the recorder, then ``start()`` it. It closes after the daemon
         has parked, so clients see the park."""
-        z = self.config.zenoh
+        z, ros2 = self.config.zenoh, self.config.ros2
+        # With the ROS 2 face on, the daemon's listener is by default the router ROS 2 nodes
+        # connect to (docs/ros2.md, "Topologies"); otherwise a peer, as always.
+        mode = ros2.zenoh_mode if ros2.enabled else "peer"
         api = ZenohApi(
             self.daemon_,
             self.config.robot_id,
-            loopback_config("peer", listen=z.listen, connect=z.connect, extra_json5=z.config_json5),
+            loopback_config(mode, listen=z.listen, connect=z.connect, extra_json5=z.config_json5),
             max_payload_bytes=z.max_payload_bytes,
             query_rate=z.query_rate,
             reset_rate=z.reset_rate,
             diagnosis=self.config.diagnosis,
+            ros2=ros2,
         )
         api.recorder = self.recorder
         self.api = api
@@ -495,6 +500,16 @@ def record_problem(config: HubotConfig) -> str | None:
     return None
 
 
+def ros2_problem(config: HubotConfig) -> str | None:
+    """Why the ROS 2 face asked for cannot run, before anything starts (exit 2), or None."""
+    if not config.ros2.enabled:
+        return None
+    missing = [name for name in ("rosbags", "xxhash") if importlib.util.find_spec(name) is None]
+    if missing:
+        return f"--ros2 / [ros2] enabled needs {' and '.join(missing)}: pip install 'hubotd[ros2]'"
+    return None
+
+
 def database_error(db: Path, exc: BaseException) -> str:
     """``knowledge database DB: REASON``, the path once (the store's messages start with it
     too)."""
@@ -730,7 +745,7 @@ def run_daemon(
     ``--new``, an empty one) is made a store only once a bus is up; when none comes up the
     daemon exits 1 with one line naming every bus and its reason, and leaves no database behind.
     """
-    problem = record_problem(config)
+    problem = record_problem(config) or ros2_problem(config)
     if problem is not None:
         refuse(problem)
         return 2

@@ -30,8 +30,9 @@ import numpy as np
 import pytest
 from websockets.typing import Subprotocol
 
+from hubotd.planning.frames import UrdfTransforms
 from hubotd.planning.kinematics import URDF_PATH, KinematicChain
-from hubotd.recording.live import INSTALL_HINT, LiveView, UrdfTransforms, is_loopback
+from hubotd.recording.live import INSTALL_HINT, LiveView, is_loopback
 from hubotd.recording.recorder import Recorder, RecordSettings
 
 needs_foxglove = pytest.mark.skipif(

@@ -44,6 +44,7 @@ from hubotd.api.payloads import (
     rater_of,
     show,
 )
+from hubotd.api.ros2 import Ros2Face, Ros2Params
 from hubotd.drivers.base import ControlMode, MotorBus
 from hubotd.knowledge import agreement
 from hubotd.service.daemon import Brake, Daemon, MoveJoints, Recover, SetTwist
@@ -173,8 +174,13 @@ class ZenohApi:
         query_rate: float = DEFAULT_QUERY_RATE,
         reset_rate: float = DEFAULT_RESET_RATE,
         diagnosis: DiagnosisParams | None = None,
+        ros2: Ros2Params | None = None,
     ) -> None:
         self.daemon = daemon
+        #: ``[ros2]``: the daemon as a ROS 2 node on this session (hubotd.api.ros2), and the
+        #: node once started (None while off).
+        self.ros2_params = ros2 or Ros2Params()
+        self.ros2: Ros2Face | None = None
         #: When a figure of state/health is a problem worth its words ([diagnosis]).
         self.diagnosis = diagnosis or DiagnosisParams()
         self.robot_id = robot_id
@@ -266,13 +272,35 @@ class ZenohApi:
                 s.declare_queryable(f"{self.prefix}/{name}", self._queryable(name, handler, fields))
             )
         self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        if self.ros2_params.enabled:
+            reset_limits = SenderLimits(self.reset_rate, max(1.0, self.reset_rate))
+            self.ros2 = Ros2Face(
+                self.daemon,
+                self.ros2_params,
+                estop=self.estop,
+                reset=self.reset,
+                mode=lambda: self.mode,
+                reset_allowed=reset_limits.allow,
+            ).start(s)
         log.info("Zenoh API up under %s/", self.prefix)
         return self
+
+    def estop(self, sender: tuple[str, int] | None) -> dict[str, Any]:
+        """``cmd/estop``'s handler for another front end (the ROS 2 ``~/estop`` service):
+        applied at once, never refused; ``sender`` orders it against that sender's resets."""
+        return self._on_estop({}, sender)
+
+    def reset(self, sender: tuple[str, int] | None) -> dict[str, Any]:
+        """``cmd/reset``'s handler for another front end; ``ValueError`` when it is void."""
+        return self._on_reset({}, sender)
 
     def close(self) -> None:
         """Undeclare everything, then close: a session left with callbacks hangs the exit."""
         if self._session is None:
             return
+        if self.ros2 is not None:
+            self.ros2.close()
+            self.ros2 = None
         for entity in [*self._entities, *self._publishers.values()]:
             try:
                 entity.undeclare()
@@ -674,8 +702,12 @@ class ZenohApi:
         put = self._put
         try:
             if self._cycle % self.joints_every == 0:
-                put("state/joints", encode(self._joints(daemon, now)))
+                joints = self._joints(daemon, now)
+                put("state/joints", encode(joints))
                 o = daemon.odometry
+                if self.ros2 is not None:
+                    base = (o.x, o.y, o.yaw, o.v, o.w) if daemon.base is not None else None
+                    self.ros2.offer_joints(joints, base)
                 put(
                     "state/base",
                     encode({"t": now, "x": o.x, "y": o.y, "yaw": o.yaw, "v": o.v, "w": o.w}),
@@ -683,7 +715,10 @@ class ZenohApi:
             heartbeat = now - self._last_health >= self.health_period
             if heartbeat:
                 self._last_health = now
-                put("state/health", encode(self._health(daemon)))
+                health = self._health(daemon)
+                put("state/health", encode(health))
+                if self.ros2 is not None:
+                    self.ros2.offer_health(health)
             # On change, and with the health once a second for subscribers that join later.
             if heartbeat or self.mode != self._last_mode or daemon.state.value != self._last_state:
                 self._last_mode = self.mode
@@ -737,6 +772,7 @@ class ZenohApi:
             "refused": dict(self.refused),
             "joints": self.joint_health(daemon),
             **({"recording": self.recorder.stats()} if self.recorder is not None else {}),
+            **({"ros2": self.ros2.health()} if self.ros2 is not None else {}),
         }
 
     @staticmethod

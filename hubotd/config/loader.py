@@ -26,6 +26,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, Final, NamedTuple, get_type_hints
 
+from hubotd.api.ros2 import Ros2Params
 from hubotd.api.session import (
     EXPOSED_LISTEN_EXPECTED,
     authentication,
@@ -1135,6 +1136,13 @@ def _diagnosis(top: Table) -> DiagnosisParams:
     return params
 
 
+def _ros2(top: Table) -> Ros2Params:
+    """``[ros2]``: its fields override :class:`Ros2Params`'s by name."""
+    made = _param_tables(top, "", {"ros2": Ros2Params})
+    params: Ros2Params = made.get("ros2", Ros2Params())
+    return params
+
+
 def _evaluation(top: Table) -> EvaluationParams:
     """``[evaluation]``: its fields override :class:`EvaluationParams`'s by name."""
     made = _param_tables(top, "", {"evaluation": EvaluationParams})
@@ -1310,6 +1318,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     imitation = _imitation(top)
     evaluation = _evaluation(top)
     diagnosis = _diagnosis(top)
+    ros2 = _ros2(top)
     record = _record(top, base_dir)
     parts = _parts(top, joints)
     base = _base(top, joints)
@@ -1337,6 +1346,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         imitation=imitation,
         evaluation=evaluation,
         diagnosis=diagnosis,
+        ros2=ros2,
         record=record,
         parts=types.MappingProxyType(parts),
         base=base,

@@ -33,6 +33,7 @@ import can
 
 from hubotd import resources
 from hubotd.api.payloads import DEFAULT_QUERY_RATE, DEFAULT_RESET_RATE, MAX_PAYLOAD_BYTES
+from hubotd.api.ros2 import Ros2Params
 from hubotd.api.session import (
     DEFAULT_ENDPOINT,
     EXPOSED_LISTEN_EXPECTED,
@@ -436,6 +437,8 @@ class HubotConfig:
     parts: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     #: ``[base]``: the differential-drive base, None when the robot has none.
     base: BaseSettings | None = None
+    #: ``[ros2]``: the daemon as a ROS 2 node in rmw_zenoh's format (off by default).
+    ros2: Ros2Params = field(default_factory=Ros2Params)
 
     def part_map(self) -> dict[str, tuple[str, ...]]:
         """Every joint in exactly one part: the named parts, then each other joint alone."""
@@ -531,9 +534,11 @@ class HubotConfig:
         zenoh_listen: Sequence[str] | None = None,
         record: str | os.PathLike[str] | None = None,
         live: bool = False,
+        ros2: bool = False,
     ) -> HubotConfig:
-        """A copy with ``hubotd run``'s ``--robot-id``, ``--db``, ``--zenoh-listen``, ``--record``
-        and ``--live`` applied (``--live`` without a recording directory is a live view alone)."""
+        """A copy with ``hubotd run``'s ``--robot-id``, ``--db``, ``--zenoh-listen``, ``--record``,
+        ``--live`` and ``--ros2`` applied (``--live`` without a recording directory is a live view
+        alone; ``--ros2`` turns ``[ros2]`` on with the file's other settings)."""
         problems = []
         if robot_id is not None and not ROBOT_ID_PATTERN.fullmatch(robot_id):
             problems.append(f"--robot-id {robot_id!r}: expected letters, digits, '_' or '-'")
@@ -563,6 +568,8 @@ class HubotConfig:
             if record is not None:
                 rec = replace(rec, directory=Path(record).expanduser())
             config = replace(config, record=replace(rec, live=rec.live or live))
+        if ros2:
+            config = replace(config, ros2=replace(config.ros2, enabled=True))
         return config
 
     # -------------------------------------------------------------- for people

@@ -77,10 +77,15 @@ class Brake:
 
 @dataclass(frozen=True, slots=True)
 class SetTwist:
-    """Base velocity: ``v`` m/s forward, ``w`` rad/s counter-clockwise."""
+    """Base velocity: ``v`` m/s forward, ``w`` rad/s counter-clockwise.
+
+    With ``timeout_s`` the twist is a stream's (ROS 2's ``cmd_vel``): it lapses to a stop that
+    long after the loop applied it unless another twist comes, so a teleop that dies, or a link
+    that drops, stops the base. Without it (``cmd/base``) it holds until the next command."""
 
     v: float
     w: float
+    timeout_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,6 +263,8 @@ class Daemon:
         # Streams the running motion; a new one pre-empts it without a jump in goal or speed.
         self._executor = TrajectoryExecutor()
         self._twist = (0.0, 0.0)
+        #: When the twist lapses to a stop (the loop's clock), or None: it holds.
+        self._twist_until: float | None = None
         self._wheels = (0.0, 0.0)
         self.timer: FixedRateTimer | None = None
         self._cycles = 0
@@ -559,6 +566,9 @@ class Daemon:
                 v = max(-b.max_linear, min(b.max_linear, command.v))
                 w = max(-b.max_angular, min(b.max_angular, command.w))
                 self._twist = (v, w)
+                self._twist_until = (
+                    None if command.timeout_s is None else self.now() + command.timeout_s
+                )
 
     def _tell(self, command: Command | Park) -> None:
         """:attr:`on_command`, if set; whatever it does, the loop goes on (the safety path
@@ -728,6 +738,8 @@ class Daemon:
         if self.state is not DaemonState.RUNNING or not self._base_parts.isdisjoint(stopped):
             self._wheels = (0.0, 0.0)
             return self._wheels
+        if self._twist_until is not None and self.now() >= self._twist_until:
+            self._twist, self._twist_until = (0.0, 0.0), None  # the stream stopped: so do we
         v, w = self._twist
         target = ((v - w * b.track / 2) / b.wheel_radius, (v + w * b.track / 2) / b.wheel_radius)
         # Ramp the wheels within the acceleration limit (rad/s² at the wheel).

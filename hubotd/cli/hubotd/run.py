@@ -85,6 +85,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "pip install 'hubotd[live]')",
     )
     p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="be a ROS 2 node in rmw_zenoh's format as well ([ros2] enabled): joint_states, tf, "
+        "tf_static, robot_description, odom, diagnostics, cmd_vel and the ~/estop and ~/reset "
+        "services, the daemon's listener the router ROS 2 nodes connect to (needs the ros2 "
+        "extra: pip install 'hubotd[ros2]'; docs/ros2.md)",
+    )
+    p.add_argument(
         "--log-level",
         default="INFO",
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),
@@ -121,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
             zenoh_listen=args.zenoh_listen,
             record=args.record,
             live=args.live,
+            ros2=args.ros2,
         )
     except ConfigError as exc:
         _refuse(str(exc))
