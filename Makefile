@@ -92,6 +92,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/study_arms.py
 	$(BIN)/python benchmarks/control_loop.py
 	$(BIN)/python benchmarks/zenoh_state.py
+	$(BIN)/python benchmarks/ros2_face.py
 	$(BIN)/python benchmarks/planning.py
 	$(BIN)/python benchmarks/perception.py
 	$(BIN)/python benchmarks/api_flood.py

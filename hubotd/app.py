@@ -212,12 +212,14 @@ class App:
         has parked, so clients see the park."""
         z, ros2 = self.config.zenoh, self.config.ros2
         # With the ROS 2 face on, the daemon's listener is by default the router ROS 2 nodes
-        # connect to (docs/ros2.md, "Topologies"); otherwise a peer, as always.
+        # connect to, or the daemon a client of the robot's rmw_zenohd, which then is the hub
+        # (a client listens nowhere); otherwise a peer, as always (docs/ros2.md, "Topologies").
         mode = ros2.zenoh_mode if ros2.enabled else "peer"
+        listen = () if mode == "client" else z.listen
         api = ZenohApi(
             self.daemon_,
             self.config.robot_id,
-            loopback_config(mode, listen=z.listen, connect=z.connect, extra_json5=z.config_json5),
+            loopback_config(mode, listen=listen, connect=z.connect, extra_json5=z.config_json5),
             max_payload_bytes=z.max_payload_bytes,
             query_rate=z.query_rate,
             reset_rate=z.reset_rate,
@@ -491,6 +493,11 @@ def record_problem(config: HubotConfig) -> str | None:
         except ImportError:
             return "--live needs the live extra: pip install 'hubotd[live]' (foxglove-sdk)"
     if rec.directory is not None:
+        from hubotd.recording.profiles import profile_problem
+
+        problem = profile_problem(rec.profile)
+        if problem is not None:
+            return f"[record] {problem}"
         try:
             rec.directory.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -755,7 +762,9 @@ def run_daemon(
         refuse(str(exc))
         return 1
     try:
-        problem = check_listen_endpoints(config.zenoh.listen) or check_robot_id(config)
+        client = config.ros2.enabled and config.ros2.zenoh_mode == "client"
+        listen = () if client else config.zenoh.listen  # a client listens nowhere
+        problem = check_listen_endpoints(listen) or check_robot_id(config)
         if problem is not None:
             refuse(problem)
             return 1

@@ -63,7 +63,7 @@ from hubotd.service.daemon import Daemon, SetTwist
 log = logging.getLogger(__name__)
 
 #: The Zenoh modes the daemon's session may take with the face on (docs/ros2.md, topologies).
-ZENOH_MODES = ("router", "peer")
+ZENOH_MODES = ("router", "client")
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,8 +77,10 @@ class Ros2Params:
     - ``namespace``, ``node``: the node's name, ``/hubotd`` by default;
     - ``zenoh_mode``: ``router`` (default) makes the daemon's listener the router that ROS 2
       nodes on this machine connect to (their default endpoint, tcp/localhost:7447, is the
-      daemon's); ``peer`` for a robot that already runs ``rmw_zenohd``: put its endpoint in
-      ``[zenoh] connect`` and move the daemon's ``listen`` off its port;
+      daemon's); ``client`` for a robot that already runs ``rmw_zenohd``: the daemon connects
+      to ``[zenoh] connect`` (the router's endpoint) and listens nowhere, so its own clients
+      (``hubot``, the page) connect to the router too, whose configuration then carries the
+      remote profile's authentication and access control;
     - ``cmd_vel_timeout_s``: a ``cmd_vel`` twist lapses to a stop this long after the last one
       (0.5 s: ros2_control's diff_drive_controller's default ``cmd_vel_timeout``);
     - ``cmd_vel_garbage``: a ``cmd_vel`` beyond this many times the base's limit is dropped as

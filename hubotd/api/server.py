@@ -271,7 +271,8 @@ class ZenohApi:
             self._entities.append(
                 s.declare_queryable(f"{self.prefix}/{name}", self._queryable(name, handler, fields))
             )
-        self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        # The ROS 2 node before the alive token: a client that sees the daemon alive sees its
+        # whole ROS graph too.
         if self.ros2_params.enabled:
             reset_limits = SenderLimits(self.reset_rate, max(1.0, self.reset_rate))
             self.ros2 = Ros2Face(
@@ -282,6 +283,7 @@ class ZenohApi:
                 mode=lambda: self.mode,
                 reset_allowed=reset_limits.allow,
             ).start(s)
+        self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
         log.info("Zenoh API up under %s/", self.prefix)
         return self
 
