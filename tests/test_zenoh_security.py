@@ -396,3 +396,105 @@ def test_a_certified_rater_cannot_score_as_someone_else(robot: Robot) -> None:
         assert "source info" in eval_error(s, "evaluator", as_self=False)
     with client(robot, user="evaluator") as s:
         assert "stale" in eval_error(s, "mallory")
+
+
+# ---------------------------------------------------------------------------- the ROS 2 face
+
+
+@pytest.fixture(scope="module")
+def ros_robot(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Robot]:
+    """The same secured robot with its ROS 2 face on (the daemon the router ROS nodes use)."""
+    d = tmp_path_factory.mktemp("remote-ros2")
+    tcp, tls = free_endpoint(), f"tls/127.0.0.1:{free_port()}"
+    config = _remote_config(d, certs, tcp, tls)
+    config.write_text(config.read_text(encoding="utf-8") + "\n[ros2]\nenabled = true\n")
+    daemon = start_daemon(
+        d,
+        robot_id=ROBOT,
+        config=config,
+        listen=(),
+        endpoint=tcp,
+        zenoh_json5=_usrpwd("operator"),
+        timeout=30,
+    )
+    try:
+        yield Robot(tcp, tls, certs)
+    finally:
+        stop(daemon.proc, timeout=10)
+
+
+def _ros2_health(robot: Robot) -> dict[str, Any]:
+    with client(robot, user="operator") as s:
+        watch = Watch(s)
+        try:
+            health = watch.health_after(time.monotonic())
+        finally:
+            watch.close()
+    assert health is not None and "ros2" in health
+    return dict(health["ros2"])
+
+
+def test_a_ros_node_without_credentials_gets_nothing_and_drives_nothing(
+    ros_robot: Robot,
+) -> None:
+    # rmw_zenoh's node is a peer that connects to the router: without the dictionary's user
+    # and password its link is refused (a peer's session opens anyway, alone), so it reads
+    # nothing, sees no graph, and its cmd_vel never reaches the daemon.
+    from hubotd.protocol import ros2_msgs as msgs
+    from hubotd.protocol.ros2 import Attachment, topic_key
+
+    before = _ros2_health(ros_robot)["cmd_vel"]["accepted"]
+    with zenoh.open(loopback_config("peer", connect=[ros_robot.tcp])) as s:
+        assert list(s.info.routers_zid()) == [] and list(s.info.peers_zid()) == []
+        got: list[zenoh.Sample] = []
+        sub = s.declare_subscriber("0/joint_states/**", got.append)
+        key = topic_key(0, "/cmd_vel", msgs.TWIST, msgs.type_hash(msgs.TWIST))
+        for i in range(10):
+            s.put(
+                key, msgs.twist_bytes(0.1, 0.0), attachment=Attachment(i + 1, 0, bytes(16)).encode()
+            )
+            time.sleep(0.1)
+        sub.undeclare()
+        assert got == []
+        assert list(s.liveliness().get("@ros2_lv/**", timeout=1.0)) == []
+    assert _ros2_health(ros_robot)["cmd_vel"]["accepted"] == before
+
+
+def test_on_ros2_an_evaluator_reads_but_cannot_drive_and_an_operator_can(
+    ros_robot: Robot,
+) -> None:
+    from hubotd.protocol import ros2_msgs as msgs
+    from hubotd.protocol.ros2 import Attachment, topic_key
+
+    cmd_vel = topic_key(0, "/cmd_vel", msgs.TWIST, msgs.type_hash(msgs.TWIST))
+    estop = topic_key(0, "/hubotd/estop", msgs.TRIGGER, msgs.type_hash(msgs.TRIGGER))
+    twist = msgs.twist_bytes(0.1, 0.0)
+    request = msgs.trigger_request_bytes()
+
+    def attach(seq: int) -> bytes:
+        return Attachment(seq, time.time_ns(), bytes(16)).encode()
+
+    before = _ros2_health(ros_robot)["cmd_vel"]["accepted"]
+    with client(ros_robot, user="evaluator") as s:
+        got: list[zenoh.Sample] = []
+        sub = s.declare_subscriber("0/joint_states/**", got.append)
+        deadline = time.monotonic() + 10
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.1)
+        sub.undeclare()
+        assert got, "an evaluator must read joint_states"
+        for i in range(5):
+            s.put(cmd_vel, twist, attachment=attach(i + 1))
+        assert list(s.get(estop, payload=request, attachment=attach(9), timeout=2.0)) == []
+    assert _ros2_health(ros_robot)["cmd_vel"]["accepted"] == before  # dropped by the ACL
+    assert running_state(ros_robot) == "running"
+    with client(ros_robot, user="operator") as s:
+        for i in range(5):
+            s.put(cmd_vel, twist, attachment=attach(i + 1))
+            time.sleep(0.05)
+        replies = list(s.get(estop, payload=request, attachment=attach(9), timeout=3.0))
+        assert len(replies) == 1 and replies[0].ok is not None
+    assert _ros2_health(ros_robot)["cmd_vel"]["accepted"] > before
+    assert running_state(ros_robot) == "estopped"
+    with client(ros_robot, user="operator") as s:
+        assert ask(s, "cmd/reset")
