@@ -529,6 +529,8 @@ def test_foxglove_layout_matches_what_the_view_serves() -> None:
         v for v in configs["3D!hubot"]["layers"].values() if v["layerId"] == "foxglove.Urdf"
     )
     assert (urdf["sourceType"], urdf["parameter"]) == ("param", "/robot_description")
+    # A recorded file has the URDF as a /robot_description topic instead: drawn as well.
+    assert configs["3D!hubot"]["topics"]["/robot_description"] == {"visible": True}
 
     joints = set(UrdfTransforms().movable)
     plotted = [p["value"] for p in configs["Plot!rightarm"]["paths"]]

@@ -32,6 +32,8 @@ from mcap.reader import make_reader
 from hubotd.config import load_config, sim_config_path
 from hubotd.drivers.cansimple import frame_to_message, message_to_frame
 from hubotd.drivers.errors import ConfigError
+from hubotd.planning.frames import UrdfTransforms
+from hubotd.planning.kinematics import URDF_PATH
 from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
 from hubotd.recording.channels import schema_for
@@ -59,6 +61,15 @@ class TrialEvent:
     event: str
     trial: int
     scores: tuple[int, ...]
+
+
+#: The channels a JSON recording adds of its own, for a viewer: the robot's frames and model.
+OWN = ("/tf", "/robot_description")
+
+
+def recorded(rec: Recording) -> dict[str, int]:
+    """Message count per topic of what was recorded, without the file's own channels."""
+    return {t: n for t, n in rec.topics().items() if t not in OWN}
 
 
 def mcap_files(directory: Path) -> list[Path]:
@@ -145,10 +156,12 @@ def test_round_trip_every_topic_through_both_readers(tmp_path: Path) -> None:
     # Our reader.
     rec = read_recording(path)
     assert not rec.truncated
-    assert rec.topics() == dict(expected)
+    assert recorded(rec) == dict(expected)
+    topics = rec.topics()  # and the file's own: the URDF once, the frames of state/joints
+    assert topics["/robot_description"] == 1 and 1 <= topics["/tf"] <= expected["state/joints"]
     assert rec.metadata["hubotd"] == {"robot_id": "hubot", "sim": "true", "file_seq": "1"}
     kinds = {"raw/dxl": "dxl", "raw/can": "can"}
-    assert rec.schemas == {topic: schema_for(topic, kinds.get(topic))[0] for topic in expected}
+    assert rec.schemas == {topic: schema_for(topic, kinds.get(topic))[0] for topic in topics}
 
     # The mcap library's own reader, independently.
     m = read_with_mcap(path)
@@ -169,10 +182,10 @@ def test_round_trip_every_topic_through_both_readers(tmp_path: Path) -> None:
         last_time[channel.topic] = message.log_time
         counts[channel.topic] += 1
         by_topic[channel.topic].append(obj)
-    assert counts == expected
+    assert counts == Counter(topics)
     stats_counts = m["summary"].statistics.channel_message_counts
     channels = m["summary"].channels
-    assert {channels[c].topic: n for c, n in stats_counts.items()} == dict(expected)
+    assert {channels[c].topic: n for c, n in stats_counts.items()} == topics
     assert m["metadata"]["hubotd"]["robot_id"] == "hubot"
     # Both readers agree message for message.
     assert [(c.topic, x.log_time, x.data) for _s, c, x in m["rows"]] == [
@@ -231,7 +244,7 @@ def test_a_full_queue_drops_and_counts_never_blocks(tmp_path: Path) -> None:
     recordings = read_all(tmp_path)
     assert len(recordings) == 1
     # The first 100 were kept, in order: 25 of each kind.
-    assert recordings[0].topics() == {
+    assert recorded(recordings[0]) == {
         "state/joints": 25, "state/mode": 25, "raw/dxl": 25, "raw/can": 25,
     }  # fmt: skip
     assert [m.json()["t"] for m in recordings[0].of("state/joints")] == list(range(0, 100, 4))
@@ -264,8 +277,15 @@ def test_rotation_by_size_loses_and_duplicates_nothing(tmp_path: Path) -> None:
         rec = read_recording(path)
         assert not rec.truncated
         assert rec.metadata["hubotd"] == {"robot_id": "hubot", "file_seq": str(seq)}
-        assert rec.schemas == {"state/joints": "hubot.JointStates"}
-        counters += [m.json()["n"] for m in rec.messages]
+        # Each file has its own model, and its first state/joints message its frames.
+        assert rec.schemas == {
+            "state/joints": "hubot.JointStates",
+            "/tf": "foxglove.FrameTransforms",
+            "/robot_description": "std_msgs/msg/String",
+        }
+        assert rec.messages[0].topic == "/robot_description"
+        assert [m.topic for m in rec.messages[1:3]] == ["state/joints", "/tf"]
+        counters += [m.json()["n"] for m in rec.of("state/joints")]
         if path != files[-1]:  # every file but the last was closed for reaching the size
             assert path.stat().st_size >= max_bytes
         # and each one opens with the mcap library too, with its own channel and schema
@@ -287,7 +307,7 @@ def test_rotation_by_age(tmp_path: Path) -> None:
     files = mcap_files(tmp_path)
     assert len(files) >= 2
     assert recorder.stats()["files"] == len(files)
-    counters = [m.json()["n"] for p in files for m in read_recording(p).messages]
+    counters = [m.json()["n"] for p in files for m in read_recording(p).of("state/base")]
     assert counters == list(range(i))  # none lost or duplicated across the files
 
 
@@ -445,7 +465,7 @@ def test_kill_9_loses_at_most_about_the_flush_time(tmp_path: Path) -> None:
     (path,) = mcap_files(rec_dir)
     rec = read_recording(path)
     assert rec.truncated  # no summary, no footer: read up to the last whole chunk
-    counters = [m.json()["n"] for m in rec.messages]
+    counters = [m.json()["n"] for m in rec.of("state/joints")]
     assert counters == list(range(len(counters)))  # a prefix of what was recorded, no holes
     # Everything printed 1.5 s before the kill had been recorded that long before: it must be
     # on disk (flush_s is 0.2 s; the margin is for a loaded machine).
@@ -615,3 +635,95 @@ def test_the_record_directory_is_required_in_the_table(
 ) -> None:
     with pytest.raises(ConfigError, match=r"record\.directory"):
         load_config(config_with_record("queue_size = 300\n"))
+
+
+# --------------------------------------------------------------------------- 8. for a viewer
+
+
+def test_a_recording_carries_the_robots_frames_and_model(tmp_path: Path) -> None:
+    """/robot_description (the URDF, first in each file) and /tf (foxglove.FrameTransforms from
+    state/joints, at most 50 Hz of log time, every URDF joint, as UrdfTransforms computes it)."""
+    frames = UrdfTransforms()
+    recorder = Recorder(RecordSettings(tmp_path, flush_s=0.2)).start()
+    sent: list[dict[str, Any]] = []
+    start = time.monotonic()
+    k = 0
+    while time.monotonic() - start < 1.5:  # ~100 Hz: twice what /tf may take
+        joints = {n: {"position": 0.001 * k * (i + 1)} for i, n in enumerate(frames.movable)}
+        sent.append({"t": k / 100, "cycle": k, "joints": joints})
+        recorder.record("state/joints", json.dumps(sent[-1]).encode())
+        k += 1
+        time.sleep(0.01)
+    time.sleep(0.05)  # its frames are due: they cannot be made, which is counted
+    recorder.record("state/joints", b"not json")  # and the file goes on
+    recorder.close()
+    stats = recorder.stats()
+    assert stats["failed"] is None and stats["written"] == k + 1
+    (path,) = mcap_files(tmp_path)
+
+    m = read_with_mcap(path)
+    rows = m["rows"]
+    schema, channel, first = rows[0]
+    assert channel.topic == "/robot_description" and schema.name == "std_msgs/msg/String"
+    assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
+    assert json.loads(first.data) == {"data": URDF_PATH.read_text(encoding="utf-8")}
+    assert "<robot" in json.loads(first.data)["data"]
+    assert [c.topic for _, c, _ in rows].count("/robot_description") == 1
+
+    joints_at = {x.log_time: json.loads(x.data) for _, c, x in rows if c.topic == "state/joints"
+                 and x.data.startswith(b"{")}  # fmt: skip
+    tfs = [(s, x) for s, c, x in rows if c.topic == "/tf"]
+    assert tfs and all(s.name == "foxglove.FrameTransforms" for s, _ in tfs)
+    assert all(s.encoding == "jsonschema" for s, _ in tfs)
+    times = [x.log_time for _, x in tfs]
+    # At most 50 in any second of log time, one more for a stream's first two (docs: the rule);
+    # a 100 Hz stream keeps about every other message.
+    assert all(sum(t <= u < t + 10**9 for u in times) <= 51 for t in times)
+    assert len(tfs) >= len(sent) / 4
+    everything = {(t.parent, t.child) for t in frames.transforms({})}
+    for _, x in tfs:
+        # Computed from the state/joints message logged at the same time, stamped with it.
+        positions = {n: s["position"] for n, s in joints_at[x.log_time]["joints"].items()}
+        want = {t.child: t for t in frames.transforms(positions)}
+        message = json.loads(x.data)
+        assert {(f["parent_frame_id"], f["child_frame_id"]) for f in message["transforms"]} == (
+            everything
+        )
+        for f in message["transforms"]:
+            assert f["timestamp"] == {"sec": x.log_time // 10**9, "nsec": x.log_time % 10**9}
+            t = want[f["child_frame_id"]]
+            assert [f["translation"][a] for a in "xyz"] == pytest.approx(t.translation)
+            assert [f["rotation"][a] for a in "xyzw"] == pytest.approx(t.rotation)
+    assert stats["untranslated"] == 1  # the message that was not JSON had no frames
+
+
+def test_every_schema_says_which_clock_its_time_field_is_on() -> None:
+    kinds = {"raw/dxl": "dxl", "raw/can": "can"}
+    topics = ["state/joints", "state/base", "trial/events", "daemon/commands", "camera/head",
+              "cmd/joints", "raw/dxl", "raw/can", "/tf"]  # fmt: skip
+
+    def time_fields(node: Any) -> Iterator[tuple[str, dict[str, Any]]]:
+        if isinstance(node, dict):
+            for name, value in (node.get("properties") or {}).items():
+                if name in ("t", "timestamp"):
+                    yield name, value
+                yield from time_fields(value)
+            yield from time_fields(node.get("items"))
+
+    for topic in topics:
+        _name, body = schema_for(topic, kinds.get(topic))
+        found = list(time_fields(body))
+        assert found, topic
+        for name, field in found:
+            text = field.get("description", "")
+            assert "clock" in text, f"{topic}: {name} does not name its clock"
+            wall = topic.startswith("raw/") or topic == "/tf"
+            assert (
+                ("wall clock" in text and "Unix epoch" in text)
+                if wall
+                else ("monotonic" in text and "not the wall clock" in text)
+            ), f"{topic}: {name}: {text}"
+    # The schemas without a time field say what dates their messages.
+    for topic in ("state/health", "state/mode", "/robot_description"):
+        _name, body = schema_for(topic)
+        assert not list(time_fields(body)) and "no time field" in body["description"], topic

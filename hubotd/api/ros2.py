@@ -58,6 +58,7 @@ from hubotd.protocol.ros2 import (
     fully_qualified,
     topic_key,
 )
+from hubotd.recording.ros2_profile import diagnostic_statuses
 from hubotd.service.daemon import Daemon, SetTwist
 
 log = logging.getLogger(__name__)
@@ -111,10 +112,6 @@ class Ros2Params:
             raise ValueError(f"cmd_vel_timeout_s {self.cmd_vel_timeout_s}: expected 0.05..10 s")
         if not 1.0 <= self.cmd_vel_garbage <= 1000.0:
             raise ValueError(f"cmd_vel_garbage {self.cmd_vel_garbage}: expected 1..1000")
-
-
-#: The ROS 2 levels of the daemon's diagnostics (hubotd.service.diagnosis's words).
-_LEVELS = {"warning": msgs.WARN, "error": msgs.ERROR}
 
 
 @dataclass(slots=True)
@@ -379,49 +376,9 @@ class Ros2Face:
         self.counters["published"] += 3 if "odom" in pubs and odometry is not None else 2
 
     def _publish_health(self, health: Mapping[str, Any]) -> None:
-        stamp = time.time_ns()
-        statuses = []
-        diagnostics = health.get("diagnostics") or []
-        worst = max((_LEVELS.get(d.get("level"), msgs.WARN) for d in diagnostics), default=0)
-        state = str(health.get("state", "unknown"))
-        if state in ("failed", "estopped"):
-            worst = max(worst, msgs.ERROR)
-        loop = health.get("loop") or {}
-        statuses.append(
-            msgs.Status(
-                level=worst,
-                name=f"{self.node}: daemon",
-                message=state,
-                hardware_id=self.node,
-                values=tuple((k, str(v)) for k, v in loop.items()),
-            )
-        )
-        for d in diagnostics:
-            statuses.append(
-                msgs.Status(
-                    level=_LEVELS.get(d.get("level"), msgs.WARN),
-                    name=f"{self.node}: {d.get('code')}",
-                    message=str(d.get("message", "")),
-                    hardware_id=self.node,
-                )
-            )
-        for joint, info in (health.get("joints") or {}).items():
-            if not isinstance(info, Mapping):
-                continue
-            fault, stale = info.get("fault"), info.get("stale")
-            level = msgs.ERROR if fault else msgs.STALE if stale else msgs.OK
-            statuses.append(
-                msgs.Status(
-                    level=level,
-                    name=f"{self.node}: joint {joint}",
-                    message=str(fault) if fault else "stale" if stale else "ok",
-                    hardware_id=joint,
-                    values=tuple(
-                        (k, str(v)) for k, v in info.items() if k not in ("fault", "stale")
-                    ),
-                )
-            )
-        self._publishers["diagnostics"].put(msgs.diagnostic_array(stamp, statuses))
+        # The same statuses a ROS 2 recording's /diagnostics carries (one function for both).
+        statuses = diagnostic_statuses(health, self.node)
+        self._publishers["diagnostics"].put(msgs.diagnostic_array(time.time_ns(), statuses))
         self.counters["published"] += 1
 
     # ------------------------------------------------------------------ cmd_vel

@@ -7,7 +7,9 @@ file, on the channel named by its key under ``hubot/<id>/`` (``state/joints``, `
 it, and the robot's access control decides what it may see. What a client cannot see is not in
 the file: the queries other clients send, the daemon's applied commands and the raw bus
 traffic are in the daemon's own recording only. Binary payloads (the twin's camera frames) are
-counted and left out.
+counted and left out. ``profile="ros2"`` writes the file in the ROS 2 profile
+(:mod:`hubotd.recording.ros2_profile`: ``/joint_states``, ``/tf``, ``/odom``, ``/diagnostics``
+... as CDR) instead of the JSON one.
 
 :func:`check_output` refuses a file or a duration that cannot be recorded before a session
 opens, and :func:`stopped_by_signals` lets Ctrl-C and SIGTERM end a recording cleanly.
@@ -27,6 +29,7 @@ import zenoh
 
 from hubotd import __version__
 from hubotd.client.connection import Target, UsageError, open_session
+from hubotd.recording.profiles import profile_problem
 from hubotd.recording.recorder import Recorder, RecordSettings, wait_until
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config (connection.py):
@@ -36,9 +39,13 @@ from hubotd.recording.recorder import Recorder, RecordSettings, wait_until
 RECORDED_BY = "hubot record (a client: no queries, no bus traffic)"
 
 
-def check_output(out: Path, duration: float | None) -> None:
-    """:class:`UsageError`, naming the option, for a duration that is not > 0 or a file that
-    is not an ``.mcap`` in an existing directory."""
+def check_output(out: Path, duration: float | None, profile: str = "json") -> None:
+    """:class:`UsageError`, naming the option, for a duration that is not > 0, a file that is
+    not an ``.mcap`` in an existing directory, or a profile that cannot record here (unknown,
+    or ``ros2`` without rosbags)."""
+    problem = profile_problem(profile)
+    if problem is not None:
+        raise UsageError(f"--profile {profile}: {problem}")
     if duration is not None and not duration > 0:
         raise UsageError(f"--duration {duration}: expected seconds > 0")
     if out.suffix != ".mcap":
@@ -72,11 +79,13 @@ def record(
     duration: float | None = None,
     stop: threading.Event | None = None,
     on_started: Callable[[str], None] | None = None,
+    profile: str = "json",
 ) -> dict[str, Any]:
     """Record ``target``'s key space into ``out`` (an ``.mcap`` file in an existing directory)
     for ``duration`` s, or until ``stop`` is set; ``on_started`` is given the key expression
-    once it is subscribed. The summary: the file(s), the messages per channel, the binary
-    payloads left out per channel and the messages the recorder dropped."""
+    once it is subscribed; ``profile`` is the file's (``json`` or ``ros2``). The summary: the
+    file(s), the profile, the messages per channel, the binary payloads left out per channel,
+    the messages the recorder dropped and those the profile could not translate."""
     prefix = f"hubot/{target.robot_id}/"
     metadata = {
         "hubot": __version__,
@@ -85,7 +94,7 @@ def record(
         "connect": ",".join(target.endpoints),
         "started": datetime.now().astimezone().isoformat(timespec="seconds"),
     }
-    settings = RecordSettings(directory=out.parent, raw=False, candump=False)
+    settings = RecordSettings(directory=out.parent, raw=False, candump=False, profile=profile)
     recorder = Recorder(settings, path=out, metadata=metadata, prefix="hubot")
     skipped: dict[str, int] = {}
     counts: dict[str, int] = {}
@@ -117,7 +126,9 @@ def record(
     return {
         "file": str(out),
         "files": stats["files"],
+        "profile": profile,
         "messages": dict(sorted(counts.items())),
         "skipped_binary": dict(sorted(skipped.items())),
         "dropped": stats["dropped"],
+        "untranslated": stats["untranslated"],
     }

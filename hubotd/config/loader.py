@@ -92,6 +92,7 @@ from hubotd.protocol import dynamixel as dx
 from hubotd.protocol import feetech as fe
 from hubotd.protocol.control_table import MODELS, XM430_W350, model_by_name
 from hubotd.protocol.feetech_table import OFFSET_MAX as FEETECH_OFFSET_MAX
+from hubotd.recording.profiles import PROFILES
 from hubotd.recording.recorder import RecordSettings
 from hubotd.service.diagnosis import DiagnosisParams
 from hubotd.sim_backend.layout import EMULATED_KINDS
@@ -401,6 +402,7 @@ def _record(top: Table, base_dir: Path) -> RecordSettings | None:
     camera = t.number(
         "camera_fps", d.camera_fps, "frames per second, 0 (off) .. 30", lambda v: 0 <= v <= 30
     )
+    profile = t.choice("profile", d.profile, PROFILES)
     t.finish()
     if host is not None and not is_loopback(f"tcp/{host}:1"):
         t.report.note(
@@ -420,6 +422,7 @@ def _record(top: Table, base_dir: Path) -> RecordSettings | None:
         live_host=host if host is not None else d.live_host,
         live_port=port if port is not None else d.live_port,
         camera_fps=camera if camera is not None else d.camera_fps,
+        profile=profile if profile is not None else d.profile,
     )
 
 
@@ -1324,6 +1327,13 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     base = _base(top, joints)
     top.finish()
     _check_watchdogs(report, control, buses)
+    if ros2.enabled and ros2.zenoh_mode == "client" and not zenoh.connect:
+        # A client's only link is the router it connects to.
+        report.note(
+            "ros2.zenoh_mode",
+            '"client" connects to the robot\'s rmw_zenohd: expected its endpoint in '
+            '[zenoh] connect (e.g. ["tcp/127.0.0.1:7447"]), which is empty',
+        )
     if evaluation.mode == "pairwise" and learning.fsvf.target != "baseline":
         # Pairwise scores are relative to their trial: only their differences from a unit's
         # recent mean mean anything, which is what the "baseline" target learns from.

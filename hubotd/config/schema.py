@@ -55,6 +55,7 @@ from hubotd.perception.motion import MotionParams
 from hubotd.perception.ssga1 import SSGA1Params
 from hubotd.planning.iga import IGAParams
 from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
+from hubotd.recording.profiles import PROFILES
 from hubotd.recording.recorder import RecordSettings
 from hubotd.service.diagnosis import DiagnosisParams
 
@@ -535,11 +536,24 @@ class HubotConfig:
         record: str | os.PathLike[str] | None = None,
         live: bool = False,
         ros2: bool = False,
+        record_profile: str | None = None,
     ) -> HubotConfig:
         """A copy with ``hubotd run``'s ``--robot-id``, ``--db``, ``--zenoh-listen``, ``--record``,
-        ``--live`` and ``--ros2`` applied (``--live`` without a recording directory is a live view
-        alone; ``--ros2`` turns ``[ros2]`` on with the file's other settings)."""
+        ``--live``, ``--ros2`` and ``--record-profile`` applied (``--live`` without a recording
+        directory is a live view alone; ``--ros2`` turns ``[ros2]`` on with the file's other
+        settings; ``--record-profile`` sets ``[record] profile`` of a recording to files, which
+        ``--record`` or the file's ``[record]`` must ask for)."""
         problems = []
+        if record_profile is not None:
+            if record_profile not in PROFILES:
+                problems.append(
+                    f"--record-profile {record_profile!r}: expected one of {', '.join(PROFILES)}"
+                )
+            elif record is None and (self.record is None or self.record.directory is None):
+                problems.append(
+                    f"--record-profile {record_profile}: nothing is recorded to files: expected "
+                    "--record DIR too, or a [record] table with a directory"
+                )
         if robot_id is not None and not ROBOT_ID_PATTERN.fullmatch(robot_id):
             problems.append(f"--robot-id {robot_id!r}: expected letters, digits, '_' or '-'")
         for endpoint in zenoh_listen or ():
@@ -568,6 +582,8 @@ class HubotConfig:
             if record is not None:
                 rec = replace(rec, directory=Path(record).expanduser())
             config = replace(config, record=replace(rec, live=rec.live or live))
+        if record_profile is not None and config.record is not None:
+            config = replace(config, record=replace(config.record, profile=record_profile))
         if ros2:
             config = replace(config, ros2=replace(config.ros2, enabled=True))
         return config

@@ -13,7 +13,9 @@ The robot in the 3-D panel:
 - ``/tf``: on each ``state/joints`` message, every URDF joint's parent→child transform (the
   joint's origin composed with its rotation about its axis by the joint's position; a fixed
   joint's origin alone) as one ``foxglove.FrameTransforms`` message, stamped with the message's
-  log time. Computed at most at 50 Hz so the writer is never slowed: see :class:`LiveView`.
+  log time. Computed at most at 50 Hz so the writer is never slowed, by the same code as a
+  recording's ``/tf`` (:class:`hubotd.recording.transforms.JointFrames`); sent here in the
+  SDK's protobuf encoding, where the file has it in JSON.
 - ``/robot_description``: the URDF, served as a read-only *parameter* through the server's
   Parameters capability. This is what ROS tools and Foxglove's 3-D panel already look for: the
   panel lists a ``/robot_description`` parameter on its own (hidden until switched on), and a
@@ -37,16 +39,15 @@ before its PR 819 of December 2025) is refused at the handshake with HTTP 400.
 from __future__ import annotations
 
 import ipaddress
-import json
 import logging
-import math
 import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hubotd.planning.frames import UrdfTransforms
 from hubotd.planning.kinematics import URDF_PATH
-from hubotd.recording.channels import schema_bytes
+from hubotd.recording.channels import JOINTS_TOPIC, ROBOT_DESCRIPTION, TF_TOPIC, schema_bytes
+from hubotd.recording.transforms import JointFrames
 
 if TYPE_CHECKING:
     import foxglove
@@ -57,12 +58,6 @@ log = logging.getLogger(__name__)
 
 #: What to install when the foxglove-sdk package is missing.
 INSTALL_HINT = "pip install 'hubotd[live]'"
-#: The topic of the joints' transforms (what Foxglove's 3-D panel reads frames from).
-TF_TOPIC = "/tf"
-#: The parameter holding the URDF text (the ROS name the 3-D panel looks for).
-ROBOT_DESCRIPTION = "/robot_description"
-#: The topic whose messages drive the transforms.
-JOINTS_TOPIC = "state/joints"
 
 
 def is_loopback(host: str) -> bool:
@@ -85,14 +80,9 @@ class LiveView:
     ``Recorder(settings, outputs=[view])``, whose ``close()`` closes it (so does
     :meth:`close`). ``port=0`` takes a free port; :attr:`port` is the real one once started.
 
-    The transforms are computed at most ``1 / tf_period_s`` times a second (50 Hz) on average:
-    each computation is due ``tf_period_s`` after the previous one was due, and never comes
-    sooner than half a period after the last one (so a stream's first two, or the first two
-    after a pause, may be 10 ms apart: at most one more than 50 in any second). A plain "skip
-    anything closer than 20 ms" would halve a 50 Hz ``state/joints`` stream, whose stamps come
-    about 20 ms apart with a little jitter either way; this keeps every message of such a stream
-    and still caps a faster one at 50 Hz. The rule runs on the messages' log times, not on the
-    clock the writer reads them at.
+    The transforms are computed at most ``1 / tf_period_s`` times a second (50 Hz) on average,
+    by :meth:`hubotd.recording.transforms.JointFrames.due`'s rule on the messages' log times
+    (every message of a 50 Hz stream with its jitter; a faster one capped at 50 Hz).
 
     A failure here (a client gone mid-send, a malformed message) is logged and counted in
     :attr:`errors`, never raised: the writer thread stops the whole recording, files included,
@@ -124,8 +114,10 @@ class LiveView:
         self.urdf_path = Path(urdf_path) if urdf_path is not None else URDF_PATH
         # Parsed now, so a bad URDF is an error at construction, not on the writer thread.
         self.urdf = self.urdf_path.read_text(encoding="utf-8")
-        self.kinematics = UrdfTransforms(self.urdf_path)
         self.tf_period_ns = round(tf_period_s * 1e9)
+        #: The joints' positions, their transforms and the 50 Hz rule (shared with the files).
+        self.frames = JointFrames(UrdfTransforms(self.urdf_path), period_ns=self.tf_period_ns)
+        self.kinematics = self.frames.kinematics
         #: Messages forwarded, /tf messages sent, messages dropped (not started / closed),
         #: failures swallowed (see the class docstring).
         self.forwarded = 0
@@ -137,9 +129,6 @@ class LiveView:
         self._context: foxglove.Context | None = None
         self._channels: dict[str, foxglove.Channel] = {}
         self._tf: FrameTransformsChannel | None = None
-        self._positions: dict[str, float] = {}
-        self._tf_due_ns: int | None = None
-        self._tf_last_ns: int | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -208,7 +197,7 @@ class LiveView:
             self._server = server
             self.port = server.port
             self._tf = FrameTransformsChannel(TF_TOPIC, context=context)
-            self._tf_due_ns = self._tf_last_ns = None
+            self.frames.restart()
             log.info("live view: Foxglove WebSocket server on %s", self.url)
             return self
 
@@ -245,7 +234,7 @@ class LiveView:
                     channel = self._advertise(topic, schema)
                 channel.log(data, log_time=log_time_ns)
                 self.forwarded += 1
-                if topic == JOINTS_TOPIC and self._tf_is_due(log_time_ns):
+                if topic == JOINTS_TOPIC and self.frames.due(log_time_ns):
                     self._send_transforms(log_time_ns, data)
             except Exception as exc:
                 self._failed(topic, exc)
@@ -269,30 +258,11 @@ class LiveView:
         self._channels[topic] = channel
         return channel
 
-    def _tf_is_due(self, t_ns: int) -> bool:
-        due, last, period = self._tf_due_ns, self._tf_last_ns, self.tf_period_ns
-        if due is not None and last is not None:
-            if t_ns < due or t_ns - last < period // 2:
-                return False
-            # Next due one period after this one was due; after a gap, from now (no burst).
-            self._tf_due_ns = due + period if t_ns - due < period else t_ns + period // 2
-        else:
-            self._tf_due_ns = t_ns + period // 2
-        self._tf_last_ns = t_ns
-        return True
-
     def _send_transforms(self, t_ns: int, data: bytes) -> None:
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp
         from foxglove.messages import Vector3 as FVector3
 
-        joints = json.loads(data).get("joints") or {}
-        for name in self.kinematics.movable:
-            state = joints.get(name)
-            position = state.get("position") if isinstance(state, dict) else None
-            # A joint not reported (its bus not configured) or not a number keeps its last
-            # position: the model holds still rather than snapping to zero.
-            if isinstance(position, int | float) and math.isfinite(position):
-                self._positions[name] = float(position)
+        transforms = self.frames.from_message(data)
         stamp = Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
         message = FrameTransforms(
             transforms=[
@@ -307,7 +277,7 @@ class LiveView:
                         x=tf.rotation[0], y=tf.rotation[1], z=tf.rotation[2], w=tf.rotation[3]
                     ),
                 )
-                for tf in self.kinematics.transforms(self._positions)
+                for tf in transforms
             ]
         )
         assert self._tf is not None

@@ -12,6 +12,8 @@ The writer thread turns each item into a JSON message and hands it to every outp
 output (:class:`McapOutput`) writes one file per session, rotated by size and by age, with
 zstd chunks finished at least every ``flush_s`` (1 s): a ``kill -9`` loses at most that much,
 and :func:`hubotd.recording.reader.read_messages` opens the file up to its last whole chunk.
+What the file holds for each message is its profile's (``[record] profile``,
+:mod:`hubotd.recording.profiles`): the JSON message itself, or its ROS 2 topics in CDR.
 
 Timestamps (``log_time`` and ``publish_time``, ns) are the wall clock at the recorder's start
 plus the monotonic clock since, so they never go backwards within a session; the writer also
@@ -38,7 +40,8 @@ import can
 from hubotd import __version__
 from hubotd.protocol import cansimple as cs
 from hubotd.protocol import dynamixel as dx
-from hubotd.recording.channels import schema_bytes, schema_for
+from hubotd.recording.channels import schema_for
+from hubotd.recording.profiles import PROFILES, JsonProfile, Schema, Translator, profile_problem
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +79,30 @@ class RecordSettings:
     #: daemon whose twin has a world; 0: none. 5 keeps a person's hand readable in a dataset at
     #: about 60 kB/s; the render runs on a thread of its own, never in the control loop.
     camera_fps: float = 0.0
+    #: What the MCAP files hold (:mod:`hubotd.recording.profiles`): "json", every message as
+    #: the API publishes it, with its JSON schema; "ros2", the ROS 2 topics as CDR that ROS 2
+    #: tools read (hubotd.recording.ros2_profile). The live view is JSON either way.
+    profile: str = "json"
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(
+                f"record profile {self.profile!r}: expected one of {', '.join(PROFILES)}"
+            )
+
+
+def make_profile(name: str) -> Translator:
+    """The translator of profile ``name``: ``ValueError`` for an unknown one, ``RuntimeError``
+    naming the extra to install when the ``ros2`` profile's rosbags is missing (raised when the
+    recorder is built, before any file opens, never on the writer thread)."""
+    problem = profile_problem(name)
+    if problem is not None:
+        raise (RuntimeError if name in PROFILES else ValueError)(problem)
+    if name == "ros2":
+        from hubotd.recording.ros2_profile import Ros2Profile
+
+        return Ros2Profile()
+    return JsonProfile()
 
 
 class Output(Protocol):
@@ -128,7 +155,8 @@ class McapOutput:
     """MCAP files in one directory: ``<prefix>-<UTC start>-<seq>.mcap``, rotated by size and
     age; each CAN bus's frames also in ``<same stem>-<bus>.log`` (candump format, written by
     python-can's own :class:`can.CanutilsLogWriter` through :class:`CandumpWriter`), rotated
-    with it."""
+    with it. The settings' profile decides what each message becomes in the file
+    (:attr:`profile`); a message it cannot translate is counted there and skipped."""
 
     def __init__(
         self,
@@ -144,6 +172,8 @@ class McapOutput:
         #: begins are F-002.mcap, F-003.mcap ...
         self.path = path
         self.metadata = dict(metadata or {})
+        #: The file's profile: what each message becomes in it, and what a file begins with.
+        self.profile = make_profile(settings.profile)
         assert settings.directory is not None
         self.directory = Path(settings.directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -159,6 +189,9 @@ class McapOutput:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
+        # Each topic's last log time, across files: a channel fed from two recorded topics (the
+        # ROS 2 /tf, from state/joints and state/base) whose Zenoh callbacks race stays in order.
+        self._last_ns: dict[str, int] = {}
         self._candump: dict[str, CandumpWriter] = {}
 
     # -- files
@@ -177,7 +210,7 @@ class McapOutput:
         # finished, so a file rotates within about that much of its limit.
         chunk = max(4096, min(1 << 20, self.settings.max_file_bytes // 8))
         self._writer = Writer(self._stream, chunk_size=chunk, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"hubotd {__version__}")
+        self._writer.start(profile=self.profile.mcap_profile, library=f"hubotd {__version__}")
         if self.metadata:
             self._writer.add_metadata("hubotd", {**self.metadata, "file_seq": str(self._seq)})
         self._schemas.clear()
@@ -186,6 +219,13 @@ class McapOutput:
         self._opened_ns = self._last_flush_ns = now_ns
         self.files.append(path)
         log.info("recording to %s", path)
+        try:
+            first = self.profile.begin_file(now_ns)
+        except Exception as exc:  # the file goes on without them
+            self.profile.skipped("the start of a file", exc)
+            first = []
+        for topic, data, schema in first:
+            self._add(topic, now_ns, data, schema)
 
     def _close_file(self) -> None:
         if self._writer is None:
@@ -201,22 +241,34 @@ class McapOutput:
             writer.stop()
         self._candump.clear()
 
-    def _channel(self, topic: str, schema: tuple[str, Any]) -> int:
+    def _channel(self, topic: str, schema: Schema) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            name, body = schema
-            schema_id = self._schemas.get(name)
+            schema_id = self._schemas.get(schema.name)
             if schema_id is None:
                 schema_id = self._writer.register_schema(
-                    name=name, encoding="jsonschema", data=schema_bytes(body)
+                    name=schema.name, encoding=schema.encoding, data=schema.data
                 )
-                self._schemas[name] = schema_id
+                self._schemas[schema.name] = schema_id
             channel = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id
+                topic=topic, message_encoding=schema.message_encoding, schema_id=schema_id
             )
             self._channels[topic] = channel
             self._sequence[channel] = 0
         return channel
+
+    def _add(self, topic: str, log_time_ns: int, data: bytes, schema: Schema) -> None:
+        log_time_ns = max(log_time_ns, self._last_ns.get(topic, 0))
+        self._last_ns[topic] = log_time_ns
+        channel = self._channel(topic, schema)
+        seq = self._sequence[channel] = self._sequence[channel] + 1
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns,
+            sequence=seq,
+        )
 
     @property
     def current_bytes(self) -> int:
@@ -229,17 +281,18 @@ class McapOutput:
     # -- Output
 
     def write(self, topic: str, log_time_ns: int, data: bytes, schema: tuple[str, Any]) -> None:
+        """One message: what the profile makes of it goes into the file, at its log time. A
+        translation that raises is counted and skipped; only the file's own failure (a full
+        disk) raises, which takes the file out (:class:`Recorder`)."""
         if self._writer is None:
             self._open(log_time_ns)
-        channel = self._channel(topic, schema)
-        seq = self._sequence[channel] = self._sequence[channel] + 1
-        self._writer.add_message(
-            channel_id=channel,
-            log_time=log_time_ns,
-            data=data,
-            publish_time=log_time_ns,
-            sequence=seq,
-        )
+        try:
+            messages = self.profile.translate(topic, log_time_ns, data, schema)
+        except Exception as exc:  # a translator's own slip: never the end of the file
+            self.profile.skipped(topic, exc)
+            return
+        for out_topic, payload, out_schema in messages:
+            self._add(out_topic, log_time_ns, payload, out_schema)
 
     def write_can(self, bus: str, msg: can.Message, now_ns: int) -> None:
         """One frame into the bus's candump log (opened with the current MCAP file)."""
@@ -375,6 +428,7 @@ class Recorder:
             "written": self.written,
             "dropped": self.dropped,
             "bad": self.bad,
+            "untranslated": m.profile.untranslated if m is not None else 0,
             "files": len(m.files) if m is not None else 0,
             "file": str(m.files[-1]) if m is not None and m.files else None,
             "bytes": (m.bytes_written + m.current_bytes) if m is not None else 0,

@@ -5,7 +5,8 @@ command) records what it receives under ``hubot/<id>/`` (:mod:`hubotd.client.rec
 listening, so it cannot disturb the robot; binary payloads are counted and left out).
 
 It stops after ``--duration S``, or at Ctrl-C / SIGTERM, and prints how many messages each
-channel got. The options' checks and the signals are the library's too.
+channel got. ``--profile ros2`` writes the ROS 2 topics as CDR instead of the JSON messages.
+The options' checks and the signals are the library's too.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from hubotd.cli.hubot.connection import EXIT_OK, target
 from hubotd.client.record import check_output, record, stopped_by_signals
+from hubotd.recording.profiles import PROFILES
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -33,18 +35,26 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         metavar="S",
         help="stop after S seconds (default: until Ctrl-C or SIGTERM)",
     )
+    p.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="json",
+        help="what the file holds: json (default), each message with its JSON schema; ros2, "
+        "the ROS 2 topics (joint_states, tf, odom, diagnostics ...) as CDR that ROS 2 tools "
+        "read (needs the ros2 extra: pip install 'hubotd[ros2]'; docs/recording.md)",
+    )
     p.set_defaults(handler=cmd_record)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
     out: Path = args.out
-    check_output(out, args.duration)
+    check_output(out, args.duration, args.profile)
     stop = threading.Event()
 
     def on_started(keys: str) -> None:
         print(f"hubot record: {keys} into {out}", file=sys.stderr)
 
     with stopped_by_signals(stop):
-        summary = record(target(args), out, args.duration, stop, on_started)
+        summary = record(target(args), out, args.duration, stop, on_started, args.profile)
     print(json.dumps(summary, sort_keys=True))
     return EXIT_OK

@@ -21,6 +21,7 @@ from pathlib import Path
 from hubotd.app import TwinOptions, offer_point, posture, run_daemon, setup_logging
 from hubotd.config import load_config, sim_config_path
 from hubotd.drivers.errors import ConfigError
+from hubotd.recording.profiles import PROFILES
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
@@ -78,6 +79,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "each CAN bus as a candump .log (overrides [record] directory; docs/recording.md)",
     )
     p.add_argument(
+        "--record-profile",
+        choices=PROFILES,
+        help="what the MCAP files hold ([record] profile): json (default), every message with "
+        "its JSON schema; ros2, the ROS 2 topics (joint_states, tf, tf_static, "
+        "robot_description, odom, diagnostics) as CDR that ROS 2 tools read, needs the ros2 "
+        "extra: pip install 'hubotd[ros2]' (docs/recording.md)",
+    )
+    p.add_argument(
         "--live",
         action="store_true",
         help="serve the same channels live to Foxglove on ws://127.0.0.1:8765 ([record] "
@@ -130,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
             record=args.record,
             live=args.live,
             ros2=args.ros2,
+            record_profile=args.record_profile,
         )
     except ConfigError as exc:
         _refuse(str(exc))
