@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from hubotd.api.ros2 import Ros2Params
 from hubotd.api.session import DEFAULT_ENDPOINT
 from hubotd.cli.hubotd import check_config as config_cli
 from hubotd.config import (
@@ -610,7 +611,7 @@ def test_every_key_is_documented() -> None:
     }
     keys |= {f.name for f in fields(DynamixelBusConfig)}
     keys |= {f.name for f in fields(ODriveSettings)}
-    for cls in (IGAParams, SOMParams, FSVFParams):
+    for cls in (IGAParams, SOMParams, FSVFParams, Ros2Params):
         keys |= {f.name for f in fields(cls)}
     missing = sorted(k for k in keys if f"`{k}`" not in doc)
     assert not missing, f"docs/config.md does not describe {missing}"
@@ -651,3 +652,19 @@ def test_homing_offset_is_in_each_servo_familys_own_range(tmp_path: Path) -> Non
     can += '[joints.wheel_left]\nbus = "can"\nid = 0\nmode = "velocity"\nhoming_offset = 5\n'
     [line] = problems(tmp_path, can)
     assert "joints.wheel_left.homing_offset = 5" in line
+
+
+def test_ros2_table_is_checked_and_client_mode_needs_a_router(tmp_path: Path) -> None:
+    sim = (CONFIG_DIR / "sim.toml").read_text()
+    on = load_config(write(tmp_path, sim + '\n[ros2]\nenabled = true\nnamespace = "lab"\n'))
+    assert on.ros2.enabled and on.ros2.namespace == "lab" and on.ros2.zenoh_mode == "router"
+    assert not load_config(CONFIG_DIR / "sim.toml").ros2.enabled  # off unless asked for
+    assert load_config(CONFIG_DIR / "sim.toml").override(ros2=True).ros2.enabled
+    for table, expected in (
+        ("domain_id = 999", "domain_id 999: expected 0..232"),
+        ('zenoh_mode = "peer"', "zenoh_mode 'peer': expected one of router, client"),
+        ("speed = 3", "ros2.speed"),
+        ('zenoh_mode = "client"', "[zenoh] connect"),
+    ):
+        found = problems(tmp_path, sim + f"\n[ros2]\nenabled = true\n{table}\n")
+        assert len(found) == 1 and expected in found[0], found

@@ -160,6 +160,15 @@ def test_cdr_round_trips_and_bad_twists_are_refused() -> None:
     assert msgs.trigger_request_bytes() == bytes.fromhex("0001000000")
 
 
+def test_the_tf_encoder_refills_its_template_to_the_same_bytes() -> None:
+    enc = msgs.TfEncoder()
+    a = [msgs.Transform("base_link", "x", (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))]
+    b = [msgs.Transform("base_link", "x", (-1.0, 0.5, 0.0), (0.0, 0.0, 0.6, 0.8))]
+    c = [*b, msgs.Transform("odom", "base_link", (0.1, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
+    for stamp, transforms in ((5, a), (1_700_000_000_123_456_789, b), (7, c), (8, a)):
+        assert enc.encode(stamp, transforms) == msgs.tf_message(stamp, transforms)
+
+
 def test_ros2_params_are_checked() -> None:
     assert not Ros2Params().enabled
     for kwargs, match in (

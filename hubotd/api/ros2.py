@@ -172,6 +172,7 @@ class Ros2Face:
         self._stop = False
         self._thread: threading.Thread | None = None
         self._positions: dict[str, float] = {}
+        self._tf = msgs.TfEncoder()
         #: Counters for state/health's ``ros2``: what was published, received, dropped and why.
         self.counters: dict[str, Any] = {
             "published": 0,
@@ -372,7 +373,7 @@ class Ros2Face:
                     (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)),
                 )
             )
-        pubs["tf"].put(msgs.tf_message(stamp, transforms))
+        pubs["tf"].put(self._tf.encode(stamp, transforms))
         self.counters["published"] += 3 if "odom" in pubs and odometry is not None else 2
 
     def _publish_health(self, health: Mapping[str, Any]) -> None:
