@@ -1,10 +1,12 @@
 """The live view (hubotd/recording/live.py): a real Foxglove WebSocket server fed by a real
 Recorder (files=False), read by a real WebSocket client speaking the Foxglove protocol.
 
-The client offers both subprotocol names: foxglove-sdk 0.30 accepts ``foxglove.sdk.v1`` (the
-same protocol as ``foxglove.websocket.v1``, renamed) and refuses a client offering only the old
-name. Live messages are not latched, so the client keeps the recorder sending until what it
-waits for arrives, with generous timeouts; nothing here measures a duration.
+The asyncio client offers both subprotocol names and gets ``foxglove.sdk.v1``; the synchronous
+one offers one name at a time: foxglove-sdk 0.30 accepts only ``foxglove.sdk.v1`` (the same
+protocol as ``foxglove.websocket.v1``, renamed), and the view's relay accepts either, so a
+client offering only the old name gets the same messages. Live messages are not latched, so the
+client keeps the recorder sending until what it waits for arrives, with generous timeouts;
+nothing here measures a duration.
 
 /tf is protobuf (``foxglove.FrameTransforms``); there is no protobuf library in the venv, so the
 test reads the field numbers from the FileDescriptorSet the server advertises and decodes the
@@ -19,15 +21,19 @@ import importlib
 import importlib.util
 import json
 import math
+import socket
 import struct
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from websockets.exceptions import ConnectionClosedOK, InvalidStatus
+from websockets.sync.client import ClientConnection
+from websockets.sync.client import connect as sync_connect
 from websockets.typing import Subprotocol
 
 from hubotd.planning.frames import UrdfTransforms
@@ -466,6 +472,245 @@ def test_lifecycle_and_a_bad_message(tmp_path: Path) -> None:
     live.close()  # again: nothing to do
     live.write("state/joints", 3, b"{}", schema)
     assert live.dropped == 2
+
+
+# ------------------------------------------------------------------------ either name (the relay)
+
+SDK_NAME = "foxglove.sdk.v1"
+OLD_NAME = "foxglove.websocket.v1"
+
+
+def open_sync(
+    port: int, offer: list[str] | None, close_timeout: float = TIMEOUT_S
+) -> ClientConnection:
+    """A synchronous client on 127.0.0.1:``port`` offering the subprotocols ``offer`` (None:
+    no header at all). The socket is made here, so the connection is loopback whatever proxy
+    the environment names."""
+    sock = socket.create_connection(("127.0.0.1", port), TIMEOUT_S)
+    try:
+        return sync_connect(
+            f"ws://127.0.0.1:{port}",
+            sock=sock,
+            subprotocols=[Subprotocol(name) for name in offer] if offer is not None else None,
+            max_size=None,
+            open_timeout=TIMEOUT_S,
+            close_timeout=close_timeout,
+        )
+    except BaseException:
+        sock.close()
+        raise
+
+
+def refused_status(port: int, offer: list[str] | None) -> int:
+    """The HTTP status a handshake offering ``offer`` is refused with."""
+    with pytest.raises(InvalidStatus) as refused:
+        open_sync(port, offer).close()
+    return refused.value.response.status_code
+
+
+class SyncClient:
+    """The messages of one synchronous connection, read as the asyncio :class:`Client` does."""
+
+    def __init__(self, ws: ClientConnection) -> None:
+        self.ws = ws
+        self.first: str | bytes | None = None
+        self.channels: dict[str, dict[str, Any]] = {}
+        self.subscriptions: dict[int, str] = {}
+        self.data: dict[str, list[bytes]] = {}
+
+    def read_until(self, what: Callable[[], bool], poke: Callable[[], None] | None = None) -> None:
+        """Read until ``what()`` holds, calling ``poke()`` between reads."""
+        deadline = time.monotonic() + TIMEOUT_S
+        while not what():
+            assert time.monotonic() < deadline, f"nothing after {TIMEOUT_S} s: {what.__doc__}"
+            if poke is not None:
+                poke()
+            try:
+                message = self.ws.recv(timeout=0.05)
+            except TimeoutError:
+                continue
+            if self.first is None:
+                self.first = message
+            if isinstance(message, bytes):
+                assert message[0] == 0x01, f"opcode {message[0]}: expected messageData"
+                (sub,) = struct.unpack_from("<I", message, 1)
+                self.data.setdefault(self.subscriptions[sub], []).append(message[13:])
+                continue
+            obj = json.loads(message)
+            if obj["op"] == "advertise":
+                self.channels.update({c["topic"]: c for c in obj["channels"]})
+
+    def subscribe(self, topic: str) -> None:
+        sub = len(self.subscriptions) + 1
+        self.subscriptions[sub] = topic
+        channel = self.channels[topic]["id"]
+        self.ws.send(
+            json.dumps({"op": "subscribe", "subscriptions": [{"id": sub, "channelId": channel}]})
+        )
+
+
+@needs_foxglove
+@pytest.mark.parametrize(
+    ("offer", "chosen"),
+    [
+        ([OLD_NAME], OLD_NAME),  # Foxglove Studio 1.x, older Lichtblick
+        ([SDK_NAME], SDK_NAME),  # the current Foxglove app
+        ([OLD_NAME, SDK_NAME], SDK_NAME),  # both: the SDK's own name, whatever the order
+    ],
+)
+def test_either_name_of_the_protocol_gets_the_messages(
+    view: LiveView, recorder: Recorder, offer: list[str], chosen: str
+) -> None:
+    positions = {**RIGHT_ARM, "head_pan": 0.4}
+    cycle = 0
+    sent: list[bytes] = []
+
+    def send() -> None:
+        nonlocal cycle
+        cycle += 1
+        sent.append(joints_message(cycle, positions))
+        recorder.record("state/joints", sent[-1])
+
+    with open_sync(view.port, offer) as ws:
+        assert ws.subprotocol == chosen
+        client = SyncClient(ws)
+
+        def advertised() -> bool:
+            """the serverInfo, then state/joints advertised"""
+            return client.first is not None and "state/joints" in client.channels
+
+        client.read_until(advertised, send)
+        # The server's first message, as the SDK sends it, through the relay unchanged.
+        assert isinstance(client.first, str)
+        info = json.loads(client.first)
+        assert (info["op"], info["name"]) == ("serverInfo", "hubotd")
+        assert "parameters" in info["capabilities"]
+        assert view.clients == 1
+
+        client.subscribe("state/joints")  # a text message the other way
+
+        def arrived() -> bool:
+            """a state/joints messageData (binary) frame"""
+            return bool(client.data.get("state/joints"))
+
+        client.read_until(arrived, send)
+    # Each payload is one of the recorder's messages, byte for byte.
+    assert client.data["state/joints"] and set(client.data["state/joints"]) <= set(sent)
+    assert view.relay_errors == 0 and view.errors == 0 and recorder.failed is None
+
+
+@needs_foxglove
+def test_a_client_offering_neither_name_is_refused(view: LiveView) -> None:
+    for offer in (None, ["bogus"], ["foxglove.websocket.v2"]):
+        assert refused_status(view.port, offer) == 400, offer
+    assert view.relay is not None and view.relay.accepted == 0 and view.clients == 0
+    # Not a WebSocket handshake at all: websockets' own answer (426, upgrade required).
+    with socket.create_connection(("127.0.0.1", view.port), TIMEOUT_S) as plain:
+        plain.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        assert plain.recv(64).startswith(b"HTTP/1.1 426 ")
+    # Why the relay is there: the SDK's own server refuses the old name. (If this ever fails,
+    # the SDK has learnt the old name and the relay could go.)
+    assert refused_status(view.upstream_port, [OLD_NAME]) == 400
+    # And the view still serves a good client after the refusals.
+    with open_sync(view.port, [OLD_NAME]) as ws:
+        assert json.loads(ws.recv(timeout=TIMEOUT_S))["op"] == "serverInfo"
+    assert view.relay_errors == 0
+
+
+def wait_until(done: Callable[[], bool], what: str) -> None:
+    deadline = time.monotonic() + TIMEOUT_S
+    while not done():
+        assert time.monotonic() < deadline, f"nothing after {TIMEOUT_S} s: {what}"
+        time.sleep(0.01)
+
+
+@needs_foxglove
+def test_each_sides_close_closes_the_other() -> None:
+    live = LiveView(port=0).start()
+    try:
+        # The client closes: the relay's connection to the SDK ends with it.
+        ws = open_sync(live.port, [OLD_NAME])
+        ws.recv(timeout=TIMEOUT_S)
+        wait_until(lambda: live.clients == 1, "the client counted")
+        ws.close()
+        wait_until(lambda: live.clients == 0, "the relay's connection ended")
+        # The server closes (the view stops): its close frame reaches the client.
+        ws = open_sync(live.port, [OLD_NAME])
+        ws.recv(timeout=TIMEOUT_S)
+        live.close()
+        with pytest.raises(ConnectionClosedOK):  # a close handshake, not a cut connection
+            while True:
+                ws.recv(timeout=TIMEOUT_S)
+        assert live.clients == 0 and live.relay_errors == 0
+    finally:
+        live.close()
+
+
+@needs_foxglove
+def test_a_relay_failure_never_stops_the_recording(view: LiveView, recorder: Recorder) -> None:
+    assert view.relay is not None
+    sdk_port = view.relay.upstream_port
+    # A port that refuses connections (bound, never listening) stands for a dead SDK server.
+    with socket.socket() as dead:
+        dead.bind(("127.0.0.1", 0))
+        view.relay.upstream_port = dead.getsockname()[1]
+        assert refused_status(view.port, [OLD_NAME]) == 502
+        assert view.relay_errors == 1 and view.clients == 0
+    # Meanwhile the recorder went on: every message written, forwarded, nothing failed.
+    before = recorder.stats()["written"]
+    for cycle in range(20):
+        recorder.record("state/joints", joints_message(cycle, RIGHT_ARM))
+    wait_until(lambda: recorder.stats()["written"] == before + 20, "twenty messages written")
+    assert recorder.failed is None and view.errors == 0 and view.forwarded >= 20
+    # The server back: the next client is served.
+    view.relay.upstream_port = sdk_port
+    with open_sync(view.port, [OLD_NAME]) as ws:
+        assert json.loads(ws.recv(timeout=TIMEOUT_S))["op"] == "serverInfo"
+
+
+@needs_foxglove
+def test_a_client_that_stops_reading_never_holds_the_writer_up(
+    view: LiveView, recorder: Recorder
+) -> None:
+    payload = json.dumps({"t": 1.0, "event": "padding", "pad": "x" * 20_000}).encode()
+    # A short close: the answer to the client's close frame waits behind megabytes it will
+    # not read.
+    with open_sync(view.port, [OLD_NAME], close_timeout=0.5) as ws:
+        client = SyncClient(ws)
+
+        def advertised() -> bool:
+            """trial/events advertised"""
+            return "trial/events" in client.channels
+
+        client.read_until(advertised, lambda: recorder.record("trial/events", payload))
+        client.subscribe("trial/events")
+        # 60 MB for a client that reads nothing: far more than the socket buffers, the relay's
+        # and the SDK's queue of 1024 messages hold. The writer still writes them all (the
+        # SDK drops what the client cannot take, as it does without the relay).
+        before = recorder.stats()["written"]
+        for _ in range(3000):
+            recorder.record("trial/events", payload)
+        wait_until(lambda: recorder.stats()["written"] == before + 3000, "3000 messages written")
+        assert recorder.stats()["dropped"] == 0 and recorder.failed is None
+        assert view.errors == 0 and view.relay_errors == 0
+
+        def kept() -> bool:
+            """a hundred of the messages kept for the stalled client"""
+            return len(client.data.get("trial/events", [])) >= 100
+
+        # The stalled client was not cut off: it reads what was kept for it.
+        client.read_until(kept)
+
+
+@needs_foxglove
+def test_a_taken_port_is_an_oserror(view: LiveView) -> None:
+    # What the daemon reports as a recording error (hubotd.app); nothing is left running.
+    second = LiveView(port=view.port)
+    with pytest.raises(OSError):
+        second.start()
+    assert not second.running and second.relay is None
+    with open_sync(view.port, [OLD_NAME]) as ws:  # the first view is untouched
+        assert json.loads(ws.recv(timeout=TIMEOUT_S))["op"] == "serverInfo"
 
 
 def test_non_loopback_host_is_refused() -> None:

@@ -6,7 +6,10 @@ A real session (``hubotd run --sim --record DIR --record-profile ros2``, with ``
 again with rosbags' own ``deserialize_cdr``: the two must agree with each other and with the
 JSON the session published (kept in the file as ``/hubotd/<topic>``). The translator is also fed
 by hand, bad payloads included, through the real recorder and files; and the configuration's
-``[record] profile`` and ``--record-profile`` are checked with what they refuse.
+``[record] profile`` and ``--record-profile`` are checked with what they refuse. Every channel's
+``offered_qos_profiles`` metadata (what ``ros2 bag play`` reads to latch a topic) is read as
+YAML (with PyYAML when it is installed, else line by line) and again with rosbags' reader of
+rosbag2's QoS text.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rosbags.interfaces import QosDurability, QosHistory, QosLiveliness, QosReliability
+from rosbags.rosbag2.metadata import parse_qos
 from support import NotifySocket, free_port, start
 from support import client as _client
 from test_record_session import HUBOT, _ask, _wait_for
@@ -46,6 +51,11 @@ from hubotd.recording.channels import schema_for
 from hubotd.recording.profiles import Translator
 from hubotd.recording.recorder import McapOutput, Recorder, RecordSettings
 from hubotd.recording.ros2_profile import ros_topic
+
+try:
+    import yaml
+except ImportError:  # not a dependency: the text is then checked line by line
+    yaml = None
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config (support.client and the
 # daemon's own): multicast and gossip scouting off, 127.0.0.1 endpoints only (the network rule).
@@ -82,6 +92,64 @@ def read_ros2(path: Path) -> dict[str, Any]:
         "encodings": {c.message_encoding for c in summary.channels.values()},
         "topics": by_topic,
     }
+
+
+#: The keys of one profile in rosbag2's YAML, in its order (rosbag2_storage's
+#: convert<rclcpp::QoS>::encode, Jazzy).
+QOS_KEYS = [
+    "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+    "liveliness_lease_duration", "avoid_ros_namespace_conventions",
+]  # fmt: skip
+#: RMW_DURATION_INFINITE (rmw/time.h).
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+LATCHED = ("/tf_static", "/robot_description")
+
+
+def offered_qos(path: Path) -> dict[str, dict[str, str]]:
+    """Each channel's metadata, by topic, from the file's summary (the mcap library's reader)."""
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return {c.topic: dict(c.metadata) for c in summary.channels.values()}
+
+
+def check_offered_qos(path: Path) -> set[str]:
+    """Every channel offers what ``ros2 bag play`` needs: the latched topics transient local,
+    depth 1; every other volatile, keep last 10; all reliable, with infinite durations and
+    automatic liveliness (what the ROS 2 face offers). Read as YAML, then by rosbags. The
+    topics checked."""
+    channels = offered_qos(path)
+    for topic, metadata in channels.items():
+        assert list(metadata) == ["offered_qos_profiles"], topic
+        text = metadata["offered_qos_profiles"]
+        latched = topic in LATCHED
+        durability, depth = ("transient_local", 1) if latched else ("volatile", 10)
+        if yaml is not None:
+            (profile,) = yaml.safe_load(text)
+            assert list(profile) == QOS_KEYS, topic
+            assert profile == {
+                "history": "keep_last", "depth": depth, "reliability": "reliable",
+                "durability": durability, "deadline": INFINITE, "lifespan": INFINITE,
+                "liveliness": "automatic", "liveliness_lease_duration": INFINITE,
+                "avoid_ros_namespace_conventions": False,
+            }, topic  # fmt: skip
+        else:
+            lines = text.splitlines()
+            assert lines[0] == "- history: keep_last", topic
+            assert f"  durability: {durability}" in lines and f"  depth: {depth}" in lines
+            assert "  reliability: reliable" in lines and "  liveliness: automatic" in lines
+            assert [line.split(":")[0].strip("- ") for line in lines if not line.startswith(
+                "    ")] == QOS_KEYS  # fmt: skip
+        # rosbags' reader of rosbag2's QoS text reads the same profile.
+        (qos,) = parse_qos(text)
+        assert (qos.history, qos.depth, qos.reliability, qos.liveliness) == (
+            QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE, QosLiveliness.AUTOMATIC,
+        )  # fmt: skip
+        assert qos.durability == (
+            QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE
+        ), topic
+        assert tuple(qos.deadline) == tuple(qos.lifespan) == tuple(INFINITE.values())
+    return set(channels)
 
 
 def stamp_ns(header: Any) -> int:
@@ -270,6 +338,7 @@ def test_a_ros2_session_reads_back_with_the_ros2_readers(
     assert healths[-1]["recording"]["untranslated"] == 0
 
     check_rosbags_agrees(topics)
+    assert set(LATCHED) | {"/joint_states", "/hubotd/raw/dxl"} <= check_offered_qos(path)
 
     # The client's recording: the same profile, of what a client sees (no queries, no bytes).
     c = read_ros2(client_file)
@@ -280,6 +349,7 @@ def test_a_ros2_session_reads_back_with_the_ros2_readers(
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["profile"] == "ros2" and summary["untranslated"] == 0
     check_rosbags_agrees(c["topics"])
+    assert set(LATCHED) <= check_offered_qos(client_file)
 
 
 # --------------------------------------------------------------------------- by hand
@@ -399,6 +469,44 @@ def test_the_translation_of_what_the_recorder_was_given(tmp_path: Path) -> None:
     # Each file opens with the URDF and the fixed joints.
     assert len(topics["/robot_description"]) == len(topics["/tf_static"]) == 1
     check_rosbags_agrees(topics)
+
+
+@pytest.mark.parametrize("with_yaml", [True, False], ids=["pyyaml", "text"])
+def test_every_channel_offers_the_qos_ros2_bag_play_replays(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, with_yaml: bool
+) -> None:
+    if with_yaml and yaml is None:
+        pytest.skip("PyYAML is not installed: the text is checked line by line")
+    if not with_yaml:
+        monkeypatch.setitem(globals(), "yaml", None)  # the check without PyYAML
+    for profile in ("ros2", "json"):
+        recorder = Recorder(RecordSettings(tmp_path / profile, profile=profile)).start()
+        recorder.record("state/joints", joints_json(1, {"r_elbow": 0.1}))
+        recorder.record("state/base", b'{"t": 1, "x": 0, "y": 0, "yaw": 0, "v": 0, "w": 0}')
+        recorder.record_object("state/health", {"state": "running", "joints": {}})
+        recorder.record_object("trial/events", {"t": 1.0, "event": "started", "trial": 1})
+        recorder.close()
+    (ros2,) = mcap_files(tmp_path / "ros2")
+    assert check_offered_qos(ros2) == {
+        "/robot_description", "/tf_static", "/joint_states", "/tf", "/odom", "/diagnostics",
+        "/hubotd/state/joints", "/hubotd/state/base", "/hubotd/state/health",
+        "/hubotd/trial/events",
+    }  # fmt: skip
+    # The text is the one rosbag2 writes, byte for byte in the latched case (yaml-cpp's block
+    # style, no final newline).
+    assert offered_qos(ros2)["/tf_static"]["offered_qos_profiles"] == (
+        "- history: keep_last\n  depth: 1\n  reliability: reliable\n"
+        "  durability: transient_local\n"
+        "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
+        "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n"
+        "  liveliness: automatic\n"
+        "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
+        "  avoid_ros_namespace_conventions: false"
+    )
+    # A JSON recording's channels have no metadata: its files are as before.
+    (plain,) = mcap_files(tmp_path / "json")
+    channels = offered_qos(plain)
+    assert "state/joints" in channels and all(m == {} for m in channels.values())
 
 
 def test_every_file_of_a_rotation_begins_with_the_model(tmp_path: Path) -> None:

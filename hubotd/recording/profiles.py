@@ -86,6 +86,10 @@ class Translator:
         """The file's messages for one recorded message (``schema`` is its JSON schema)."""
         raise NotImplementedError
 
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        """The metadata of the file's channel ``topic`` (none unless overridden)."""
+        return {}
+
     def skipped(self, topic: str, exc: BaseException) -> None:
         """Count a message that could not be translated; log the first and every 1000th (a
         stream of bad payloads must not flood the daemon's log)."""

@@ -251,7 +251,10 @@ class McapOutput:
                 )
                 self._schemas[schema.name] = schema_id
             channel = self._writer.register_channel(
-                topic=topic, message_encoding=schema.message_encoding, schema_id=schema_id
+                topic=topic,
+                message_encoding=schema.message_encoding,
+                schema_id=schema_id,
+                metadata=self.profile.channel_metadata(topic),
             )
             self._channels[topic] = channel
             self._sequence[channel] = 0

@@ -29,6 +29,12 @@ ns since the epoch, ``time.time_ns()`` at the recorder's start plus the monotoni
 The CDR comes from the builders of :mod:`hubotd.protocol.ros2_msgs` (rosbags' typestore of ROS
 2 Jazzy), and each schema's text from rosbags' ``generate_msgdef``: the ``.msg`` definition
 with its dependencies, as MCAP's ROS 2 profile has them. Nothing is written by hand.
+
+Each channel's metadata has the ``offered_qos_profiles`` entry that rosbag2's MCAP storage
+writes (:func:`offered_qos_profiles`) and ``ros2 bag play`` reads to choose the QoS it
+publishes a topic with: ``/tf_static`` and ``/robot_description`` transient local, depth 1, so
+that a node started after the player still gets them (latched, as the ROS 2 face offers them,
+:mod:`hubotd.api.ros2`); every other topic volatile, reliable, keep last 10.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ from typing import Any
 
 from hubotd import resources
 from hubotd.planning.frames import JointTransform, UrdfTransforms
+from hubotd.protocol import ros2 as rmw
 from hubotd.protocol import ros2_msgs as msgs
 from hubotd.recording.profiles import Outgoing, Schema, Translator
 
@@ -64,6 +71,47 @@ _ERROR_STATES = ("failed", "estopped")
 #: What a ROS 2 name may not contain (design.ros2.org, topic and service names): anything but
 #: letters, digits, '_' and the '/' between tokens.
 _NOT_IN_A_NAME = re.compile(r"[^A-Za-z0-9_/]")
+
+#: The topics a player must offer transient local: each file has one message of each, at its
+#: start, and a node that subscribes later still needs it (the robot's model, its fixed frames).
+LATCHED_TOPICS = frozenset({TF_STATIC, ROBOT_DESCRIPTION})
+
+# rosbag2's words for rmw's policy numbers (rmw/qos_string_conversions.c), which its YAML holds
+# since metadata version 9 (Jazzy); Humble's holds the numbers.
+_HISTORY = {rmw.KEEP_LAST: "keep_last", rmw.KEEP_ALL: "keep_all"}
+_RELIABILITY = {rmw.RELIABLE: "reliable", rmw.BEST_EFFORT: "best_effort"}
+_DURABILITY = {rmw.TRANSIENT_LOCAL: "transient_local", rmw.VOLATILE: "volatile"}
+#: RMW_DURATION_INFINITE (rmw/time.h) as seconds and nanoseconds: the deadline, lifespan and
+#: liveliness lease the face leaves at rmw_zenoh's default, which is infinite.
+_INFINITE = (9_223_372_036, 854_775_807)
+
+
+def topic_qos(topic: str) -> rmw.Qos:
+    """The QoS a file's topic is offered with: the face's latched one for the latched topics,
+    its stream one (reliable, volatile, keep last 10) for every other."""
+    return rmw.LATCHED if topic in LATCHED_TOPICS else rmw.STREAM
+
+
+def offered_qos_profiles(qos: rmw.Qos) -> str:
+    """The ``offered_qos_profiles`` text of a channel offered with ``qos``, as rosbag2's MCAP
+    storage writes it in Jazzy: a YAML list of profiles, here one, each with the keys of
+    ``rosbag2_storage``'s ``convert<rclcpp::QoS>::encode`` in its order, the policies as words
+    (``keep_last``, ``reliable``, ``transient_local``, ``automatic``: metadata version 9), the
+    durations as ``sec`` and ``nsec``, in yaml-cpp's block style without a final newline.
+    Jazzy's reader also takes the numbers of older files; Humble's takes only those."""
+    sec, nsec = _INFINITE
+    duration = f"\n    sec: {sec}\n    nsec: {nsec}"
+    return (
+        f"- history: {_HISTORY[qos.history]}\n"
+        f"  depth: {qos.depth}\n"
+        f"  reliability: {_RELIABILITY[qos.reliability]}\n"
+        f"  durability: {_DURABILITY[qos.durability]}\n"
+        f"  deadline:{duration}\n"
+        f"  lifespan:{duration}\n"
+        "  liveliness: automatic\n"
+        f"  liveliness_lease_duration:{duration}\n"
+        "  avoid_ros_namespace_conventions: false"
+    )
 
 
 def ros_topic(topic: str) -> str:
@@ -175,12 +223,19 @@ class Ros2Profile(Translator):
         self._schemas: dict[str, Schema] = {}
         self._json_topics: dict[str, str] = {}
         self._tf_last_ns = 0
+        # The two texts, made once.
+        self._qos_text = {qos: offered_qos_profiles(qos) for qos in (rmw.LATCHED, rmw.STREAM)}
         self._builders: dict[str, Callable[[int, bytes], list[Outgoing]]] = {
             "state/joints": self._joints,
             "state/base": self._base,
             "state/health": self._health,
             "camera/head": self._camera,
         }
+
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        """What rosbag2's MCAP storage puts in a channel's metadata: the QoS it was offered with
+        (:func:`offered_qos_profiles`), so that ``ros2 bag play`` latches the latched topics."""
+        return {"offered_qos_profiles": self._qos_text[topic_qos(topic)]}
 
     def schema(self, ros_type: str) -> Schema:
         """The ``ros2msg`` schema of a ROS 2 message type (made once per type)."""
