@@ -166,6 +166,37 @@ def subscriber(endpoint: str, keys: dict[str, str], ready: Any, stop: Any, conn:
 # --------------------------------------------------------------------------- one phase
 
 
+#: Late joiners timed per face-on run: each a new session, as a ROS 2 tool started late is.
+LATE_JOINERS = 5
+
+
+def late_joiner(endpoint: str) -> float:
+    """Seconds from a new session's advanced subscribers (with history, as rmw_zenoh's
+    transient-local subscriptions are) to both ``robot_description`` and ``tf_static``."""
+    import zenoh.ext as zext
+
+    got: set[str] = set()
+    done = threading.Event()
+
+    def on(sample: zenoh.Sample) -> None:
+        got.add(str(sample.key_expr).split("/")[1])
+        if len(got) == 2:
+            done.set()
+
+    with zenoh.open(loopback_config("client", connect=[endpoint])) as session:
+        t0 = time.monotonic()
+        history = zext.HistoryConfig(detect_late_publishers=True)
+        subs = [
+            zext.declare_advanced_subscriber(session, key, on, history=history)
+            for key in ("0/robot_description/**", "0/tf_static/**")
+        ]
+        ok = done.wait(10.0)
+        elapsed = time.monotonic() - t0
+        for sub in subs:
+            sub.undeclare()  # type: ignore[no-untyped-call]
+    return elapsed if ok else math.inf
+
+
 def thread_cpu(thread: threading.Thread | None) -> float:
     """CPU seconds of ``thread`` so far (its pthread CPU clock); NaN without one."""
     if thread is None or thread.ident is None or not thread.is_alive():
@@ -252,6 +283,7 @@ def phase(ros2: bool, seconds: float, physics: str) -> dict[str, Any]:
             move_until(t1 + 0.5)
             if api.ros2 is not None:
                 out["face_health"] = api.ros2.health()
+                out["late_joiner_s"] = [late_joiner(endpoint) for _ in range(LATE_JOINERS)]
         finally:
             stop.set()
             got = receiver.recv() if receiver.poll(30) else None
@@ -413,6 +445,7 @@ def main() -> None:
         "joint_states_received_face_off": a_off["joint_states_samples_received"],
         "face_publish_errors": face.get("publish_errors"),
         "face_published": face.get("published"),
+        "late_joiner_max_s": r(max(on.get("late_joiner_s") or [math.inf])),
         "cpu_off": r(off["cpu_per_s"]),
         "cpu_on": r(on["cpu_per_s"]),
         "cpu_ratio": r(cpu_ratio),
@@ -458,6 +491,7 @@ def main() -> None:
     row("  sequence gaps / out of order", out["joint_states_sequence_gaps"])
     row("  undecodable", out["joint_states_undecodable"])
     row("  face publish_errors", out["face_publish_errors"])
+    row("late joiner: URDF and tf_static, max s", out["late_joiner_max_s"])
     print()
     row("daemon", "face off", "face on", "on/off")
     row("process CPU s per wall s", out["cpu_off"], out["cpu_on"], out["cpu_ratio"])
