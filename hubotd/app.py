@@ -63,6 +63,7 @@ from hubotd.knowledge.store import (
 )
 from hubotd.service.daemon import BaseGeometry, Daemon, DaemonState
 from hubotd.service.sdnotify import SystemdNotifier
+from hubotd.sim_backend.realism import Realism
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the twin loads only when asked for
     from hubotd.recording.recorder import Recorder
@@ -98,6 +99,8 @@ class TwinOptions:
     gui: bool = False
     person: Posture | None = None
     offer: tuple[float, float, float] | None = None
+    #: How rough the twin's wires are (``--realism``); None: the configuration's ``[twin]``.
+    realism: Realism | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -304,18 +307,25 @@ class App:
     def _start_twin(self, twin: TwinOptions) -> EmulatedRobot:
         from hubotd.sim_backend.robot import build_robot
 
-        # The twin emulates the buses the configuration puts on it, wired as it says.
+        realism = twin.realism or self.config.realism
+        # The twin emulates the buses the configuration puts on it, wired as it says. In
+        # lockstep the buses answer inline, in the loop's own write, so an adapter's latency
+        # timer has no time to hold a reply in: a realism with one runs the twin on real time,
+        # each bus served on its own thread, as `hubotd twin` serves a daemon.
+        threaded = realism.serial.latency_timer_ms > 0 and self.spec.paced
+        clock = "realtime" if threaded else "lockstep"
         robot = build_robot(
             layout=twin_layout(self.config),
             link="memory",
             physics=twin.physics,
-            clock="lockstep",
+            clock=clock,
             period=self.spec.period_s,
             servos=twin.servos,
             wheels=twin.wheels,
             gui=twin.gui,
         ).start()
         try:
+            robot.apply_realism(realism)
             place_person(robot, twin.person, twin.offer)
         except BaseException:
             robot.stop()

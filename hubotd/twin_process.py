@@ -41,6 +41,7 @@ from hubotd.config.buses import twin_layout
 from hubotd.drivers.errors import ConfigError
 from hubotd.protocol import cansimple as cs
 from hubotd.sim_backend.layout import HUBOT_LAYOUT, SerialKind, TwinBus
+from hubotd.sim_backend.realism import load as load_realism
 from hubotd.sim_backend.robot import Fault, build_robot
 
 if TYPE_CHECKING:  # pybullet prints to stdout on import: the heavy parts load in serve() only
@@ -64,6 +65,8 @@ class TwinProcessOptions:
     link: str = "pty"
     faults: tuple[str, ...] = ()  # the fault grammar of hubotd.sim_backend.robot.FAULT_HELP
     seed: int = 0
+    #: A realism profile's name (ideal, bench, rough) or TOML file (hubotd.sim_backend.realism).
+    realism: str = "ideal"
     person: Posture | Literal["none"] = "standing"
     person_distance: float = 0.8
     person_bearing: float = 0.0
@@ -137,6 +140,10 @@ class TwinProcess:
             self.faults = [Fault.parse(text) for text in options.faults]
         except ValueError as exc:
             raise ValueError(f"--fault: {exc}") from None
+        try:
+            self.realism = load_realism(options.realism)
+        except ValueError as exc:
+            raise ValueError(f"--realism: {exc}") from None
         camera_size(options.camera_size)  # checked before anything starts
         if options.gui and options.physics != "pybullet":
             raise ValueError("--gui needs --physics pybullet")
@@ -203,6 +210,10 @@ class TwinProcess:
                     "height": height,
                     "fps": o.camera_fps,
                 }
+        # After the twin's own probes (its check that it came up, not part of the world it
+        # models), before a daemon can find it: the daemon meets the rough wires from its first
+        # exchange.
+        robot.apply_realism(self.realism)
         _write_atomically(o.endpoints, {**endpoints, "pid": os.getpid()})
         log.info(
             "twin ready (physics %s, link %s): endpoints in %s", o.physics, o.link, o.endpoints

@@ -1272,6 +1272,10 @@ class DynamixelBusEmulator(SerialBusServer[EmulatedServo]):
         # Draw only when the knob is on, so enabling one fault does not shift another's draws.
         return rate > 0 and self._rng.random() < rate
 
+    def reseed(self, seed: int) -> None:
+        """Restart the output faults' random stream (a realism profile's seed: the same run)."""
+        self._rng = random.Random(seed)
+
     def _dispatch(self, packet: dx.Packet, baud: int | None = None) -> list[tuple[float, bytes]]:
         stats = self._stats
         if isinstance(packet, dx.StatusPacket):

@@ -900,6 +900,10 @@ class FeetechBusEmulator(SerialBusServer[EmulatedStsServo]):
         # Draw only when the knob is on, so enabling one fault does not shift another's draws.
         return rate > 0 and self._rng.random() < rate
 
+    def reseed(self, seed: int) -> None:
+        """Restart the output faults' random stream (a realism profile's seed: the same run)."""
+        self._rng = random.Random(seed)
+
     def _dispatch(self, packet: fe.InstructionPacket, baud: int) -> list[tuple[float, bytes]]:
         stats = self._stats
         stats.instructions += 1

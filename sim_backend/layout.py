@@ -94,6 +94,8 @@ class BusEmulator(Protocol):
 
     def stop(self, timeout: float = 1.0) -> bool: ...
 
+    def reseed(self, seed: int) -> None: ...
+
 
 class SerialKind(ABC):
     """One servo family the twin emulates on a serial bus (one subclass per family)."""

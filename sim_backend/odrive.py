@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 import struct
 import threading
 import time
@@ -284,6 +285,12 @@ class EmulatedODriveAxis:
         self.silent = False
         #: Fault knob: False stops the cyclic heartbeat only.
         self.heartbeat_enabled = True
+        #: Realism knobs (hubotd.sim_backend.realism): each heartbeat late by up to this many
+        #: s (uniform), and the share of cyclic messages followed by an error frame on the bus.
+        self.heartbeat_jitter_s = 0.0
+        self.error_frame_rate = 0.0
+        self._realism_rng = random.Random(node_id)
+        self._heartbeat_delay = 0.0
 
         self._lock = threading.RLock()
         self.axis_state: int = cs.AxisState.IDLE
@@ -405,11 +412,12 @@ class EmulatedODriveAxis:
         if now >= self._next_estimate:
             self._next_estimate = _next_deadline(self._next_estimate, self.encoder_period, now)
             if cyclic:
-                self._send(self._answer(cs.Command.GET_ENCODER_ESTIMATES))
-        if now >= self._next_heartbeat:
+                self._send_cyclic(self._answer(cs.Command.GET_ENCODER_ESTIMATES))
+        if now >= self._next_heartbeat + self._heartbeat_delay:
             self._next_heartbeat = _next_deadline(self._next_heartbeat, self.heartbeat_period, now)
+            self._heartbeat_delay = self._jitter()
             if cyclic and self.heartbeat_enabled:
-                self._send(self.heartbeat())
+                self._send_cyclic(self.heartbeat())
 
     def _run(self) -> None:
         next_heartbeat = next_estimate = time.monotonic()
@@ -420,12 +428,13 @@ class EmulatedODriveAxis:
             if now >= next_estimate:
                 next_estimate = _next_deadline(next_estimate, self.encoder_period, now)
                 if cyclic:
-                    self._send(self._answer(cs.Command.GET_ENCODER_ESTIMATES))
-            if now >= next_heartbeat:
+                    self._send_cyclic(self._answer(cs.Command.GET_ENCODER_ESTIMATES))
+            if now >= next_heartbeat + self._heartbeat_delay:
                 next_heartbeat = _next_deadline(next_heartbeat, self.heartbeat_period, now)
+                self._heartbeat_delay = self._jitter()
                 if cyclic and self.heartbeat_enabled:
-                    self._send(self.heartbeat())
-            wake = min(next_estimate, next_heartbeat, now + 0.01)
+                    self._send_cyclic(self.heartbeat())
+            wake = min(next_estimate, next_heartbeat + self._heartbeat_delay, now + 0.01)
             self._stop.wait(max(wake - time.monotonic(), 0.0005))
 
     def _check_watchdog(self, now: float) -> None:
@@ -439,6 +448,27 @@ class EmulatedODriveAxis:
                 self.counters["watchdog_trips"] += 1
                 log.info("emulated ODrive node %d: watchdog expired", self.node_id)
                 self._disarm(cs.AxisError.WATCHDOG_TIMER_EXPIRED)
+
+    def _jitter(self) -> float:
+        """The next heartbeat's lateness (the realism's jitter; 0 on an ideal twin)."""
+        j = self.heartbeat_jitter_s
+        return self._realism_rng.uniform(0.0, j) if j > 0 else 0.0
+
+    def seed_realism(self, seed: int) -> None:
+        """Restart the realism's random stream: a run with the same seed is the same run."""
+        self._realism_rng = random.Random(seed * 1000 + self.node_id)
+
+    def _send_cyclic(self, message: cs.Message) -> None:
+        """A cyclic message, and now and then (the realism's rate) an error frame after it."""
+        self._send(message)
+        rate = self.error_frame_rate
+        if rate > 0 and self._realism_rng.random() < rate:
+            self.counters["error_frames"] += 1
+            try:
+                self.bus.send(can.Message(is_error_frame=True, dlc=0), timeout=_SEND_TIMEOUT)
+            except (can.CanError, OSError) as exc:
+                self.counters["tx_errors"] += 1
+                log.log(_TRACE, "emulated ODrive node %d: error frame: %s", self.node_id, exc)
 
     def _send(self, message: cs.Message) -> None:
         frame = cs.encode(self.node_id, message)

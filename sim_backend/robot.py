@@ -58,6 +58,7 @@ from hubotd.sim_backend.physics import (
     MonotonicClock,
     MotorModelParams,
 )
+from hubotd.sim_backend.realism import Realism
 from hubotd.sim_backend.serial_links import MemorySerial, PtyLink, memory_serial_pair
 
 if TYPE_CHECKING:  # pybullet prints to stdout when imported: only load it when it is used
@@ -633,6 +634,30 @@ class EmulatedRobot:
         }
         serial = {b.name: self.serial_path_of(b.name) for b in self.layout if b.serial}
         return {"serial": serial, "can": can_entries}
+
+    # ------------------------------------------------------------------ realism
+
+    def apply_realism(self, realism: Realism) -> None:
+        """Set a realism profile's knobs on the started twin's buses (docs/twin.md, "Realism"):
+        every serial bus's latency timer, corrupted, lost and garbage-prefixed replies; every
+        ODrive axis's heartbeat jitter and error frames; each random stream from the profile's
+        seed. An ideal profile sets them all to zero. A latency needs a bus served on its own
+        thread (the real-time twin): in lockstep, which answers inline, it would only stall."""
+        if not self.serial_buses and not self.axes:
+            raise RuntimeError("the robot is not started")
+        s, c = realism.serial, realism.can
+        for k, emulator in enumerate(self.serial_buses.values()):
+            emulator.latency_s = s.latency_timer_ms / 1000.0
+            emulator.corrupt_rate = s.crc_error_rate
+            emulator.drop_rate = s.lost_reply_rate
+            emulator.garbage_rate = s.garbage_rate
+            emulator.reseed(realism.seed * 100 + k)
+        for axis in self.axes.values():
+            axis.heartbeat_jitter_s = c.heartbeat_jitter_ms / 1000.0
+            axis.error_frame_rate = c.error_frame_rate
+            axis.seed_realism(realism.seed)
+        if not realism.ideal:
+            log.info("realism %s: %s", realism.name, realism.as_dict())
 
     # ------------------------------------------------------------------ faults
 

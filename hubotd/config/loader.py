@@ -96,6 +96,9 @@ from hubotd.recording.profiles import PROFILES
 from hubotd.recording.recorder import RecordSettings
 from hubotd.service.diagnosis import DiagnosisParams
 from hubotd.sim_backend.layout import EMULATED_KINDS
+from hubotd.sim_backend.realism import NAMES as REALISM_NAMES
+from hubotd.sim_backend.realism import Realism
+from hubotd.sim_backend.realism import load as load_realism
 
 __all__ = ["ConfigFileError", "apply_endpoints", "load_config", "read_endpoints"]
 
@@ -316,6 +319,24 @@ def _parts(top: Table, joints: Mapping[str, JointSettings]) -> dict[str, tuple[s
             out[name] = tuple(dict.fromkeys(members))
     t.finish()
     return out
+
+
+def _twin(top: Table, base_dir: Path) -> Realism:
+    """``[twin]``: how rough the in-process twin's wires are (``realism``: a shipped profile's
+    name or a TOML file, relative to this file); the profile itself is read and checked now,
+    so a bad one is refused with the configuration."""
+    t = top.table("twin")
+    if t is None:
+        return Realism()
+    spec = t.string("realism", "ideal", f"one of {', '.join(REALISM_NAMES)} or a TOML file")
+    t.finish()
+    if spec is None:
+        return Realism()
+    try:
+        return load_realism(spec if spec in REALISM_NAMES else resolve_path(base_dir, spec))
+    except ValueError as exc:
+        t.report.note("twin.realism", str(exc))
+        return Realism()
 
 
 def _base(top: Table, joints: Mapping[str, JointSettings]) -> BaseSettings | None:
@@ -1322,6 +1343,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
     evaluation = _evaluation(top)
     diagnosis = _diagnosis(top)
     ros2 = _ros2(top)
+    realism = _twin(top, base_dir)
     record = _record(top, base_dir)
     parts = _parts(top, joints)
     base = _base(top, joints)
@@ -1357,6 +1379,7 @@ def load_config(path: str | os.PathLike[str], *, urdf: Path = URDF_PATH) -> Hubo
         evaluation=evaluation,
         diagnosis=diagnosis,
         ros2=ros2,
+        realism=realism,
         record=record,
         parts=types.MappingProxyType(parts),
         base=base,

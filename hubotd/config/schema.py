@@ -58,6 +58,7 @@ from hubotd.planning.ssga2 import ImageToWorkspace, SSGA2Params
 from hubotd.recording.profiles import PROFILES
 from hubotd.recording.recorder import RecordSettings
 from hubotd.service.diagnosis import DiagnosisParams
+from hubotd.sim_backend.realism import Realism
 
 __all__ = [
     "BUS_NAME_PATTERN",
@@ -440,6 +441,8 @@ class HubotConfig:
     base: BaseSettings | None = None
     #: ``[ros2]``: the daemon as a ROS 2 node in rmw_zenoh's format (off by default).
     ros2: Ros2Params = field(default_factory=Ros2Params)
+    #: ``[twin] realism``: how rough the in-process twin's wires are (``hubotd run --sim``).
+    realism: Realism = field(default_factory=Realism)
 
     def part_map(self) -> dict[str, tuple[str, ...]]:
         """Every joint in exactly one part: the named parts, then each other joint alone."""

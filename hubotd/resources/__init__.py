@@ -6,7 +6,8 @@ of the wheel and found with :mod:`importlib.resources`:
 
 - ``config/``: the shipped configurations (``hubot.toml``, the annotated example of a robot;
   ``sim.toml``, every bus on the in-process twin; ``hubot-remote.toml`` and the remote profile's
-  ``zenoh-remote.json5``) and ``config/people/``, the synthetic persons' files;
+  ``zenoh-remote.json5``), ``config/people/``, the synthetic persons' files, and
+  ``config/realism/``, the twin's realism profiles;
 - ``foxglove-layout.json``: the Foxglove layout of the live view and the recordings;
 - the URDF of Hubot, ``models/hubot.urdf`` of :mod:`hubotd.sim_backend` (the twin's model, and
   the one the kinematics and the configuration's limits are read from).

@@ -22,6 +22,7 @@ from hubotd.app import TwinOptions, offer_point, posture, run_daemon, setup_logg
 from hubotd.config import load_config, sim_config_path
 from hubotd.drivers.errors import ConfigError
 from hubotd.recording.profiles import PROFILES
+from hubotd.sim_backend.realism import load as load_realism
 
 # Zenoh sessions here are built by hubotd.api.session.loopback_config: multicast and gossip
 # scouting off, 127.0.0.1 endpoints unless the config says otherwise (the network rule).
@@ -69,6 +70,12 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="with --sim: the person holds the gloved hand out at this point (m, the robot's "
         "base frame, e.g. 0.36,-0.25,1.0); 'hubot mode handover' then runs hand-to-hand trials "
         "towards the hand the head camera sees, scored with 'hubot eval'",
+    )
+    p.add_argument(
+        "--realism",
+        metavar="NAME|FILE",
+        help="with --sim: how rough the twin's wires are: ideal, bench, rough or a TOML file "
+        '(overrides [twin] realism; docs/twin.md, "Realism")',
     )
     p.add_argument(
         "--record",
@@ -122,6 +129,17 @@ def run(args: argparse.Namespace) -> int:
     if not args.sim and (args.person not in (None, "none") or args.offer is not None):
         print("hubotd run: --person and --offer need --sim (a person in the twin)", file=sys.stderr)
         return 2
+    if not args.sim and args.realism is not None:
+        _refuse(
+            "--realism needs --sim (the in-process twin; `hubotd twin --realism` for a "
+            "separate one)"
+        )
+        return 2
+    try:
+        realism = load_realism(args.realism) if args.realism is not None else None
+    except ValueError as exc:
+        _refuse(str(exc), "--realism")
+        return 2
     try:
         offer = offer_point(args.offer)
     except ValueError as exc:
@@ -144,5 +162,9 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         _refuse(str(exc))
         return 2
-    twin = TwinOptions(gui=args.gui, person=posture(args.person), offer=offer) if args.sim else None
+    twin = (
+        TwinOptions(gui=args.gui, person=posture(args.person), offer=offer, realism=realism)
+        if args.sim
+        else None
+    )
     return run_daemon(config, Path(path), twin, new=args.new, refuse=_refuse)

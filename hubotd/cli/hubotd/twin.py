@@ -89,6 +89,15 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the fault injector and the person's noise"
     )
+    p.add_argument(
+        "--realism",
+        default="ideal",
+        metavar="NAME|FILE",
+        help="how rough the wires are: ideal (default), bench (a well set-up robot: 1 ms latency "
+        "timer), rough (out of the box: FTDI's 16 ms latency timer, 0.5 %% CRC errors, 0.2 %% "
+        "lost replies, CAN heartbeat jitter and error frames), or a TOML file of the same tables "
+        '(docs/twin.md, "Realism")',
+    )
     people = p.add_argument_group("the simulated person (--physics pybullet)")
     people.add_argument(
         "--person",
