@@ -140,6 +140,8 @@ class App:
         self.recorder: Recorder | None = None
         self.api: ZenohApi | None = None
         self.handover: HandoverLoop | None = None
+        #: How rough the in-process twin is (``--realism``, ``[twin] realism``).
+        self.realism: Realism = (spec.twin.realism if spec.twin else None) or spec.config.realism
         self._stack = contextlib.ExitStack()
 
     # ---------------------------------------------------------------- open and close
@@ -268,7 +270,10 @@ class App:
         api = self.api
         if self.robot is None or self.robot.world is None or api is None:
             return False
-        source = TwinCameraSource(HeadCamera(self.robot.world, *CAMERA_SIZE))
+        camera = HeadCamera(
+            self.robot.world, *CAMERA_SIZE, realism=self.realism.camera, seed=self.realism.seed
+        )
+        source = TwinCameraSource(camera)
         stop = threading.Event()
         im = self.config.imitation
         try:
@@ -307,7 +312,7 @@ class App:
     def _start_twin(self, twin: TwinOptions) -> EmulatedRobot:
         from hubotd.sim_backend.robot import build_robot
 
-        realism = twin.realism or self.config.realism
+        realism = self.realism = twin.realism or self.config.realism
         # The twin emulates the buses the configuration puts on it, wired as it says. In
         # lockstep the buses answer inline, in the loop's own write, so an adapter's latency
         # timer has no time to hold a reply in: a realism with one runs the twin on real time,
@@ -373,7 +378,10 @@ class App:
             from hubotd.sim_backend.camera import HeadCamera
 
             feed = CameraFeed(
-                HeadCamera(world, *FRAME_SIZE), recorder.record_object,
+                HeadCamera(
+                    world, *FRAME_SIZE, realism=self.realism.camera, seed=self.realism.seed
+                ),
+                recorder.record_object,
                 lambda: (daemon.now(), daemon.cycles), rec.camera_fps,
             ).start()  # fmt: skip
             self._stack.callback(feed.stop)  # before the recorder closes: no frame after it

@@ -194,7 +194,13 @@ class TwinProcess:
             self.person = _make_person(robot.world, o)
             if o.camera_fps > 0:
                 width, height = camera_size(o.camera_size)
-                camera = HeadCamera(robot.world, width=width, height=height)
+                camera = HeadCamera(
+                    robot.world,
+                    width=width,
+                    height=height,
+                    realism=self.realism.camera,
+                    seed=self.realism.seed,
+                )
                 self.publisher = publisher = CameraPublisher(
                     camera,
                     robot_id=o.robot_id,

@@ -22,12 +22,16 @@ lands on pixel ``(W/2, H/2 - 1)`` (e.g. (160, 119) at 320×240), not on the imag
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import random
+from collections import deque
+from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 import pybullet as p
 
+from hubotd.sim_backend.realism import CameraRealism
 from hubotd.sim_backend.world import HubotWorld
 
 #: Where TinyRenderer puts the image of NDC (x, y), in pixels, relative to the ideal pixel-centre
@@ -113,6 +117,8 @@ class HeadCamera:
         far: float = 8.0,
         *,
         link: str = "camera_link",
+        realism: CameraRealism | None = None,
+        seed: int = 0,
     ) -> None:
         if width <= 0 or height <= 0:
             raise ValueError(f"camera size {width}x{height}: expected positive integers")
@@ -135,6 +141,13 @@ class HeadCamera:
                 self.fov_deg, self.width / self.height, self.near, self.far
             )
         self.projection = _matrix(self._projection_list)
+        #: How rough the camera is (a realism profile's ``[camera]``): :meth:`render` degrades
+        #: the images, :meth:`capture` also delays and drops frames.
+        self.realism = realism or CameraRealism()
+        self._rng = np.random.default_rng(seed)
+        self._delay: FrameDelay | None = None
+        if not self.realism.ideal:
+            self._delay = FrameDelay(self.realism, seed)
         #: Focal length in pixels (square pixels) and the principal point (where the optical
         #: axis is drawn): the pinhole intrinsics of the rendered images.
         self.focal_length = 0.5 * self.height / math.tan(math.radians(self.fov_deg) / 2.0)
@@ -179,7 +192,7 @@ class HeadCamera:
         depth = self._linear_depth(np.asarray(depth_buffer, dtype=np.float32).reshape(shape))
         seg_ids = np.asarray(seg, dtype=np.int32).reshape(shape)
         seg_ids = np.where(seg_ids >= 0, seg_ids & _OBJECT_ID_MASK, -1).astype(np.int32)
-        return CameraFrame(
+        frame = CameraFrame(
             rgb=rgb,
             depth=depth,
             segmentation=seg_ids,
@@ -187,6 +200,16 @@ class HeadCamera:
             view=_matrix(view_list),
             projection=self.projection.copy(),
         )
+        if self.realism.ideal:
+            return frame
+        return degrade(frame, self.realism, self._rng)
+
+    def capture(self) -> CameraFrame | None:
+        """A frame as the daemon gets it: rendered now, then through the realism's delay line
+        (a frame of the world ``latency_ms`` ago, some lost); None when none is due. On an
+        ideal camera, :meth:`render`'s frame."""
+        frame = self.render()
+        return frame if self._delay is None else self._delay.push(frame)
 
     def project(self, points_world: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Pixel coordinates ``(N, 2)`` (u right, v down, pixel centres) of world points ``(N, 3)``
@@ -218,3 +241,60 @@ class HeadCamera:
 def _matrix(flat: tuple[float, ...] | list[float]) -> npt.NDArray[np.float64]:
     # PyBullet hands out OpenGL's column-major 16-tuples.
     return np.array(flat, dtype=np.float64).reshape(4, 4, order="F")
+
+
+# ---------------------------------------------------------------------------- a rough camera
+# What a realism profile's [camera] does to the frames (hubotd.sim_backend.realism), with a
+# seeded random stream, so a run with the same seed is the same run: the colour image's gain
+# swings as auto exposure hunts (a sine of exposure_swing over exposure_period_s of the world's
+# time), a Gaussian blur of blur_px (motion and focus), then per-pixel Gaussian noise of
+# noise_sigma grey levels; the depth image's noise is depth_noise_mm_at_1m at 1 m and grows
+# with the distance squared (a stereo or structured-light camera's error goes as z^2). The
+# segmentation, the matrices and the timestamp are kept: the ground truth perception is
+# compared against.
+
+
+def degrade(frame: CameraFrame, realism: CameraRealism, rng: np.random.Generator) -> CameraFrame:
+    """The frame as a rough camera would give it (the same frame when ``realism`` is ideal)."""
+    if realism.ideal:
+        return frame
+    rgb = frame.rgb.astype(np.float32)
+    if realism.exposure_swing > 0:
+        phase = 2.0 * math.pi * frame.timestamp / realism.exposure_period_s
+        rgb *= 1.0 + realism.exposure_swing * math.sin(phase)
+    if realism.blur_px > 0:
+        rgb = np.asarray(cv2.GaussianBlur(rgb, (0, 0), realism.blur_px), dtype=np.float32)
+    if realism.noise_sigma > 0:
+        rgb += rng.normal(0.0, realism.noise_sigma, rgb.shape).astype(np.float32)
+    depth = frame.depth
+    if realism.depth_noise_mm_at_1m > 0:
+        sigma = realism.depth_noise_mm_at_1m / 1000.0 * depth.astype(np.float64) ** 2
+        depth = (depth + rng.normal(0.0, 1.0, depth.shape) * sigma).astype(np.float32)
+    out = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+    return replace(frame, rgb=out, depth=depth)
+
+
+class FrameDelay:
+    """The camera's pipeline between the sensor and the daemon: ``latency_ms`` late, and a share
+    ``drop_rate`` of the frames lost. :meth:`push` each new frame (its timestamp the world's
+    time); it returns the newest frame at least the latency old, or None (none old enough yet,
+    or that one lost)."""
+
+    def __init__(self, realism: CameraRealism, seed: int = 0) -> None:
+        self.latency_s = realism.latency_ms / 1000.0
+        self.drop_rate = realism.drop_rate
+        self._rng = random.Random(seed)
+        self._frames: deque[CameraFrame] = deque()
+        #: Frames lost on purpose so far.
+        self.dropped = 0
+
+    def push(self, frame: CameraFrame) -> CameraFrame | None:
+        self._frames.append(frame)
+        due = frame.timestamp - self.latency_s
+        out = None
+        while self._frames and self._frames[0].timestamp <= due + 1e-9:
+            out = self._frames.popleft()
+        if out is not None and self.drop_rate > 0 and self._rng.random() < self.drop_rate:
+            self.dropped += 1
+            return None
+        return out

@@ -15,15 +15,21 @@ from figures a datasheet or a measurement gives:
 - ``[can]`` on every ODrive bus: ``heartbeat_jitter_ms`` (each cyclic message late by up to
   this, uniformly: a busy drive's firmware loop and a shared bus's arbitration), and
   ``error_frame_rate`` (the share of cyclic messages followed by an error frame on the bus, as
-  a noisy cable or a missing terminator gives).
+  a noisy cable or a missing terminator gives);
+- ``[camera]`` on the head camera (:class:`hubotd.sim_backend.camera.HeadCamera` and the frames'
+  delay line, :class:`hubotd.sim_backend.camera.FrameDelay`): ``noise_sigma`` (Gaussian sensor
+  noise, 8-bit levels), ``exposure_swing`` and ``exposure_period_s`` (auto-exposure hunting: the
+  gain swings by that share over that period), ``blur_px`` (motion and focus blur, a Gaussian's
+  sigma), ``drop_rate`` (frames lost), ``latency_ms`` (a frame shows the world that long ago),
+  ``depth_noise_mm_at_1m`` (the depth image's noise at 1 m, growing with the distance squared).
 
 Three profiles ship (``config/realism/``): ``ideal`` (every knob zero: the tests' twin),
 ``bench`` (a well set-up robot: latency timer 1 ms, a clean cable) and ``rough`` (out of the
 box: 16 ms latency timer, 0.5 % CRC errors, 0.2 % lost replies, a few ms of heartbeat jitter,
 an error frame now and then). Each file gives every figure's source. A profile is a TOML file
 of these tables; ``seed`` makes a run reproducible. What a profile does not reach yet (the
-camera, depth, the hand's tremor, servo overload under sustained effort) is not in the format:
-a knob here always acts.
+hand's drift and tremor, servo overload under sustained effort) is not in the format: a knob
+here always acts.
 
 Bad input: an unknown table or key, a negative figure, a rate above 1 — one line naming the
 key and what was expected (``RealismError``, a ``ValueError``).
@@ -33,7 +39,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +71,24 @@ class CanRealism:
     error_frame_rate: float = 0.0
 
 
+@dataclass(frozen=True, slots=True)
+class CameraRealism:
+    """``[camera]``: the twin's head camera (its colour image and its depth image)."""
+
+    noise_sigma: float = 0.0
+    exposure_swing: float = 0.0
+    exposure_period_s: float = 8.0
+    blur_px: float = 0.0
+    drop_rate: float = 0.0
+    latency_ms: float = 0.0
+    depth_noise_mm_at_1m: float = 0.0
+
+    @property
+    def ideal(self) -> bool:
+        """No effect on the frames (the exposure period alone changes nothing)."""
+        return replace(self, exposure_period_s=CameraRealism().exposure_period_s) == CameraRealism()
+
+
 #: Each knob's bounds: (lowest, highest). Rates are shares; a latency timer goes to 255 ms
 #: (FTDI's register), jitter to a heartbeat period (100 ms: beyond, heartbeats reorder).
 _BOUNDS: dict[str, tuple[float, float]] = {
@@ -74,6 +98,16 @@ _BOUNDS: dict[str, tuple[float, float]] = {
     "garbage_rate": (0.0, 1.0),
     "heartbeat_jitter_ms": (0.0, 100.0),
     "error_frame_rate": (0.0, 1.0),
+    # 8-bit grey levels; a share of the gain; a period long enough not to flicker; Gaussian
+    # sigma in pixels; a share of frames; ms (a camera later than 0.5 s is broken, not rough);
+    # mm of depth noise at 1 m, growing with the square of the distance (a stereo camera's law).
+    "noise_sigma": (0.0, 64.0),
+    "exposure_swing": (0.0, 0.9),
+    "exposure_period_s": (0.5, 600.0),
+    "blur_px": (0.0, 10.0),
+    "drop_rate": (0.0, 1.0),
+    "latency_ms": (0.0, 500.0),
+    "depth_noise_mm_at_1m": (0.0, 100.0),
 }
 
 
@@ -85,22 +119,37 @@ class Realism:
     seed: int = 0
     serial: SerialRealism = field(default_factory=SerialRealism)
     can: CanRealism = field(default_factory=CanRealism)
+    camera: CameraRealism = field(default_factory=CameraRealism)
 
     @property
     def ideal(self) -> bool:
         """True when no knob is set: the twin as it always was."""
-        return self.serial == SerialRealism() and self.can == CanRealism()
+        return self.serial == SerialRealism() and self.can == CanRealism() and self.camera.ideal
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "seed": self.seed,
-            "serial": {f.name: getattr(self.serial, f.name) for f in fields(SerialRealism)},
-            "can": {f.name: getattr(self.can, f.name) for f in fields(CanRealism)},
+            **{
+                key: {f.name: getattr(getattr(self, key), f.name) for f in fields(cls)}
+                for key, cls in _TABLES.items()
+            },
         }
 
 
-_TABLES: dict[str, type[Any]] = {"serial": SerialRealism, "can": CanRealism}
+_UNITS = {
+    "noise_sigma": "grey levels",
+    "exposure_swing": "a share of the gain",
+    "exposure_period_s": "s",
+    "blur_px": "pixels",
+    "depth_noise_mm_at_1m": "mm",
+}
+
+_TABLES: dict[str, type[Any]] = {
+    "serial": SerialRealism,
+    "can": CanRealism,
+    "camera": CameraRealism,
+}
 
 
 def _table(where: str, cls: type[Any], data: Any) -> Any:
@@ -115,7 +164,7 @@ def _table(where: str, cls: type[Any], data: Any) -> Any:
             raise RealismError(f"{dotted} = {value!r}: expected a number")
         lo, hi = _BOUNDS[key]
         if not math.isfinite(value) or not lo <= value <= hi:
-            unit = "a share" if key.endswith("_rate") else "ms"
+            unit = _UNITS.get(key, "a share" if key.endswith("_rate") else "ms")
             raise RealismError(f"{dotted} = {value!r}: expected {lo:g} .. {hi:g} ({unit})")
         values[key] = float(value)
     return cls(**values)

@@ -9,23 +9,30 @@ command lines refusing a bad profile with exit 2 before anything starts.
 from __future__ import annotations
 
 import itertools
+import math
 import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 from support import HUBOTD
 
 from hubotd.config import CONFIG_DIR, ConfigFileError, load_config
 from hubotd.drivers.cansimple import message_to_frame
 from hubotd.drivers.dynamixel import DynamixelBusConfig, DynamixelTransport
+from hubotd.perception.sources import TwinCameraSource
 from hubotd.protocol import cansimple as cs
+from hubotd.sim_backend.camera import CameraFrame, FrameDelay, HeadCamera
 from hubotd.sim_backend.can_lockstep import LockstepCanLink
 from hubotd.sim_backend.odrive import EmulatedODriveAxis
+from hubotd.sim_backend.people import SimulatedPerson
 from hubotd.sim_backend.physics import FirstOrderActuator, ManualClock
 from hubotd.sim_backend.realism import (
     NAMES,
+    CameraRealism,
     CanRealism,
     Realism,
     RealismError,
@@ -34,6 +41,7 @@ from hubotd.sim_backend.realism import (
     parse,
 )
 from hubotd.sim_backend.robot import build_robot
+from hubotd.sim_backend.world import HubotWorld
 
 
 def test_the_shipped_profiles_load_and_order_from_ideal_to_rough() -> None:
@@ -58,7 +66,7 @@ def test_the_shipped_profiles_load_and_order_from_ideal_to_rough() -> None:
         ),
         ({"can": {"heartbeat_jitter_ms": -1}}, "realism.can.heartbeat_jitter_ms = -1: expected 0"),
         ({"serial": {"lost_reply_rate": "often"}}, "lost_reply_rate = 'often': expected a number"),
-        ({"camera": {}}, "realism: unknown key 'camera'"),
+        ({"hand": {}}, "realism: unknown key 'hand'"),
         ({"seed": -3}, "realism.seed = -3: expected an integer >= 0"),
         ({"serial": 3}, "realism.serial: expected a table"),
     ],
@@ -200,3 +208,86 @@ def test_the_command_lines_refuse_a_bad_profile_before_starting(
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and "realism" in done.stderr
     assert not (tmp_path / "e.json").exists()
+
+
+# ---------------------------------------------------------------------------- the camera
+
+
+@pytest.fixture
+def world() -> Iterator[tuple[HubotWorld, ManualClock]]:
+    clock = ManualClock()
+    w = HubotWorld(clock)
+    SimulatedPerson(w, distance=0.8, bearing=0.0, posture="standing")
+    yield w, clock
+    w.close()
+
+
+def test_a_rough_camera_adds_noise_exposure_swings_and_depth_noise(
+    world: tuple[HubotWorld, ManualClock],
+) -> None:
+    w, clock = world
+    clean = HeadCamera(w).render()
+    assert np.array_equal(HeadCamera(w, realism=CameraRealism()).render().rgb, clean.rgb)
+    noisy = HeadCamera(w, realism=CameraRealism(noise_sigma=6.0), seed=1).render()
+    diff = noisy.rgb.astype(np.float64) - clean.rgb.astype(np.float64)
+    mid = (clean.rgb > 20) & (clean.rgb < 235)  # where clipping does not cut the noise
+    assert 5.0 < float(diff[mid].std()) < 7.0
+    assert np.array_equal(noisy.segmentation, clean.segmentation)  # the ground truth is kept
+    again = HeadCamera(w, realism=CameraRealism(noise_sigma=6.0), seed=1).render()
+    assert np.array_equal(again.rgb, noisy.rgb)  # the same seed, the same frame
+    # Auto exposure hunting: the gain is 1 + swing · sin(2π t / period) at the frame's time.
+    swing = CameraRealism(exposure_swing=0.3, exposure_period_s=8.0)
+    clock.advance(2.0)
+    bright = HeadCamera(w, realism=swing).render()
+    clean = HeadCamera(w).render()  # the same moment of the world
+    dark_region = clean.rgb < 150
+    ratio = bright.rgb[dark_region].astype(np.float64).mean() / clean.rgb[dark_region].mean()
+    gain = 1.0 + 0.3 * math.sin(2.0 * math.pi * bright.timestamp / 8.0)
+    assert bright.timestamp > 0.1 and gain > 1.02
+    assert ratio == pytest.approx(gain, abs=0.02)
+    # Depth noise grows with the distance squared.
+    rough = HeadCamera(w, realism=CameraRealism(depth_noise_mm_at_1m=10.0), seed=2).render()
+    clean = HeadCamera(w).render()
+    error = rough.depth.astype(np.float64) - clean.depth
+    near = (clean.depth > 0.5) & (clean.depth < 1.2)
+    far = (clean.depth > 2.0) & (clean.depth < 7.0)
+    assert near.any() and far.any()
+    assert float(error[far].std()) > 3 * float(error[near].std()) > 0.003
+
+
+def _frame(t: float) -> CameraFrame:
+    blank = np.zeros((2, 2, 3), np.uint8)
+    return CameraFrame(
+        rgb=blank,
+        depth=np.zeros((2, 2), np.float32),
+        segmentation=np.zeros((2, 2), np.int32),
+        timestamp=t,
+        view=np.eye(4),
+        projection=np.eye(4),
+    )
+
+
+def test_the_delay_line_is_late_and_loses_frames() -> None:
+    delay = FrameDelay(CameraRealism(latency_ms=90.0))
+    out = [delay.push(_frame(k / 30)) for k in range(30)]  # 30 fps for a second
+    assert out[:2] == [None, None]  # nothing 90 ms old yet
+    for k, frame in enumerate(out):
+        if frame is not None:
+            assert k / 30 - frame.timestamp >= 0.09 - 1e-9
+            assert k / 30 - frame.timestamp < 0.09 + 1 / 30
+    assert sum(f is not None for f in out) >= 27
+    lossy = [FrameDelay(CameraRealism(drop_rate=0.3), seed=4) for _ in range(2)]
+    runs = [[d.push(_frame(k / 30)) is None for k in range(300)] for d in lossy]
+    assert runs[0] == runs[1] and 60 < sum(runs[0]) < 120
+    assert all(d.push(_frame(0.0)) is None for d in [FrameDelay(CameraRealism(drop_rate=1.0))])
+
+
+def test_the_twin_camera_source_reads_through_the_delay_line(
+    world: tuple[HubotWorld, ManualClock],
+) -> None:
+    w, clock = world
+    source = TwinCameraSource(HeadCamera(w, realism=CameraRealism(latency_ms=100.0)))
+    assert source.read() is None  # the first frame is not 100 ms old yet
+    clock.advance(0.15)
+    frame = source.read()
+    assert frame is not None and frame.timestamp == pytest.approx(0.0)

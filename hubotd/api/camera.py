@@ -76,7 +76,11 @@ class CameraPublisher:
         period = 1.0 / self.fps
         next_t = time.monotonic()
         while not self._stop.is_set():
-            frame = self.camera.render()
+            frame = self.camera.capture()  # a rough camera's frame may be late, or lost
+            if frame is None:
+                next_t += period
+                self._stop.wait(max(0.0, next_t - time.monotonic()))
+                continue
             data = encode_frame(frame.rgb, self.fmt, self.quality)  # type: ignore[arg-type]
             meta = {
                 "t": frame.timestamp,

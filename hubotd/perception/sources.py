@@ -176,7 +176,9 @@ class TwinCameraSource(_ClosingSource):
     def read(self, timeout: float | None = None) -> Frame | None:
         if self._closed:
             return None
-        frame = self.camera.render()
+        frame = self.camera.capture()  # through the realism's delay line: None when lost
+        if frame is None:
+            return None
         depth = np.where(frame.depth < self.camera.far * 0.999, frame.depth, np.nan)
         return Frame(
             rgb=frame.rgb, timestamp=frame.timestamp, source=self.name,
