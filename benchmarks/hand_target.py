@@ -18,6 +18,10 @@ For the two far bands the head's first look is aimed at the band's middle (``loo
 the locator's search pattern covers the handover region, not the whole room: this measures
 locating, not searching.
 
+``--realism ideal,bench,rough`` repeats the run with the head camera of each realism profile
+(docs/twin.md, "Realism": sensor noise, exposure swings, blur, dropped and late frames, depth
+noise), the same offers and seeds each time, so that ideal is the baseline in the same run.
+
 The last line is a JSON object: per band and source, ``median_mm``, ``p95_mm``, ``max_mm``,
 ``located`` of ``offers``; ``goal_median_mm`` (20, printed beside the figures, not asserted);
 ``wall_s_per_locate``.
@@ -66,7 +70,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--offers", type=int, default=20, help="hands per band (default 20)")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--realism",
+        default="ideal",
+        metavar="NAME[,NAME...]",
+        help="the head camera's realism profiles, each a run over the same offers (default "
+        "ideal; e.g. ideal,bench,rough: ideal is the baseline of the same run)",
+    )
     args = parser.parse_args()
+    from hubotd.sim_backend.realism import load as load_realism
+
+    profiles = [load_realism(name) for name in args.realism.split(",")]
+    results = {r.name: run(args, r) for r in profiles}
+    if len(results) == 1:
+        print(json.dumps(next(iter(results.values()))))
+        return
+    print(json.dumps({"offers_per_band": args.offers, "goal_median_mm": GOAL_MEDIAN_MM,
+                      "realism": results}))  # fmt: skip
+
+
+def run(args: argparse.Namespace, realism: Any) -> dict[str, Any]:
+    """Every band's figures with the head camera of ``realism``."""
 
     from hubotd.app import App, AppConfig, TwinOptions
     from hubotd.behaviours.hand_target import HandLocator
@@ -87,7 +111,9 @@ def main() -> None:
     daemon = app.daemon_
     app.start_buses()
     waiter = LockstepWaiter(daemon)
-    source = TwinCameraSource(HeadCamera(world, 160, 120))
+    source = TwinCameraSource(
+        HeadCamera(world, 160, 120, realism=realism.camera, seed=realism.seed + args.seed)
+    )
     rng = np.random.default_rng(args.seed)
     out: dict[str, Any] = {"offers_per_band": args.offers, "goal_median_mm": GOAL_MEDIAN_MM}
     wall, locates = 0.0, 0
@@ -143,7 +169,8 @@ def main() -> None:
             )
             out[band] = row
             print(
-                f"{band:<9} {row['camera_distance_m'][0]:.2f}-{row['camera_distance_m'][1]:.2f} m"
+                f"{realism.name:<6} {band:<9} "
+                f"{row['camera_distance_m'][0]:.2f}-{row['camera_distance_m'][1]:.2f} m"
                 f"  image median {image} mm p95 {row['image']['p95_mm']} mm"
                 f"  glove-size median {size} mm p95 {row['glove-size']['p95_mm']} mm"
                 f"  (goal median <= {GOAL_MEDIAN_MM:g} mm)"
@@ -151,7 +178,7 @@ def main() -> None:
     finally:
         app.close()
     out["wall_s_per_locate"] = round(wall / max(locates, 1), 4)
-    print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

@@ -96,7 +96,7 @@ def _pings(realism: Realism, count: int) -> tuple[dict[str, int], float]:
     robot = build_robot(link="memory", physics="none", clock="realtime").start()
     try:
         robot.apply_realism(realism)
-        config = DynamixelBusConfig(port="twin", setup_retries=0, setup_timeout=0.2)
+        config = DynamixelBusConfig(port="twin", setup_retries=0, setup_timeout=0.05)
         transport = DynamixelTransport("dxl", config, port=robot.serial_port)
         transport.open()
         shortest = float("inf")

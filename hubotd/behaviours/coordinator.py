@@ -47,6 +47,10 @@ from hubotd.service.daemon import Brake, Daemon, DaemonState, MoveJoints, SetTwi
 
 log = logging.getLogger(__name__)
 
+#: s without any camera frame before a behaviour gives up on the camera, and s between tries.
+_NO_FRAME_S = 1.0
+_RETRY_FRAME_S = 0.02
+
 HEAD_JOINTS = ("head_pan", "head_tilt")
 #: How many activities' outcomes the coordinator keeps (for a caller that looks back at them).
 OUTCOMES_KEPT = 16
@@ -386,9 +390,13 @@ class BehaviourCoordinator:
         self.waiter.wait_until(lambda: False, seconds)
 
     def _look(self) -> np.ndarray:
-        frame = self.camera.read(timeout=1.0)
-        if frame is None:
-            raise RuntimeError("the camera gave no frame")
+        # A real camera drops a frame now and then (a shared USB bus, a rough twin's drop_rate):
+        # the next one is waited for; only a second without any is the camera's failure.
+        deadline = self.daemon.now() + _NO_FRAME_S
+        while (frame := self.camera.read(timeout=1.0)) is None:
+            if self.daemon.now() >= deadline:
+                raise RuntimeError(f"the camera gave no frame for {_NO_FRAME_S:g} s")
+            self._wait(_RETRY_FRAME_S)
         self._image_size = (frame.width, frame.height)
         self._last_time = frame.timestamp
         rgb: np.ndarray = frame.rgb

@@ -100,8 +100,8 @@ class HandLocator:
         while self.daemon.now() < deadline and self._running() and not self.interrupted():
             self.waiter.wait_until(lambda: False, self.frame_period_s)
             frame = self.camera.read(timeout=1.0)
-            if frame is None:
-                raise RuntimeError("the camera gave no frame")
+            if frame is None:  # a frame lost on the way (a real camera drops some): the next
+                continue  # one is waited for, within the same deadline
             frames += 1
             pan, tilt = (self.daemon.positions.get(n, 0.0) for n in HEAD_JOINTS)
             mask = glove_mask(frame.rgb, self.glove)
