@@ -157,7 +157,7 @@ def test_back_projection_agrees_with_the_twins_own_camera(twin: Any) -> None:
         assert np.linalg.norm(back - np.array(point)) < 2e-3, (point, back)
 
 
-def _locator(twin: Any, **params: Any) -> Any:
+def _locator(twin: Any, camera: Any = None, **params: Any) -> Any:
     from hubotd.behaviours.hand_target import HandLocator
     from hubotd.perception.sources import TwinCameraSource
     from hubotd.perception.ssga1 import HandDetector
@@ -166,7 +166,7 @@ def _locator(twin: Any, **params: Any) -> Any:
     config, robot, daemon, waiter = twin
     im = config.imitation
     return HandLocator(
-        daemon, TwinCameraSource(HeadCamera(robot.world, 160, 120)), waiter,
+        daemon, TwinCameraSource(HeadCamera(robot.world, 160, 120, realism=camera)), waiter,
         HandDetector(im.ssga1, np.random.default_rng(5)), params=HandTargetParams(**params),
         glove=im.glove,
     )  # fmt: skip
@@ -202,6 +202,26 @@ def test_the_locator_finds_a_held_out_hand(twin: Any, depth: str, bound_mm: floa
         assert error_mm < bound_mm, (posture, found, truth)
         # It waited for the hand to be held out: the offer takes 1 s of simulated time.
         assert found.time >= 1.0
+
+
+def test_a_camera_that_drops_frames_still_finds_the_hand(twin: Any) -> None:
+    # A real camera loses frames (a shared USB bus): each is waited past, never an error.
+    from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
+    from hubotd.sim_backend.realism import CameraRealism
+
+    world = twin[1].world
+    locator = _locator(twin, CameraRealism(drop_rate=0.3, latency_ms=50.0), depth="image")
+    where = world.to_world_frame([0.34, -0.22, 1.05])
+    distance, bearing = place_for_offer(world, where, "standing")
+    person = SimulatedPerson(world, distance=distance, bearing=bearing, posture="standing")
+    try:
+        person.offer_hand(where, 1.0)
+        found = locator.locate()
+        truth = np.array(world.to_base_frame(person.hand_position().tolist()))
+    finally:
+        person.remove()
+    assert found is not None
+    assert 1000 * float(np.linalg.norm(np.array(found.target) - truth)) < 10.0
 
 
 def test_no_hand_held_out_is_none_after_the_timeout(twin: Any) -> None:
