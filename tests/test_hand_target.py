@@ -172,6 +172,25 @@ def _locator(twin: Any, camera: Any = None, **params: Any) -> Any:
     )  # fmt: skip
 
 
+def _offered_and_located(
+    world: Any, locator: Any, posture: str, point: list[float], seed: int
+) -> tuple[Any, Any]:
+    """A person who holds the hand out at ``point`` (base frame): what the locator found, and
+    where the hand truly was."""
+    from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
+
+    where = world.to_world_frame(point)
+    distance, bearing = place_for_offer(world, where, posture)
+    person = SimulatedPerson(world, distance=distance, bearing=bearing, posture=posture, seed=seed)
+    try:
+        person.offer_hand(where, 1.0)
+        found = locator.locate()
+        truth = np.array(world.to_base_frame(person.hand_position().tolist()))
+    finally:
+        person.remove()
+    return found, truth
+
+
 @pytest.mark.parametrize(
     ("depth", "bound_mm"),
     # The twin's depth image is exact, so what is left is the detection and the kinematics;
@@ -179,7 +198,6 @@ def _locator(twin: Any, camera: Any = None, **params: Any) -> Any:
     [("image", 10.0), ("glove-size", 45.0)],
 )
 def test_the_locator_finds_a_held_out_hand(twin: Any, depth: str, bound_mm: float) -> None:
-    from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
 
     robot = twin[1]
     world = robot.world
@@ -187,15 +205,7 @@ def test_the_locator_finds_a_held_out_hand(twin: Any, depth: str, bound_mm: floa
     for k, (posture, point) in enumerate(
         [("standing", [0.34, -0.22, 1.05]), ("seated", [0.40, -0.30, 0.80])]
     ):
-        where = world.to_world_frame(point)
-        distance, bearing = place_for_offer(world, where, posture)
-        person = SimulatedPerson(world, distance=distance, bearing=bearing, posture=posture, seed=k)
-        try:
-            person.offer_hand(where, 1.0)
-            found = locator.locate()
-            truth = np.array(world.to_base_frame(person.hand_position().tolist()))
-        finally:
-            person.remove()
+        found, truth = _offered_and_located(world, locator, posture, point, k)
         assert found is not None, (posture, point)
         assert found.depth_source == depth
         error_mm = 1000 * float(np.linalg.norm(np.array(found.target) - truth))
@@ -206,20 +216,11 @@ def test_the_locator_finds_a_held_out_hand(twin: Any, depth: str, bound_mm: floa
 
 def test_a_camera_that_drops_frames_still_finds_the_hand(twin: Any) -> None:
     # A real camera loses frames (a shared USB bus): each is waited past, never an error.
-    from hubotd.sim_backend.people import SimulatedPerson, place_for_offer
     from hubotd.sim_backend.realism import CameraRealism
 
     world = twin[1].world
     locator = _locator(twin, CameraRealism(drop_rate=0.3, latency_ms=50.0), depth="image")
-    where = world.to_world_frame([0.34, -0.22, 1.05])
-    distance, bearing = place_for_offer(world, where, "standing")
-    person = SimulatedPerson(world, distance=distance, bearing=bearing, posture="standing")
-    try:
-        person.offer_hand(where, 1.0)
-        found = locator.locate()
-        truth = np.array(world.to_base_frame(person.hand_position().tolist()))
-    finally:
-        person.remove()
+    found, truth = _offered_and_located(world, locator, "standing", [0.34, -0.22, 1.05], 0)
     assert found is not None
     assert 1000 * float(np.linalg.norm(np.array(found.target) - truth)) < 10.0
 

@@ -183,11 +183,11 @@ def _remote_config(d: Path, certs: Path, tcp: str, tls: str) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def robot(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Robot]:
-    d = tmp_path_factory.mktemp("remote")
+def _secured(d: Path, certs: Path, more_toml: str = "") -> Iterator[Robot]:
+    """The secured daemon of config/hubot-remote.toml (and ``more_toml`` after it), up."""
     tcp, tls = free_endpoint(), f"tls/127.0.0.1:{free_port()}"
     config = _remote_config(d, certs, tcp, tls)
+    config.write_text(config.read_text(encoding="utf-8") + more_toml, encoding="utf-8")
     # The config's own endpoints; up once an operator session sees the liveliness token.
     daemon = start_daemon(
         d,
@@ -202,6 +202,11 @@ def robot(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Rob
         yield Robot(tcp, tls, certs)
     finally:
         stop(daemon.proc, timeout=10)
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Robot]:
+    yield from _secured(tmp_path_factory.mktemp("remote"), certs)
 
 
 # ---------------------------------------------------------------------------- observing it
@@ -404,23 +409,7 @@ def test_a_certified_rater_cannot_score_as_someone_else(robot: Robot) -> None:
 @pytest.fixture(scope="module")
 def ros_robot(tmp_path_factory: pytest.TempPathFactory, certs: Path) -> Iterator[Robot]:
     """The same secured robot with its ROS 2 face on (the daemon the router ROS nodes use)."""
-    d = tmp_path_factory.mktemp("remote-ros2")
-    tcp, tls = free_endpoint(), f"tls/127.0.0.1:{free_port()}"
-    config = _remote_config(d, certs, tcp, tls)
-    config.write_text(config.read_text(encoding="utf-8") + "\n[ros2]\nenabled = true\n")
-    daemon = start_daemon(
-        d,
-        robot_id=ROBOT,
-        config=config,
-        listen=(),
-        endpoint=tcp,
-        zenoh_json5=_usrpwd("operator"),
-        timeout=30,
-    )
-    try:
-        yield Robot(tcp, tls, certs)
-    finally:
-        stop(daemon.proc, timeout=10)
+    yield from _secured(tmp_path_factory.mktemp("remote-ros2"), certs, "\n[ros2]\nenabled = true\n")
 
 
 def _ros2_health(robot: Robot) -> dict[str, Any]:
