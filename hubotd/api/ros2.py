@@ -249,9 +249,7 @@ class Ros2Face:
         for name, handler in (("~/estop", self._on_estop), ("~/reset", self._on_reset)):
             srv = self._entity(EntityKind.SERVICE, name, msgs.TRIGGER, SERVICE)
             key = topic_key(self.params.domain_id, srv.topic, msgs.TRIGGER, srv.type_hash)
-            self._entities.append(
-                session.declare_queryable(key, self._service(key, srv.gid(), handler))
-            )
+            self._entities.append(session.declare_queryable(key, self._service(key, handler)))
             self._tokens.append(session.liveliness().declare_token(srv.token()))
         self._publishers["robot_description"].put(msgs.string(self.urdf_text))
         stamp = time.time_ns()
@@ -431,7 +429,6 @@ class Ros2Face:
     def _service(
         self,
         key: str,
-        gid: bytes,
         handler: Callable[[tuple[str, int] | None, str | None], tuple[bool, str]],
     ) -> Callable[[zenoh.Query], None]:
         name = key.split("/")[-3]
