@@ -80,6 +80,8 @@ class HandLocator:
         self.frame_period_s = frame_period_s
         #: Asked between frames: True ends the search at once (a person changed the mode).
         self.interrupted: Callable[[], bool] = lambda: False
+        #: When the head last arrived where it was sent (the daemon's clock).
+        self._settled_at = -math.inf
 
     # ------------------------------------------------------------------ the activity
 
@@ -102,6 +104,8 @@ class HandLocator:
             frame = self.camera.read(timeout=1.0)
             if frame is None:  # a frame lost on the way (a real camera drops some): the next
                 continue  # one is waited for, within the same deadline
+            if self.daemon.now() < self._settled_at + p.settle_s:
+                continue  # still the view from before the head's last move (camera latency)
             frames += 1
             pan, tilt = (self.daemon.positions.get(n, 0.0) for n in HEAD_JOINTS)
             mask = glove_mask(frame.rgb, self.glove)
@@ -207,6 +211,7 @@ class HandLocator:
             return all(abs(self.daemon.positions.get(n, 0.0) - v) < 0.01 for n, v in goal.items())
 
         self.waiter.wait_until(there, 3.0)
+        self._settled_at = self.daemon.now()
 
     def _running(self) -> bool:
         return self.daemon.state is DaemonState.RUNNING

@@ -99,6 +99,11 @@ class HandTargetParams:
     # whole glove is in view (a glove cut by the image edge reads too small and too far).
     centre_tolerance_px: float = 10.0
     track_gain: float = 0.8
+    # After the head moves, frames this new (s) are not looked at: a camera's frames lag the
+    # world (30-100 ms glass to glass on USB cameras), so the first ones after a move still show
+    # the old view, and tracking on them overshoots for ever (measured on the twin with any
+    # camera latency: standing offers, which need the head to track, were never found).
+    settle_s: float = 0.15
     # Give up after this long without a held-out hand (then the activity ends as human_lost).
     timeout_s: float = 20.0
     # Where nothing is found at the first look: these head offsets (pan, tilt in rad) around it,
@@ -128,6 +133,8 @@ class HandTargetParams:
                 raise ValueError(f"hand_target {name} {value!r}: expected > 0")
         if not 0.0 < self.fov_deg < 180.0:
             raise ValueError(f"hand_target fov_deg {self.fov_deg!r}: expected 0 < fov < 180")
+        if not (math.isfinite(self.settle_s) and 0.0 <= self.settle_s <= 2.0):
+            raise ValueError(f"hand_target settle_s {self.settle_s!r}: expected 0 .. 2 s")
         if not 0.0 < self.track_gain <= 1.0:
             raise ValueError(f"hand_target track_gain {self.track_gain!r}: expected 0 < gain <= 1")
         if not self.max_depth_m > self.min_depth_m:
