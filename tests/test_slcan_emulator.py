@@ -63,7 +63,9 @@ class Collector(can.Listener):
         self.errors.append(exc)
 
 
-def wait_until(condition: object, timeout: float = 2.0) -> bool:
+def wait_until(condition: object, timeout: float = 10.0) -> bool:
+    # An upper bound for a loaded machine, never a measured figure: beside a CPU hog the pty's
+    # reader and the Notifier's thread took more than 2 s to be scheduled once (a CI flake).
     assert callable(condition)
     end = time.monotonic() + timeout
     while time.monotonic() < end:
